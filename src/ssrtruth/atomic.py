@@ -1,0 +1,70 @@
+"""All-or-nothing output: files are written under temporary names and renamed
+into place only when every one of them has been written."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from .exceptions import InputError
+
+__all__ = ["OutputSet", "prepare_output_dir"]
+
+
+def prepare_output_dir(path: str | os.PathLike, *, name: str = "-o") -> Path:
+    """Create the output directory if needed; refuse a path that is a file."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{name} {out}: exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{name} {out}: cannot create directory ({exc.strerror})") from None
+    if not os.access(out, os.W_OK):
+        raise InputError(f"{name} {out}: directory is not writable")
+    return out
+
+
+class OutputSet:
+    """Collect the files of one command; publish them together.
+
+    >>> with OutputSet(directory) as out:          # doctest: +SKIP
+    ...     write_exr(out.path("gbuffer.exr"), ...)
+    ...     image.save(out.path("color.png"))
+
+    Inside the block :meth:`path` hands out hidden temporary names in the same
+    directory (so the final rename is atomic). On success they are renamed to
+    their final names; on any exception they are removed and no final file is
+    touched.
+    """
+
+    def __init__(self, directory: str | os.PathLike):
+        self.directory = Path(directory)
+        self._pending: list[tuple[Path, Path]] = []
+        self.written: list[Path] = []
+        self.replaced: list[Path] = []
+
+    def path(self, name: str) -> Path:
+        final = self.directory / name
+        fd, tmp = tempfile.mkstemp(prefix=f".{final.stem}.", suffix=f".tmp{final.suffix}",
+                                   dir=self.directory)
+        os.close(fd)
+        self._pending.append((Path(tmp), final))
+        return Path(tmp)
+
+    def __enter__(self) -> "OutputSet":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is None:
+            for tmp, final in self._pending:
+                if final.exists():
+                    self.replaced.append(final)
+                os.replace(tmp, final)
+                self.written.append(final)
+        else:
+            for tmp, _ in self._pending:
+                tmp.unlink(missing_ok=True)
+        self._pending.clear()
+        return False

@@ -1,0 +1,98 @@
+"""Benchmarks: commands that print figures (never timed tests)."""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+
+__all__ = ["bench_gt", "rss_bytes", "reset_peak_rss", "peak_rss_bytes"]
+
+
+def _status_kib(field: str) -> int:
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    return 0
+
+
+def rss_bytes() -> int:
+    """Resident memory now (Linux)."""
+    return _status_kib("VmRSS") * 1024
+
+
+def peak_rss_bytes() -> int:
+    """Peak resident memory since the last :func:`reset_peak_rss` (Linux)."""
+    return _status_kib("VmHWM") * 1024
+
+
+def reset_peak_rss() -> bool:
+    """Reset the kernel's peak-RSS counter (``echo 5 > /proc/self/clear_refs``)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores"
+
+
+def bench_gt(*, scene: str = "atrium", size=(1920, 1080), cubemap_size: int = 256, repeat: int = 5) -> int:
+    """Time G-buffer + mirror truth + cubemap and print rays/s and peak memory."""
+    from . import backend
+    from .gt import RenderStats, load_scene, render
+
+    t0 = time.perf_counter()
+    loaded = load_scene(scene)
+    load_s = time.perf_counter() - t0
+    width, height = size
+    cache = Path.home() / ".drjit"
+    cache_files = len(list(cache.glob("*"))) if cache.is_dir() else 0
+
+    def once():
+        stats = RenderStats()
+        start = time.perf_counter()
+        render(loaded, size=size, cubemap_size=cubemap_size, stats=stats)
+        return time.perf_counter() - start, stats
+
+    cold_s, stats = once()
+    warm, peaks = [], []
+    for _ in range(max(1, repeat)):
+        reset_peak_rss()
+        base = rss_bytes()
+        seconds, stats = once()
+        warm.append(seconds)
+        peaks.append(peak_rss_bytes() - base)
+    warm_s = statistics.median(warm)
+    traced = stats.primary_rays + stats.mirror_rays + stats.cubemap_rays
+    pixels = width * height
+    peak = max(peaks)
+    print(f"ssrtruth bench gt: scene {loaded.name}, view {loaded.default_view}, {width}x{height}, "
+          f"cubemap {cubemap_size}^2 x 6")
+    print(f"machine            {_machine()}, variant {backend.variant()}")
+    print(f"scene load         {load_s:.3f} s (Dr.Jit kernel cache had {cache_files} files)")
+    print(f"cold               {cold_s:.3f} s (first render in this process, kernels compiled or from cache)")
+    print(f"warm               {warm_s:.3f} s median of {len(warm)} (min {min(warm):.3f}, max {max(warm):.3f})")
+    print(f"  views            {stats.seconds_views:.3f} s, cubemap {stats.seconds_cubemap:.3f} s (last run)")
+    print(f"rays               {stats.primary_rays} primary + {stats.mirror_rays} mirror + "
+          f"{stats.cubemap_rays} cubemap = {traced} traced, + {stats.shadow_rays} shadow")
+    print(f"throughput         {traced / warm_s / 1e6:.1f} Mrays/s traced, "
+          f"{(traced + stats.shadow_rays) / warm_s / 1e6:.1f} Mrays/s with shadow rays")
+    print(f"peak memory        {peak / 2**20:.0f} MiB above the loaded scene = {peak / pixels:.0f} bytes/pixel")
+    print(f"targets            warm <= 0.5 s: {'met' if warm_s <= 0.5 else 'MISSED'}; "
+          f"<= 300 bytes/pixel: {'met' if peak / pixels <= 300 else 'MISSED'}")
+    return 0

@@ -1,0 +1,152 @@
+"""The ``ssrtruth`` command line.
+
+Every bad input ends in one line on stderr, ``ssrtruth: error: ...``, and exit
+status 2; nothing is half-written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from .exceptions import BackendError, InputError
+
+__all__ = ["main", "parse_size", "parse_vector"]
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"1280x720"`` -> ``(1280, 720)``."""
+    from .camera import check_size
+
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+        raise InputError(f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x720")
+    return check_size(int(parts[0]), int(parts[1]), name="--size")
+
+
+def parse_vector(text: str, *, name: str) -> tuple[float, float, float]:
+    """``"1,2.5,-3"`` -> ``(1.0, 2.5, -3.0)``."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise InputError(f"{name} {text!r}: expected X,Y,Z")
+    return values
+
+
+class _Progress:
+    """Progress lines on stderr with the elapsed time."""
+
+    def __init__(self, quiet: bool = False):
+        self.start = time.perf_counter()
+        self.quiet = quiet
+
+    def __call__(self, message: str) -> None:
+        if not self.quiet:
+            print(f"[{time.perf_counter() - self.start:6.1f} s] {message}", file=sys.stderr, flush=True)
+
+
+def _cmd_scenes(args) -> int:
+    from .gt import bundled_scenes, default_scene_name, load_scene
+
+    default = default_scene_name()
+    for name, info in bundled_scenes().items():
+        views = list(load_scene(name).views) if args.views else None
+        marker = " (default)" if name == default else ""
+        print(f"{name}{marker}: {info.description}")
+        if views is not None:
+            print(f"    views: {', '.join(views)} (default {info.default_view})")
+    return 0
+
+
+def _cmd_render(args) -> int:
+    from . import backend
+    from .gt import ShadingOptions, camera_for, load_scene, render
+    from .outputs import write_ground_truth
+
+    progress = _Progress(args.quiet)
+    size = parse_size(args.size) if args.size else None
+    probe = parse_vector(args.probe, name="--probe") if args.probe else None
+    from .atomic import prepare_output_dir
+
+    prepare_output_dir(args.output)  # fail before the long work, not after
+    progress(f"loading scene {args.scene}")
+    scene = load_scene(args.scene)
+    view = args.view or scene.default_view
+    scene.sensor(view)
+    camera = camera_for(scene, view, size)
+    progress(f"variant {backend.variant()}, view {view!r}, {camera.width}x{camera.height}")
+    shading = ShadingOptions(samples=args.samples)
+    gbuffer, truth, cubemap = render(scene, view=view, size=size, mirror=args.mirror, probe=probe,
+                                     cubemap_size=args.cubemap_size, shading=shading, progress=progress)
+    progress(f"writing {args.output}")
+    metadata = {"scene": scene.name, "scene_file": str(scene.source), "view": view,
+                "mirror": list(args.mirror or []), "shading": {"samples": args.samples,
+                "environment_lighting": scene.environment_lighting}}
+    written = write_ground_truth(args.output, gbuffer, truth, cubemap, metadata=metadata)
+    reflective = int(gbuffer.reflective.sum())
+    escaped = int((gbuffer.reflective & ~truth.hit).sum())
+    progress(f"done: {reflective} reflective pixels, {escaped} escaped; wrote {len(written)} files")
+    for path in written:
+        print(path)
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from . import bench
+
+    if args.what == "gt":
+        return bench.bench_gt(scene=args.scene, size=parse_size(args.size), cubemap_size=args.cubemap_size,
+                              repeat=args.repeat)
+    raise InputError(f"bench {args.what!r}: unknown benchmark (choose gt)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ssrtruth", description="Ray-traced ground truth for screen-space "
+                                     "reflections: where and why SSR fails.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("scenes", help="list the bundled scenes")
+    p.add_argument("--no-views", dest="views", action="store_false", help="do not load scenes to list views")
+    p.set_defaults(func=_cmd_scenes)
+
+    p = sub.add_parser("render", help="render G-buffer, mirror truth and cubemap of a view")
+    p.add_argument("scene", help="bundled scene name (see `ssrtruth scenes`) or Mitsuba XML file")
+    p.add_argument("--view", help="sensor id (default: the scene's default view)")
+    p.add_argument("--size", help="WIDTHxHEIGHT (default: the sensor's film size)")
+    p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB", help="make these shapes perfect mirrors")
+    p.add_argument("--cubemap-size", type=int, default=256, help="cubemap face size in texels (default 256)")
+    p.add_argument("--probe", help="cubemap probe X,Y,Z in world space (default: above the reflective surfaces)")
+    p.add_argument("--samples", type=int, default=16,
+                   help="Monte Carlo samples for area lights and lighting environments (default 16)")
+    p.add_argument("-o", "--output", required=True, help="output directory")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("bench", help="print benchmark figures")
+    p.add_argument("what", choices=["gt"], help="gt: G-buffer + truth + cubemap")
+    p.add_argument("--scene", default="atrium")
+    p.add_argument("--size", default="1920x1080")
+    p.add_argument("--cubemap-size", type=int, default=256)
+    p.add_argument("--repeat", type=int, default=5, help="warm runs (median reported)")
+    p.set_defaults(func=_cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (InputError, BackendError) as exc:
+        print(f"ssrtruth: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ssrtruth: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

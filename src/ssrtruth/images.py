@@ -1,0 +1,88 @@
+"""Preview images: explicit tone map and sRGB encoding, at the edge only.
+
+Radiance stays linear everywhere in the pipeline; these functions make 8-bit
+pictures of it for people.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .buffers import Cubemap
+
+__all__ = ["srgb_encode", "tonemap", "auto_exposure", "to_uint8", "save_png", "normal_image", "depth_image",
+           "mask_image", "cube_cross"]
+
+
+def srgb_encode(linear: np.ndarray) -> np.ndarray:
+    """IEC 61966-2-1 sRGB transfer function of values in [0, 1]."""
+    x = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
+
+
+def auto_exposure(radiance: np.ndarray, *, percentile: float = 99.0) -> float:
+    """Scale that maps the given percentile of luminance to 1 (1 for a black image)."""
+    lum = radiance[..., 0] * 0.2126 + radiance[..., 1] * 0.7152 + radiance[..., 2] * 0.0722
+    finite = lum[np.isfinite(lum)]
+    level = float(np.percentile(finite, percentile)) if finite.size else 0.0
+    return 1.0 / level if level > 0 else 1.0
+
+
+def tonemap(radiance: np.ndarray, *, exposure: float = 1.0) -> np.ndarray:
+    """Linear radiance -> display values in [0, 1]: exposure, clip, sRGB."""
+    return srgb_encode(np.nan_to_num(radiance, nan=0.0, posinf=1.0, neginf=0.0) * exposure)
+
+
+def to_uint8(display: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(np.asarray(display) * 255.0), 0, 255).astype(np.uint8)
+
+
+def save_png(path, display: np.ndarray) -> None:
+    """Save an (H, W), (H, W, 3) display image with values in [0, 1]."""
+    from PIL import Image
+
+    Image.fromarray(to_uint8(display)).save(str(path), format="PNG")
+
+
+def normal_image(normal: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """View-space normals as colours ``n * 0.5 + 0.5`` (background black)."""
+    return np.where(valid[..., None], normal * 0.5 + 0.5, 0.0)
+
+
+def depth_image(linear_depth: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Linear depth, near white to far black, over the valid pixels' range."""
+    if not valid.any():
+        return np.zeros(linear_depth.shape)
+    lo, hi = float(linear_depth[valid].min()), float(linear_depth[valid].max())
+    scaled = 1.0 - (linear_depth - lo) / max(hi - lo, 1e-12)
+    return np.where(valid, np.clip(scaled, 0.0, 1.0), 0.0)
+
+
+def mask_image(mask: np.ndarray) -> np.ndarray:
+    return mask.astype(np.float64)
+
+
+def cube_cross(cubemap: Cubemap) -> np.ndarray:
+    """The six faces unfolded as a cross (3N x 4N x 3), as seen from the probe.
+
+    Middle row, left to right: -X, -Z, +X, +Z, with +Y above and -Y below -Z
+    (OpenGL's forward). Each cell is resampled by direction through
+    :func:`ssrtruth.cube.direction_to_texel`, so the picture looks natural
+    although OpenGL stores the faces mirrored.
+    """
+    from .cube import direction_to_texel
+
+    n = cubemap.resolution
+    x, y, z = np.eye(3)
+    cells = {  # (row, col): (forward, right, up)
+        (1, 0): (-x, -z, y), (1, 1): (-z, x, y), (1, 2): (x, z, y), (1, 3): (z, -x, y),
+        (0, 1): (y, x, z), (2, 1): (-y, x, -z),
+    }
+    a = (np.arange(n) + 0.5) / n * 2.0 - 1.0
+    right_amount, up_amount = np.meshgrid(a, -a)
+    out = np.zeros((3 * n, 4 * n, 3), dtype=np.float32)
+    for (row, col), (forward, right, up) in cells.items():
+        d = forward + right_amount[..., None] * right + up_amount[..., None] * up
+        face, t, s = direction_to_texel(d, n)
+        out[row * n:(row + 1) * n, col * n:(col + 1) * n] = cubemap.faces[face, t, s]
+    return out
