@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -97,6 +98,7 @@ def _load_xml(path: Path):
     except Exception as exc:  # Mitsuba raises RuntimeError with a multi-line message
         lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
         detail = lines[-1] if lines else type(exc).__name__
+        detail = re.sub(r"\[[\w.]+\.cpp:\d+\]\s*", "", detail)  # Mitsuba's source locations
         raise InputError(f"scene {path}: cannot be loaded: {detail}") from None
 
 

@@ -1,0 +1,131 @@
+"""Bad input: one line on stderr naming the input, exit status 2, nothing written."""
+
+from __future__ import annotations
+
+import pytest
+
+from scene_files import FLOOR_DIFFUSE, write_scene
+from ssrtruth.cli import main
+
+
+def run_cli(capsys, *args):
+    code = main([str(a) for a in args])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def assert_one_line_error(code, err, *fragments):
+    assert code == 2
+    lines = [ln for ln in err.splitlines() if ln.startswith("ssrtruth: error:")]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+
+
+@pytest.fixture
+def out_dir(tmp_path):
+    return tmp_path / "out"
+
+
+def assert_nothing_written(path):
+    assert not path.exists() or not any(path.iterdir()), list(path.iterdir())
+
+
+def test_missing_scene_file(capsys, tmp_path, out_dir):
+    code, _, err = run_cli(capsys, "render", tmp_path / "nope.xml", "-o", out_dir)
+    assert_one_line_error(code, err, "nope.xml", "file not found")
+    assert_nothing_written(out_dir)
+
+
+def test_malformed_scene_file(capsys, tmp_path, out_dir):
+    bad = tmp_path / "bad.xml"
+    bad.write_text('<scene version="3.0.0"><shape type="sphere">\n')
+    code, _, err = run_cli(capsys, "render", bad, "-o", out_dir)
+    assert_one_line_error(code, err, "bad.xml", "cannot be loaded")
+    assert_nothing_written(out_dir)
+
+
+def test_unknown_bundled_scene(capsys, out_dir):
+    code, _, err = run_cli(capsys, "render", "no-such-scene", "-o", out_dir)
+    assert_one_line_error(code, err, "no-such-scene", "not a bundled scene")
+
+
+def test_unknown_view(capsys, tmp_path, out_dir):
+    code, _, err = run_cli(capsys, "render", write_scene(tmp_path), "--view", "side", "-o", out_dir)
+    assert_one_line_error(code, err, "view 'side'", "front")
+    assert_nothing_written(out_dir)
+
+
+@pytest.mark.parametrize("size, fragment", [("0x36", "between 1 and"), ("9000x100", "between 1 and"),
+                                            ("64by36", "expected WIDTHxHEIGHT")])
+def test_bad_size(capsys, tmp_path, out_dir, size, fragment):
+    code, _, err = run_cli(capsys, "render", write_scene(tmp_path), "--size", size, "-o", out_dir)
+    assert_one_line_error(code, err, "--size", fragment)
+    assert_nothing_written(out_dir)
+
+
+def test_near_not_below_far(capsys, tmp_path, out_dir):
+    code, _, err = run_cli(capsys, "render", write_scene(tmp_path, near=5.0, far=2.0), "-o", out_dir)
+    assert_one_line_error(code, err, "near", "far")
+    assert_nothing_written(out_dir)
+
+
+def test_no_reflective_surface_in_view(capsys, tmp_path, out_dir):
+    code, _, err = run_cli(capsys, "render", write_scene(tmp_path, floor=FLOOR_DIFFUSE), "-o", out_dir)
+    assert_one_line_error(code, err, "no reflective surface in view", "--mirror")
+    assert_nothing_written(out_dir)
+
+
+def test_mirror_override_makes_it_reflective(capsys, tmp_path, out_dir):
+    scene = write_scene(tmp_path, floor=FLOOR_DIFFUSE)
+    code, out, err = run_cli(capsys, "render", scene, "--mirror", "flo*", "--cubemap-size", 8, "-q", "-o", out_dir)
+    assert code == 0, err
+    assert (out_dir / "truth.exr").is_file()
+
+
+def test_mirror_glob_matching_nothing(capsys, tmp_path, out_dir):
+    code, _, err = run_cli(capsys, "render", write_scene(tmp_path), "--mirror", "wall-*", "-o", out_dir)
+    assert_one_line_error(code, err, "--mirror 'wall-*'", "matches no shape")
+    assert_nothing_written(out_dir)
+
+
+def test_output_is_a_file(capsys, tmp_path):
+    target = tmp_path / "taken"
+    target.write_text("x")
+    code, _, err = run_cli(capsys, "render", write_scene(tmp_path), "-o", target)
+    assert_one_line_error(code, err, str(target), "not a directory")
+    assert target.read_text() == "x"
+
+
+def test_scene_without_views(capsys, tmp_path, out_dir):
+    code, _, err = run_cli(capsys, "render", write_scene(tmp_path, sensor=False), "-o", out_dir)
+    assert_one_line_error(code, err, "defines no view")
+    assert_nothing_written(out_dir)
+
+
+def test_failure_while_writing_leaves_no_partial_output(tmp_path, monkeypatch, gt):
+    from ssrtruth import images
+    from ssrtruth.outputs import write_ground_truth
+
+    scene = gt.load_scene(write_scene(tmp_path))
+    gbuffer, truth, cubemap = gt.render(scene, size=(32, 18), cubemap_size=4)
+
+    def broken(path, display):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(images, "save_png", broken)
+    out = tmp_path / "partial"
+    with pytest.raises(OSError):
+        write_ground_truth(out, gbuffer, truth, cubemap)
+    assert list(out.iterdir()) == []
+
+
+def test_successful_render_writes_every_file_and_no_temporaries(capsys, tmp_path, out_dir):
+    from ssrtruth.outputs import GROUND_TRUTH_FILES
+
+    code, out, err = run_cli(capsys, "render", write_scene(tmp_path), "--size", "48x27", "--cubemap-size", 8,
+                             "-o", out_dir)
+    assert code == 0, err
+    assert sorted(p.name for p in out_dir.iterdir()) == sorted(GROUND_TRUTH_FILES)
+    assert "tracing G-buffer" in err  # progress lines
