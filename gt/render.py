@@ -115,6 +115,9 @@ class _Shader:
         table[registry] = np.arange(len(shapes), dtype=np.uint32)
         self.index_table = mi.UInt32(table)
         self.reflective_table = mi.UInt32(np.array([m.reflective for m in materials], dtype=np.uint32))
+        self.roughness_table = mi.Float(np.array([m.roughness for m in materials], dtype=np.float32))
+        r0 = np.array([m.r0 for m in materials], dtype=np.float32).reshape(-1, 3)
+        self.r0_tables = [mi.Float(np.ascontiguousarray(r0[:, c])) for c in range(3)]
 
     def shadow_rays_per_hit(self) -> int:
         return sum(n for _, n, _ in self.emitters)
@@ -188,7 +191,13 @@ def _as_scene(scene) -> Scene:
 def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int, int] | None = None,
                  mirror: Sequence[str] | None = None, shading: ShadingOptions | None = None,
                  stats: RenderStats | None = None) -> tuple[GBuffer, Truth]:
-    """The G-buffer and the mirror-reflection truth of one view (see :func:`render`)."""
+    """The G-buffer and the mirror-reflection truth of one view (see :func:`render`).
+
+    One Dr.Jit kernel computes every output from the pixel index: pixel rays
+    and view-space quantities through the :class:`Camera` formulas, hits and
+    shading through Mitsuba. 3-vectors are raveled pixel-major (``x0 y0 z0
+    x1 ...``) so that the numpy images are views of Dr.Jit's memory, not copies.
+    """
     import drjit as dr
     import mitsuba as mi
 
@@ -196,109 +205,88 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
     shading = shading or ShadingOptions()
     camera = camera_for(scene, view, size)
     view_name = view or scene.default_view
-    shapes = scene.mitsuba.shapes()
-    materials = shape_materials(shapes, scene.shape_names, mirror)
+    materials = shape_materials(scene.mitsuba.shapes(), scene.shape_names, mirror)
     h, w = camera.height, camera.width
     n = w * h
     t0 = time.perf_counter()
-
-    # Pixel rays from the camera (numpy, float64 -> float32 once).
-    view_dirs = camera.view_ray_directions().reshape(n, 3).astype(np.float32)
-    near_distance = (camera.near / -view_dirs[:, 2]).astype(np.float32)
-    world_dirs = camera.view_to_world_directions(view_dirs).astype(np.float32)
-    origins = (camera.eye + world_dirs * near_distance[:, None]).astype(np.float32)
-
     shader = _Shader(scene, materials, shading, n)
-    ray = mi.Ray3f(_vector(mi, origins), _vector(mi, world_dirs))
-    del origins
-    far_distance = mi.Float(camera.far / -view_dirs[:, 2] - near_distance)
+    zero3 = mi.Color3f(0.0)
+
+    # Pixel rays, from the near plane (geometry nearer than it is clipped, as in GL).
+    pixel = dr.arange(mi.UInt32, n)
+    px = mi.Float(pixel % w) + 0.5
+    py = mi.Float(pixel // w) + 0.5
+    dir_view = mi.Vector3f(*camera.ray_direction(px, py))
+    world_dir = mi.Vector3f(*camera.rotate_to_world(dir_view.x, dir_view.y, dir_view.z))
+    near_distance = camera.near / -dir_view.z
+    eye = mi.Point3f(*(float(v) for v in camera.eye))
+    ray = mi.Ray3f(eye + world_dir * near_distance, world_dir)
 
     si = scene.mitsuba.ray_intersect(ray)
-    valid = si.is_valid() & (si.t <= far_distance)
+    valid = si.is_valid() & (si.t <= camera.far / -dir_view.z - near_distance)
+    distance = dr.select(valid, near_distance + si.t, camera.far / -dir_view.z)
+    position = dir_view * distance
+    depth = dr.select(valid, camera.window_depth(position.z), 1.0)
+    linear_depth = dr.select(valid, -position.z, camera.far)
+    n_world = _facing(dr, si, -ray.d)
+    normal = dr.select(valid, mi.Vector3f(*camera.rotate_to_view(n_world.x, n_world.y, n_world.z)), zero3)
     index = shader.shape_index(si, valid)
+    known = valid & (index != 0xFFFFFFFF)
+    shape_id = dr.select(known, mi.Int32(index), NO_SHAPE)
     reflective = shader.is_reflective(index, valid)
     color = dr.select(valid, shader.radiance(si, valid), shader.environment(ray.d, ~valid))
-    normal = _facing(dr, si, -ray.d)
-    albedo = dr.select(valid, si.bsdf().eval_diffuse_reflectance(si, valid), mi.Color3f(0.0))
+    albedo = dr.select(valid, si.bsdf().eval_diffuse_reflectance(si, valid), zero3)
+    roughness = dr.gather(mi.Float, shader.roughness_table, index, reflective)
+    r0 = mi.Color3f(*(dr.gather(mi.Float, table, index, reflective) for table in shader.r0_tables))
 
     # The exact mirror ray, r = d - 2 (n.d) n with the shading normal.
     n_sh = si.sh_frame.n
-    r = ray.d - 2.0 * dr.dot(n_sh, ray.d) * n_sh
-    mirror_ray = si.spawn_ray(r)
+    mirror_ray = si.spawn_ray(ray.d - 2.0 * dr.dot(n_sh, ray.d) * n_sh)
     si2 = scene.mitsuba.ray_intersect(mirror_ray, reflective)
     hit = reflective & si2.is_valid()
     escaped = reflective & ~si2.is_valid()
     reflection = dr.select(hit, shader.radiance(si2, hit), shader.environment(mirror_ray.d, escaped))
+    hit_position = dr.select(hit, mi.Vector3f(*camera.point_to_view(si2.p.x, si2.p.y, si2.p.z)), zero3)
+    hn_world = _facing(dr, si2, -mirror_ray.d)
+    hit_normal = dr.select(hit, mi.Vector3f(*camera.rotate_to_view(hn_world.x, hn_world.y, hn_world.z)), zero3)
+    hit_distance = dr.select(hit, si2.t, dr.inf)
     hit_index = shader.shape_index(si2, hit)
-    hit_normal = _facing(dr, si2, -mirror_ray.d)
-    outputs = [si.t, valid, index, reflective, color, normal, albedo,
-               hit, reflection, si2.p, hit_normal, si2.t, hit_index]
-    dr.eval(*outputs)
+    hit_shape = dr.select(hit & (hit_index != 0xFFFFFFFF), mi.Int32(hit_index), NO_SHAPE)
+    fresnel = dr.select(reflective, schlick_fresnel(r0, -dr.dot(normal, dir_view)), zero3)
+    mixed = composite(color, reflection, fresnel, reflective)
+
+    vectors = {"color": color, "position": position, "normal": normal, "albedo": albedo, "r0": r0,
+               "reflection": reflection, "hit_position": hit_position, "hit_normal": hit_normal,
+               "fresnel": fresnel, "composite": mixed}
+    flat = {key: dr.ravel(value, order='F') for key, value in vectors.items()}
+    scalars = {"depth": depth, "linear_depth": linear_depth, "roughness": roughness, "shape_id": shape_id,
+               "valid": valid, "reflective": reflective, "hit": hit, "hit_distance": hit_distance,
+               "hit_shape": hit_shape}
+    dr.eval(*flat.values(), *scalars.values())
     dr.sync_thread()
-    del ray, si, si2, mirror_ray, r, n_sh, far_distance
+    out = {key: value.numpy().reshape(h, w, 3) for key, value in flat.items()}
+    out.update({key: value.numpy().reshape(h, w) for key, value in scalars.items()})
+    del flat, scalars, vectors, si, si2, ray, mirror_ray
 
-    # Back to numpy, one array at a time (each Dr.Jit buffer is released after).
-    def take(value, vector=False):
-        return _numpy3(value) if vector else value.numpy().copy()
-
-    t_hit, valid_np, index_np, reflective_np = (take(v) for v in outputs[:4])
-    color_np, normal_w, albedo_np = (take(v, True) for v in outputs[4:7])
-    hit_np = take(outputs[7])
-    reflection_np, hit_p_w, hit_n_w = (take(v, True) for v in outputs[8:11])
-    hit_distance = take(outputs[11])
-    hit_index_np = take(outputs[12])
-    del outputs
-
-    valid_np = valid_np.astype(bool)
-    reflective_np = reflective_np.astype(bool) & valid_np
-    hit_np = hit_np.astype(bool) & reflective_np
-    distance = np.where(valid_np, near_distance + t_hit,
-                        (camera.far / -view_dirs[:, 2])).astype(np.float32)
-    position = (view_dirs * distance[:, None]).astype(np.float32)
-    z = position[:, 2].astype(np.float64)
-    depth = np.where(valid_np, camera.window_depth(z), 1.0).astype(np.float32)
-    linear_depth = np.where(valid_np, -z, camera.far).astype(np.float32)
-    normal_v = np.where(valid_np[:, None], camera.world_to_view_directions(normal_w), 0.0).astype(np.float32)
-    shape_id = np.where(valid_np & (index_np != 0xFFFFFFFF), index_np.astype(np.int64), NO_SHAPE).astype(np.int32)
-    albedo_np = np.where(valid_np[:, None], albedo_np, 0.0).astype(np.float32)
-
-    roughness_table = np.array([m.roughness for m in materials] + [0.0], dtype=np.float32)
-    r0_table = np.array([m.r0 for m in materials] + [(0.0, 0.0, 0.0)], dtype=np.float32)
-    lookup = np.where(reflective_np, shape_id, len(materials))
-    roughness = roughness_table[lookup]
-    r0 = r0_table[lookup]
-
-    hit_position = np.where(hit_np[:, None], camera.world_to_view(hit_p_w), 0.0).astype(np.float32)
-    hit_normal_v = np.where(hit_np[:, None], camera.world_to_view_directions(hit_n_w), 0.0).astype(np.float32)
-    hit_distance = np.where(hit_np, hit_distance, np.inf).astype(np.float32)
-    hit_shape = np.where(hit_np & (hit_index_np != 0xFFFFFFFF), hit_index_np.astype(np.int64),
-                         NO_SHAPE).astype(np.int32)
-    reflection_np = np.where(reflective_np[:, None], reflection_np, 0.0).astype(np.float32)
-    cos_theta = -np.sum(normal_v * view_dirs, axis=1)
-    fresnel = np.where(reflective_np[:, None], schlick_fresnel(r0, cos_theta), 0.0).astype(np.float32)
-
-    def image(a):
-        return a.reshape((h, w) + a.shape[1:])
-
-    gbuffer = GBuffer(camera=camera, color=image(color_np), position=image(position), normal=image(normal_v),
-                      depth=image(depth), linear_depth=image(linear_depth), albedo=image(albedo_np),
-                      reflective=image(reflective_np), roughness=image(roughness), r0=image(r0),
-                      shape_id=image(shape_id), valid=image(valid_np), shape_names=scene.shape_names)
-    truth = Truth(reflection=image(reflection_np), hit=image(hit_np), hit_position=image(hit_position),
-                  hit_normal=image(hit_normal_v), hit_distance=image(hit_distance), hit_shape=image(hit_shape),
-                  fresnel=image(fresnel),
-                  composite=composite(gbuffer.color, image(reflection_np), image(fresnel), gbuffer.reflective))
-    if not gbuffer.reflective.any() and not mirror:
+    gbuffer = GBuffer(camera=camera, color=out["color"], position=out["position"], normal=out["normal"],
+                      depth=out["depth"], linear_depth=out["linear_depth"], albedo=out["albedo"],
+                      reflective=out["reflective"], roughness=out["roughness"], r0=out["r0"],
+                      shape_id=out["shape_id"], valid=out["valid"], shape_names=scene.shape_names)
+    truth = Truth(reflection=out["reflection"], hit=out["hit"], hit_position=out["hit_position"],
+                  hit_normal=out["hit_normal"], hit_distance=out["hit_distance"], hit_shape=out["hit_shape"],
+                  fresnel=out["fresnel"], composite=out["composite"])
+    reflective_count = int(np.count_nonzero(gbuffer.reflective))
+    if reflective_count == 0 and not mirror:
         raise InputError(f"scene {scene.name!r} view {view_name!r}: no reflective surface in view "
                          "(make one a mirror with --mirror SHAPE_ID_OR_GLOB)")
-    if not gbuffer.reflective.any():
+    if reflective_count == 0:
         raise InputError(f"--mirror {' '.join(mirror)}: the mirrored shapes are not in view "
                          f"{view_name!r} of scene {scene.name!r}")
     if stats is not None:
-        stats.pixels = n
-        stats.primary_rays = n
-        stats.mirror_rays = int(reflective_np.sum())
-        stats.shadow_rays += (int(valid_np.sum()) + int(hit_np.sum())) * shader.shadow_rays_per_hit()
+        stats.pixels = stats.primary_rays = n
+        stats.mirror_rays = reflective_count
+        hits = int(np.count_nonzero(gbuffer.valid)) + int(np.count_nonzero(truth.hit))
+        stats.shadow_rays += hits * shader.shadow_rays_per_hit()
         stats.seconds_views = time.perf_counter() - t0
     return gbuffer, truth
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._array import sqrt
 from .exceptions import InputError
 
 __all__ = ["Camera", "MAX_IMAGE_SIDE", "check_size"]
@@ -136,24 +137,71 @@ class Camera:
         """The same camera with another image size; the vertical fov is kept."""
         return Camera(width, height, self.fov_y, self.near, self.far, self.camera_to_world)
 
-    # ------------------------------------------------------- space conversions
+    # ------------------------------------------- formulas on component arrays
+    # These take and return tuples of components and use only arithmetic, so
+    # the same formula runs on numpy arrays and inside Dr.Jit kernels.
+    def rotate_to_world(self, x, y, z):
+        """Rotate view-space direction components into world space."""
+        m = self.camera_to_world
+        return tuple(float(m[i, 0]) * x + float(m[i, 1]) * y + float(m[i, 2]) * z for i in range(3))
+
+    def rotate_to_view(self, x, y, z):
+        """Rotate world-space direction components into view space."""
+        m = self.camera_to_world
+        return tuple(float(m[0, i]) * x + float(m[1, i]) * y + float(m[2, i]) * z for i in range(3))
+
+    def point_to_view(self, x, y, z):
+        """World-space point components -> view space."""
+        e = self.camera_to_world[:3, 3]
+        return self.rotate_to_view(x - float(e[0]), y - float(e[1]), z - float(e[2]))
+
+    def ray_direction(self, px, py):
+        """Unit view-space direction through screen point ``(px, py)`` (pixels)."""
+        t = self.tan_half_fov_y
+        dx = (px * (2.0 / self.width) - 1.0) * (t * self.aspect)
+        dy = (1.0 - py * (2.0 / self.height)) * t
+        inverse_length = 1.0 / sqrt(dx * dx + dy * dy + 1.0)
+        return dx * inverse_length, dy * inverse_length, -inverse_length
+
+    def project(self, x, y, z):
+        """View-space point -> ``(px, py, depth)``: screen pixels (row 0 at the
+        top) and window depth. Only meaningful for ``z < 0``."""
+        f = 1.0 / self.tan_half_fov_y
+        inverse_w = 1.0 / -z
+        px = (x * (f / self.aspect) * inverse_w * 0.5 + 0.5) * self.width
+        py = (0.5 - y * f * inverse_w * 0.5) * self.height
+        return px, py, self.window_depth(z)
+
+    def window_depth(self, z_view):
+        """Window depth in [0, 1] of view-space ``z`` (negative in front)."""
+        n, f = self.near, self.far
+        return ((f + n) / (f - n) + (2.0 * f * n / (f - n)) / z_view) * 0.5 + 0.5
+
+    def linear_depth(self, depth):
+        """Linear depth ``-z_view`` of window depth: ``2nf / (f + n - z_ndc (f - n))``."""
+        n, f = self.near, self.far
+        return (2.0 * n * f) / ((f + n) - (depth * 2.0 - 1.0) * (f - n))
+
+    # ------------------------------------------------- numpy (..., 3) wrappers
     def world_to_view(self, points: np.ndarray) -> np.ndarray:
-        """World -> view space for (..., 3) points."""
-        m = self.view_matrix
-        return np.asarray(points, dtype=np.float64) @ m[:3, :3].T + m[:3, 3]
+        """World -> view space for (..., 3) points (float64)."""
+        p = np.asarray(points, dtype=np.float64)
+        return np.stack(self.point_to_view(p[..., 0], p[..., 1], p[..., 2]), axis=-1)
 
     def view_to_world(self, points: np.ndarray) -> np.ndarray:
-        """View -> world space for (..., 3) points."""
+        """View -> world space for (..., 3) points (float64)."""
         m = self.camera_to_world
         return np.asarray(points, dtype=np.float64) @ m[:3, :3].T + m[:3, 3]
 
     def world_to_view_directions(self, directions: np.ndarray) -> np.ndarray:
         """Rotate (..., 3) world-space directions (or normals) into view space."""
-        return np.asarray(directions, dtype=np.float64) @ self.camera_to_world[:3, :3]
+        d = np.asarray(directions, dtype=np.float64)
+        return np.stack(self.rotate_to_view(d[..., 0], d[..., 1], d[..., 2]), axis=-1)
 
     def view_to_world_directions(self, directions: np.ndarray) -> np.ndarray:
         """Rotate (..., 3) view-space directions (or normals) into world space."""
-        return np.asarray(directions, dtype=np.float64) @ self.camera_to_world[:3, :3].T
+        d = np.asarray(directions, dtype=np.float64)
+        return np.stack(self.rotate_to_world(d[..., 0], d[..., 1], d[..., 2]), axis=-1)
 
     def view_to_clip(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) view-space points -> (..., 4) clip-space coordinates."""
@@ -162,69 +210,41 @@ class Camera:
         return homogeneous @ self.projection_matrix.T
 
     def view_to_pixel(self, points: np.ndarray) -> np.ndarray:
-        """Project (..., 3) view-space points to (..., 3) ``(x, y, depth)``.
+        """Project (..., 3) view-space points to (..., 3) ``(px, py, depth)``.
 
-        ``x, y`` are screen coordinates in pixels (row 0 at the top, pixel
-        centres at half-integers); ``depth`` is window depth in [0, 1] for
-        points between the near and far planes. Points at ``z >= 0`` (at or
-        behind the eye) give non-finite or meaningless coordinates: check
-        ``z < 0`` first.
+        See :meth:`project`; points at ``z >= 0`` give non-finite values.
         """
-        clip = self.view_to_clip(points)
+        p = np.asarray(points, dtype=np.float64)
         with np.errstate(divide="ignore", invalid="ignore"):
-            ndc = clip[..., :3] / clip[..., 3:4]
-        x = (ndc[..., 0] * 0.5 + 0.5) * self.width
-        y = (0.5 - ndc[..., 1] * 0.5) * self.height
-        depth = ndc[..., 2] * 0.5 + 0.5
-        return np.stack([x, y, depth], axis=-1)
+            return np.stack(self.project(p[..., 0], p[..., 1], p[..., 2]), axis=-1)
 
-    def pixel_to_view(self, x, y, depth) -> np.ndarray:
-        """Unproject screen ``x, y`` (pixels) and window depth to view space."""
-        x = np.asarray(x, dtype=np.float64)
-        y = np.asarray(y, dtype=np.float64)
-        z = -self.linear_depth(depth)
-        ndc_x = 2.0 * x / self.width - 1.0
-        ndc_y = 1.0 - 2.0 * y / self.height
+    def pixel_to_view(self, px, py, depth) -> np.ndarray:
+        """Unproject screen ``px, py`` (pixels) and window depth to view space."""
+        px = np.asarray(px, dtype=np.float64)
+        py = np.asarray(py, dtype=np.float64)
+        z = -self.linear_depth(np.asarray(depth, dtype=np.float64))
         t = self.tan_half_fov_y
+        ndc_x = 2.0 * px / self.width - 1.0
+        ndc_y = 1.0 - 2.0 * py / self.height
         return np.stack([ndc_x * t * self.aspect * -z, ndc_y * t * -z, z], axis=-1)
 
-    def window_depth(self, z_view) -> np.ndarray:
-        """Window depth in [0, 1] of view-space ``z`` (negative in front)."""
-        z = np.asarray(z_view, dtype=np.float64)
-        n, f = self.near, self.far
-        with np.errstate(divide="ignore"):
-            ndc_z = (f + n) / (f - n) + 2.0 * f * n / ((f - n) * z)
-        return ndc_z * 0.5 + 0.5
-
-    def linear_depth(self, depth) -> np.ndarray:
-        """Linear depth ``-z_view`` of window depth, ``2nf / (f + n - z_ndc (f - n))``."""
-        ndc_z = 2.0 * np.asarray(depth, dtype=np.float64) - 1.0
-        n, f = self.near, self.far
-        return 2.0 * n * f / (f + n - ndc_z * (f - n))
-
-    # ------------------------------------------------------------------ rays
     def pixel_centres(self) -> tuple[np.ndarray, np.ndarray]:
         """Screen coordinates of every pixel centre, two (H, W) float64 arrays."""
         x = np.arange(self.width, dtype=np.float64) + 0.5
         y = np.arange(self.height, dtype=np.float64) + 0.5
         return np.meshgrid(x, y)
 
-    def view_ray_directions(self, x=None, y=None) -> np.ndarray:
+    def view_ray_directions(self, px=None, py=None) -> np.ndarray:
         """Unit view-space directions through screen points (default: pixel centres).
 
         Returns
         -------
         (..., 3) float64 array; (H, W, 3) for the pixel centres.
         """
-        if x is None or y is None:
-            x, y = self.pixel_centres()
-        x = np.asarray(x, dtype=np.float64)
-        y = np.asarray(y, dtype=np.float64)
-        t = self.tan_half_fov_y
-        d = np.stack([(2.0 * x / self.width - 1.0) * t * self.aspect,
-                      (1.0 - 2.0 * y / self.height) * t,
-                      -np.ones_like(x)], axis=-1)
-        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+        if px is None or py is None:
+            px, py = self.pixel_centres()
+        return np.stack(self.ray_direction(np.asarray(px, dtype=np.float64),
+                                           np.asarray(py, dtype=np.float64)), axis=-1)
 
     # ----------------------------------------------------------- persistence
     def to_dict(self) -> dict:

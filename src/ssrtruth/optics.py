@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._array import clip, is_drjit, select
+
 __all__ = ["reflect", "r0_from_ior", "r0_from_conductor", "schlick_fresnel", "composite"]
 
 
@@ -43,35 +45,40 @@ def r0_from_conductor(eta, k):
     return ((eta - 1.0) ** 2 + k**2) / ((eta + 1.0) ** 2 + k**2)
 
 
-def schlick_fresnel(r0: np.ndarray, cos_theta: np.ndarray) -> np.ndarray:
+def schlick_fresnel(r0, cos_theta):
     """Schlick's approximation ``F = R0 + (1 - R0) (1 - cos theta)**5``.
+
+    Works on numpy arrays and inside Dr.Jit kernels.
 
     Parameters
     ----------
-    r0 : (..., 3) or (...,) array
+    r0 : (..., 3) or (...,) array, or a Dr.Jit colour
         Reflectance at normal incidence.
     cos_theta : (...,) array
-        ``n . (-d)``, clamped to [0, 1] here.
+        ``n . (-d)``; clamped to [0, 1].
 
     Returns
     -------
-    (..., 3) or (...,) float32 array, broadcast of the inputs.
+    Array broadcast of the inputs (float32 for numpy input).
     """
-    cos_theta = np.clip(np.asarray(cos_theta, dtype=np.float32), 0.0, 1.0)
-    r0 = np.asarray(r0, dtype=np.float32)
-    if r0.ndim == cos_theta.ndim + 1:
-        cos_theta = cos_theta[..., None]
-    return (r0 + (1.0 - r0) * (1.0 - cos_theta) ** 5).astype(np.float32)
+    if not is_drjit(r0, cos_theta):
+        r0 = np.asarray(r0, dtype=np.float32)
+        cos_theta = np.asarray(cos_theta, dtype=np.float32)
+        if r0.ndim == cos_theta.ndim + 1:
+            cos_theta = cos_theta[..., None]
+    m = 1.0 - clip(cos_theta, 0.0, 1.0)
+    m2 = m * m
+    return r0 + (1.0 - r0) * (m2 * m2 * m)
 
 
-def composite(base: np.ndarray, reflection: np.ndarray, fresnel: np.ndarray,
-              reflective: np.ndarray) -> np.ndarray:
+def composite(base, reflection, fresnel, reflective):
     """``(1 - F) base + F reflection`` on reflective pixels, ``base`` elsewhere.
 
     Parameters
     ----------
-    base, reflection, fresnel : (H, W, 3) float32 arrays
-    reflective : (H, W) bool array
+    base, reflection, fresnel : (H, W, 3) float32 arrays (or Dr.Jit colours)
+    reflective : (H, W) bool array (or Dr.Jit mask)
     """
-    mixed = (1.0 - fresnel) * base + fresnel * reflection
-    return np.where(reflective[..., None], mixed, base).astype(np.float32)
+    if not is_drjit(base, reflection, fresnel, reflective):
+        reflective = np.asarray(reflective)[..., None]
+    return select(reflective, (1.0 - fresnel) * base + fresnel * reflection, base)
