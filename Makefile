@@ -7,7 +7,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= ssrtruth-out
 STAMP  := $(VENV)/.ssrtruth-installed
 
-.PHONY: setup run test bench clean
+.PHONY: setup run test bench clean docs-images
 
 setup: $(STAMP)
 
@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml tools/ensure-llvm.sh
 	touch $@
 
 run: setup
-	$(VENV)/bin/ssrtruth render mirror-sphere -o $(OUT)
+	$(VENV)/bin/ssrtruth render -o $(OUT)
 
 test: setup
 	$(PY) -m pytest
@@ -29,3 +29,6 @@ bench: setup
 
 clean:
 	rm -rf $(VENV) $(OUT) build *.egg-info src/*.egg-info
+
+docs-images: setup
+	$(PY) tools/make_docs_images.py

@@ -12,11 +12,18 @@ from .exceptions import InputError
 __all__ = ["OutputSet", "prepare_output_dir"]
 
 
-def prepare_output_dir(path: str | os.PathLike, *, name: str = "-o") -> Path:
-    """Create the output directory if needed; refuse a path that is a file."""
+def prepare_output_dir(path: str | os.PathLike, *, name: str = "-o", create: bool = True) -> Path:
+    """Check the output directory (refusing a path that is a file); create it if asked."""
     out = Path(path)
     if out.exists() and not out.is_dir():
         raise InputError(f"{name} {out}: exists and is not a directory")
+    parent = next((p for p in [out, *out.parents] if p.exists()), Path("."))
+    if not parent.is_dir():
+        raise InputError(f"{name} {out}: {parent} is not a directory")
+    if not create:
+        if not os.access(parent, os.W_OK):
+            raise InputError(f"{name} {out}: {parent} is not writable")
+        return out
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -71,7 +71,12 @@ def bench_gt(*, scene: str = "atrium", size=(1920, 1080), cubemap_size: int = 25
 
     cold_s, stats = once()
     warm, peaks = [], []
+    import drjit as dr
+
     for _ in range(max(1, repeat)):
+        # Return Dr.Jit's cached blocks to the system, so the peak counts every
+        # allocation of the run rather than reusing the previous run's memory.
+        dr.flush_malloc_cache()
         reset_peak_rss()
         base = rss_bytes()
         seconds, stats = once()

@@ -71,7 +71,11 @@ def _cmd_render(args) -> int:
     probe = parse_vector(args.probe, name="--probe") if args.probe else None
     from .atomic import prepare_output_dir
 
-    prepare_output_dir(args.output)  # fail before the long work, not after
+    prepare_output_dir(args.output, create=False)  # fail before the long work, not after
+    if args.scene is None:
+        from .gt import default_scene_name
+
+        args.scene = default_scene_name()
     progress(f"loading scene {args.scene}")
     scene = load_scene(args.scene)
     view = args.view or scene.default_view
@@ -113,7 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_scenes)
 
     p = sub.add_parser("render", help="render G-buffer, mirror truth and cubemap of a view")
-    p.add_argument("scene", help="bundled scene name (see `ssrtruth scenes`) or Mitsuba XML file")
+    p.add_argument("scene", nargs="?", help="bundled scene name (see `ssrtruth scenes`) or Mitsuba XML file "
+                   "(default: the default bundled scene)")
     p.add_argument("--view", help="sensor id (default: the scene's default view)")
     p.add_argument("--size", help="WIDTHxHEIGHT (default: the sensor's film size)")
     p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB", help="make these shapes perfect mirrors")

@@ -1,0 +1,31 @@
+"""Regenerate the README pictures: `make docs-images`."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ssrtruth import gt, images
+
+OUT = Path(__file__).resolve().parent.parent / "docs" / "images"
+
+
+def panel(scene: str, view: str, size=(480, 270)) -> Path:
+    loaded = gt.load_scene(scene)
+    gbuffer, truth = gt.render_views(loaded, view=view, size=size)
+    exposure = images.auto_exposure(truth.composite)
+    gap = np.ones((size[1], 6, 3))
+    row = np.concatenate([images.tonemap(gbuffer.color, exposure=exposure), gap,
+                          images.tonemap(truth.reflection, exposure=exposure), gap,
+                          images.tonemap(truth.composite, exposure=exposure)], axis=1)
+    OUT.mkdir(parents=True, exist_ok=True)
+    path = OUT / f"{scene}-{view}.png"
+    images.save_png(path, row)
+    return path
+
+
+if __name__ == "__main__":
+    for scene, view in [("mirror-sphere", "front"), ("atrium", "nave"), ("table-room", "table")]:
+        print(panel(scene, view), file=sys.stderr)
