@@ -153,11 +153,17 @@ class _Shader:
             for _ in range(samples):
                 u = mi.Point2f(0.5) if delta else self.sampler.next_2d(active)
                 ds, weight = emitter.sample_direction(si, u, active)
-                lit = active & (ds.pdf > 0)
-                lit &= ~self.scene.ray_test(si.spawn_ray_to(ds.p), lit)
-                f = bsdf.eval(ctx, si, si.to_local(ds.d), lit)
-                result += dr.select(lit, f * weight, mi.Color3f(0.0)) * (1.0 / samples)
+                contribution = bsdf.eval(ctx, si, si.to_local(ds.d), active & (ds.pdf > 0)) * weight
+                # Shadow rays only where the light would contribute (faces it, inside a spot's cone).
+                lit = active & (ds.pdf > 0) & (dr.max(contribution) > 0)
+                lit &= ~self.scene.ray_test(si.spawn_ray_to(ds.p), coherent=delta, active=lit)
+                result += dr.select(lit, contribution, mi.Color3f(0.0)) * (1.0 / samples)
         return result
+
+
+def _ray_flags(mi):
+    """What shading needs: UVs (textures), dP/dUV and the shading frame; no normal derivatives."""
+    return mi.RayFlags.Minimal | mi.RayFlags.UV | mi.RayFlags.dPdUV | mi.RayFlags.ShadingFrame
 
 
 def _facing(dr, si, towards):
@@ -222,7 +228,7 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
     eye = mi.Point3f(*(float(v) for v in camera.eye))
     ray = mi.Ray3f(eye + world_dir * near_distance, world_dir)
 
-    si = scene.mitsuba.ray_intersect(ray)
+    si = scene.mitsuba.ray_intersect(ray, ray_flags=_ray_flags(mi), coherent=True)
     valid = si.is_valid() & (si.t <= camera.far / -dir_view.z - near_distance)
     distance = dr.select(valid, near_distance + si.t, camera.far / -dir_view.z)
     position = dir_view * distance
@@ -242,7 +248,7 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
     # The exact mirror ray, r = d - 2 (n.d) n with the shading normal.
     n_sh = si.sh_frame.n
     mirror_ray = si.spawn_ray(ray.d - 2.0 * dr.dot(n_sh, ray.d) * n_sh)
-    si2 = scene.mitsuba.ray_intersect(mirror_ray, reflective)
+    si2 = scene.mitsuba.ray_intersect(mirror_ray, ray_flags=_ray_flags(mi), coherent=True, active=reflective)
     hit = reflective & si2.is_valid()
     escaped = reflective & ~si2.is_valid()
     reflection = dr.select(hit, shader.radiance(si2, hit), shader.environment(mirror_ray.d, escaped))
@@ -375,7 +381,7 @@ def render_cubemap(scene: Scene | str, *, probe=None, proxy=None, resolution: in
     dirs = texel_directions(n).reshape(-1, 3)
     shader = _Shader(scene, materials, shading, dirs.shape[0])
     ray = mi.Ray3f(mi.Point3f(*(float(v) for v in probe)), _vector(mi, dirs))
-    si = scene.mitsuba.ray_intersect(ray)
+    si = scene.mitsuba.ray_intersect(ray, ray_flags=_ray_flags(mi), coherent=True)
     valid = si.is_valid()
     radiance = dr.select(valid, shader.radiance(si, valid), shader.environment(ray.d, ~valid))
     faces = _numpy3(radiance).reshape(6, n, n, 3)
