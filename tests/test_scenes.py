@@ -87,3 +87,22 @@ def test_cubemap_defaults_sit_above_the_reflective_floor(gt):
     assert floor_top < cubemap.probe[1] < cubemap.proxy_max[1]
     assert np.all(cubemap.proxy_min <= cubemap.probe) and np.all(cubemap.probe <= cubemap.proxy_max)
     assert cubemap.faces.max() > 0
+
+
+# Smallest category share among the five default views, measured at 320x180
+# with `truth_categories` (default tolerance): mirror-sphere front occluded
+# 0.009, cornell-mirror front backface 0.026, table-room table occluded 0.027;
+# atrium nave and nave aisle have every class above 0.02. Half the smallest,
+# so that each class stays plainly visible.
+MIN_CATEGORY_SHARE = 0.0045
+
+
+@pytest.mark.parametrize("name", ["mirror-sphere", "cornell-mirror", "atrium", "table-room", "nave"])
+def test_default_view_shows_every_failure_category(render_cache, name):
+    from ssrtruth.categories import Category, truth_categories
+
+    scene, gbuffer, truth, _ = render_cache(name)
+    categories = truth_categories(gbuffer, truth)
+    reflective = gbuffer.reflective.sum()
+    shares = {c.name: np.sum(categories == c) / reflective for c in Category if c != Category.NOT_REFLECTIVE}
+    assert min(shares.values()) >= MIN_CATEGORY_SHARE, shares
