@@ -1,7 +1,7 @@
 """Ground truth from Mitsuba: G-buffer, exact mirror reflections, cubemap.
 
 Everything is one sample at each pixel centre, traced as Dr.Jit wavefronts over
-``scene.ray_intersect`` and shaded by one function, :func:`_shade`
+``scene.ray_intersect`` and shaded by one function, :meth:`_Shader.radiance`
 (DESIGN.md, "What ground truth means"). Camera math (pixel rays, view space,
 depth) is done by :class:`ssrtruth.camera.Camera` in numpy; the kernels only
 trace and shade in world space.
@@ -64,7 +64,7 @@ class RenderStats:
     primary_rays: int = 0
     mirror_rays: int = 0
     cubemap_rays: int = 0
-    shadow_rays: int = 0
+    shadow_rays: int = 0  #: upper bound: one per light and shaded hit (lights facing away trace none)
     seconds_views: float = 0.0
     seconds_cubemap: float = 0.0
 

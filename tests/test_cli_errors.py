@@ -129,3 +129,20 @@ def test_successful_render_writes_every_file_and_no_temporaries(capsys, tmp_path
     assert code == 0, err
     assert sorted(p.name for p in out_dir.iterdir()) == sorted(GROUND_TRUTH_FILES)
     assert "tracing G-buffer" in err  # progress lines
+
+
+def test_scenes_lists_bundled_scenes_and_views(capsys):
+    code, out, err = run_cli(capsys, "scenes")
+    assert code == 0, err
+    assert "mirror-sphere (default):" in out
+    assert "views: nave, aisle (default nave)" in out
+    assert sum(1 for line in out.splitlines() if not line.startswith(" ")) == 5
+
+
+def test_bench_command_prints_its_figures(capsys):
+    # Not a timing test: only that the benchmark runs and reports each figure.
+    code, out, err = run_cli(capsys, "bench", "gt", "--scene", "mirror-sphere", "--size", "64x36",
+                             "--cubemap-size", 8, "--repeat", 1)
+    assert code == 0, err
+    for label in ("cold", "warm", "rays", "throughput", "peak memory", "bytes/pixel"):
+        assert label in out
