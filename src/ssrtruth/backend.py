@@ -12,7 +12,7 @@ import os
 
 from .exceptions import BackendError
 
-__all__ = ["MIN_LLVM_MAJOR", "init", "variant"]
+__all__ = ["MIN_LLVM_MAJOR", "init", "variant", "array_module"]
 
 MIN_LLVM_MAJOR = 16
 _CPU_VARIANT = "llvm_ad_rgb"
@@ -74,3 +74,16 @@ def init(prefer: str | None = None) -> str:
     mi.set_variant(name)
     _chosen = name
     return name
+
+
+def array_module():
+    """The Dr.Jit array namespace of the chosen variant (``drjit.cuda`` or ``drjit.llvm``).
+
+    Runs :func:`init` first, so the LLVM check happens before any kernel.
+    """
+    name = init()
+    if name.startswith("cuda"):
+        import drjit.cuda as module
+    else:
+        import drjit.llvm as module
+    return module
