@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["is_drjit", "clip", "select", "sqrt"]
+__all__ = ["is_drjit", "clip", "select", "sqrt", "minimum", "dot"]
 
 
 def is_drjit(*values) -> bool:
@@ -38,3 +38,20 @@ def sqrt(x):
 
         return dr.sqrt(x)
     return np.sqrt(x)
+
+
+def minimum(a, b):
+    if is_drjit(a, b):
+        import drjit as dr
+
+        return dr.minimum(a, b)
+    return np.minimum(a, b)
+
+
+def dot(a, b):
+    """Dot product over the last axis (kept, for broadcasting) or of Dr.Jit vectors."""
+    if is_drjit(a, b):
+        import drjit as dr
+
+        return dr.dot(a, b)
+    return np.sum(np.asarray(a) * np.asarray(b), axis=-1, keepdims=True)

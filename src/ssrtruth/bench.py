@@ -101,3 +101,57 @@ def bench_gt(*, scene: str = "atrium", size=(1920, 1080), cubemap_size: int = 25
     print(f"targets            warm <= 0.5 s: {'met' if warm_s <= 0.5 else 'MISSED'}; "
           f"<= 300 bytes/pixel: {'met' if peak / pixels <= 300 else 'MISSED'}")
     return 0
+
+
+def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> int:
+    """Time the SSR kernels on a scene's default view and print step statistics."""
+    import numpy as np
+
+    from . import backend
+    from .gt import load_scene, render_views
+    from .ssr import trace
+    from .ssr_params import METHODS
+
+    loaded = load_scene(scene)
+    width, height = size
+    gbuffer, _ = render_views(loaded, size=size)
+    rays = int(gbuffer.reflective.sum())
+    print(f"ssrtruth bench ssr: scene {loaded.name}, view {loaded.default_view}, {width}x{height}, "
+          f"{rays} reflective pixels (rays)")
+    print(f"machine            {_machine()}, variant {backend.variant()}")
+    warm_times = {}
+    for method in METHODS:
+        start = time.perf_counter()
+        result = trace(gbuffer, method=method)
+        cold = time.perf_counter() - start
+        runs = [trace(gbuffer, method=method).seconds for _ in range(max(1, repeat))]
+        warm = statistics.median(runs)
+        warm_times[method] = warm
+        steps = result.steps[gbuffer.reflective]
+        print(f"{method:7s} warm {warm:.3f} s (cold {cold:.3f} s incl. checks and compile), "
+              f"hits {result.hit[gbuffer.reflective].mean():.3f} of rays")
+        print(f"        steps/ray mean {steps.mean():.1f}, p50 {np.percentile(steps, 50):.0f}, "
+              f"p99 {np.percentile(steps, 99):.0f}, max {steps.max()} "
+              f"(march {result.march_steps[gbuffer.reflective].mean():.1f} + "
+              f"refine {result.refine_steps[gbuffer.reflective].mean():.1f})")
+        print(f"        {steps.sum() / warm / 1e9:.3f} G steps/s")
+    ratio = warm_times["view"] / warm_times["screen"]
+    print(f"view/screen time   {ratio:.2f}x (the thesis measured screen-space sampling 2.1-2.5x faster)")
+    print("screen scaling     time per pixel relative to 1280x720; default budget max(W, H) steps, "
+          "and a fixed budget of 512")
+    from .ssr_params import SSRParams
+
+    base = {}
+    for scaled in ((1280, 720), (1920, 1080), (3840, 2160)):
+        g, _ = render_views(loaded, size=scaled)
+        cells = []
+        for label, params in (("max(W,H)", SSRParams()), ("512", SSRParams(max_steps=512))):
+            trace(g, method="screen", params=params)
+            seconds = statistics.median([trace(g, method="screen", params=params).seconds
+                                         for _ in range(max(1, min(repeat, 3)))])
+            per_pixel = seconds / (scaled[0] * scaled[1])
+            base.setdefault(label, per_pixel)
+            cells.append(f"{label}: {seconds:.3f} s, {per_pixel / base[label]:.2f}x per pixel")
+        print(f"  {scaled[0]}x{scaled[1]:<5d} " + "; ".join(cells))
+        del g
+    return 0

@@ -98,13 +98,51 @@ def _cmd_render(args) -> int:
     return 0
 
 
+def _cmd_trace(args) -> int:
+    from pathlib import Path
+
+    from . import exr
+    from .fallback import resolve_variants
+    from .outputs import write_trace
+    from .ssr import trace
+    from .ssr_params import SSRParams
+
+    progress = _Progress(args.quiet)
+    directory = Path(args.directory)
+    if not directory.is_dir():
+        raise InputError(f"DIR {directory}: not a directory (expected the output of `ssrtruth render`)")
+    params = SSRParams(max_steps=args.max_steps, binary_steps=args.binary_steps, thickness=args.thickness,
+                       view_step=args.view_step, max_distance=args.max_distance, depth=args.depth,
+                       edge_fade=args.edge_fade)
+    if args.blur < 0:
+        raise InputError(f"--blur {args.blur}: must be >= 0")
+    progress(f"reading {directory}")
+    gbuffer, meta = exr.load_gbuffer(directory / "gbuffer.exr")
+    cubemap, cube_meta = exr.load_cubemap(directory / "cubemap.exr")
+    for key in ("scene", "view"):
+        if meta.get(key) != cube_meta.get(key):
+            raise InputError(f"{directory / 'cubemap.exr'}: {key} {cube_meta.get(key)!r} differs from "
+                             f"gbuffer.exr's {meta.get(key)!r}")
+    progress(f"tracing {int(gbuffer.reflective.sum())} reflective pixels with method {args.method!r}")
+    result = trace(gbuffer, method=args.method, params=params)
+    progress(f"{int(result.hit.sum())} hits, {result.steps[gbuffer.reflective].mean():.1f} steps per ray, "
+             f"{result.seconds:.2f} s")
+    resolved = resolve_variants(gbuffer, result, cubemap, blend_mode=args.blend, blur=args.blur)
+    metadata = {key: meta[key] for key in ("scene", "scene_file", "view", "mirror", "preview_exposure") if key in meta}
+    metadata.update(blend=args.blend, blur=args.blur)
+    written = write_trace(directory, gbuffer, result, resolved, fallback=args.fallback, metadata=metadata)
+    for path in written:
+        print(path)
+    return 0
+
+
 def _cmd_bench(args) -> int:
     from . import bench
 
     if args.what == "gt":
         return bench.bench_gt(scene=args.scene, size=parse_size(args.size), cubemap_size=args.cubemap_size,
                               repeat=args.repeat)
-    raise InputError(f"bench {args.what!r}: unknown benchmark (choose gt)")
+    return bench.bench_ssr(scene=args.scene, size=parse_size(args.size), repeat=args.repeat)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -130,8 +168,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_cmd_render)
 
+    from .ssr_params import SSRParams, METHODS, DEPTH_MODES
+
+    defaults = SSRParams()
+    p = sub.add_parser("trace", help="trace a render's G-buffer with an SSR method")
+    p.add_argument("directory", help="output directory of `ssrtruth render`")
+    p.add_argument("--method", choices=METHODS, default="screen")
+    p.add_argument("--max-steps", type=int, default=defaults.max_steps,
+                   help="march steps per ray (default max(W, H), the thesis's budget)")
+    p.add_argument("--binary-steps", type=int, default=defaults.binary_steps, help="refinement steps")
+    p.add_argument("--thickness", type=float, default=defaults.thickness,
+                   help="accepted depth difference, metres (window depth with --depth ndc)")
+    p.add_argument("--view-step", type=float, help="view-method step in metres (default far / 256)")
+    p.add_argument("--max-distance", type=float, help="longest ray in metres (default: far)")
+    p.add_argument("--depth", choices=DEPTH_MODES, default=defaults.depth, help="depth comparison")
+    p.add_argument("--edge-fade", type=float, default=defaults.edge_fade,
+                   help="screen-edge fade width, fraction of min(W, H)")
+    p.add_argument("--fallback", choices=("none", "cm", "pccm"), default="pccm",
+                   help="what the reflection layer falls back to (composites of every variant are written)")
+    p.add_argument("--blend", choices=("add", "binary", "fade"), default="fade")
+    p.add_argument("--blur", type=float, default=0.0, help="distance blur, pixels per metre of ray (0: off)")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_trace)
+
     p = sub.add_parser("bench", help="print benchmark figures")
-    p.add_argument("what", choices=["gt"], help="gt: G-buffer + truth + cubemap")
+    p.add_argument("what", choices=["gt", "ssr"], help="gt: G-buffer + truth + cubemap; ssr: the SSR kernels")
     p.add_argument("--scene", default="atrium")
     p.add_argument("--size", default="1920x1080")
     p.add_argument("--cubemap-size", type=int, default=256)

@@ -19,7 +19,7 @@ from .camera import Camera
 from .exceptions import InputError
 
 __all__ = ["write_exr", "read_exr", "save_gbuffer", "load_gbuffer", "save_truth", "load_truth",
-           "save_cubemap", "load_cubemap", "PREFIX"]
+           "save_cubemap", "load_cubemap", "save_trace", "load_trace", "PREFIX"]
 
 PREFIX = "ssrtruth:"
 
@@ -131,3 +131,31 @@ def load_cubemap(path) -> tuple[Cubemap, dict]:
         raise InputError(f"{path}: cubemap metadata lacks {exc}") from None
     faces = Cubemap.decode_faces(channels, source=str(path))
     return Cubemap(faces, probe, lo, hi), meta
+
+
+def save_trace(path, trace, camera: Camera, *, extra_layers: dict | None = None, metadata: dict | None = None) -> None:
+    """Write an SSR trace, plus ``extra_layers`` (name -> (H, W, 3) RGB image), e.g. composites."""
+    meta = dict(metadata or {})
+    meta.update(method=trace.method, params=trace.params.to_dict())
+    channels = trace.to_channels()
+    for name, image in (extra_layers or {}).items():
+        for c, channel in enumerate("RGB"):
+            channels[f"{name}.{channel}"] = np.ascontiguousarray(image[..., c], dtype=np.float32)
+    write_exr(path, channels, _common_attributes(camera, trace.KIND, meta))
+
+
+def load_trace(path):
+    """Read an SSR trace EXR; returns ``(trace, metadata, channels)``."""
+    from .ssr import Trace
+    from .ssr_params import SSRParams
+
+    channels, attributes = read_exr(path)
+    _check_kind(attributes, Trace.KIND, path)
+    meta = _metadata(attributes)
+    try:
+        params = SSRParams(**meta["params"])
+        method = meta["method"]
+    except (KeyError, TypeError) as exc:
+        raise InputError(f"{path}: SSR metadata lacks or mangles {exc}") from None
+    fields = Trace.decode_channels(channels, source=str(path))
+    return Trace(method=method, params=params, **fields), meta, channels

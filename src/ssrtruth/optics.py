@@ -8,24 +8,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._array import clip, is_drjit, select
+from ._array import clip, dot, is_drjit, select
 
 __all__ = ["reflect", "r0_from_ior", "r0_from_conductor", "schlick_fresnel", "composite"]
 
 
-def reflect(direction: np.ndarray, normal: np.ndarray) -> np.ndarray:
+def reflect(direction, normal):
     """Mirror ``direction`` about ``normal``: ``r = d - 2 (n . d) n``.
+
+    Works on numpy arrays and inside Dr.Jit kernels.
 
     Parameters
     ----------
-    direction : (..., 3) array
+    direction : (..., 3) array or Dr.Jit vector
         Incident direction, from the eye towards the surface.
-    normal : (..., 3) array
+    normal : (..., 3) array or Dr.Jit vector
         Unit surface normal (either orientation gives the same result).
     """
-    direction = np.asarray(direction)
-    normal = np.asarray(normal)
-    return direction - 2.0 * np.sum(normal * direction, axis=-1, keepdims=True) * normal
+    if not is_drjit(direction, normal):
+        direction, normal = np.asarray(direction), np.asarray(normal)
+    return direction - 2.0 * dot(normal, direction) * normal
 
 
 def r0_from_ior(n1, n2=1.0):

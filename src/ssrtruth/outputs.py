@@ -80,3 +80,44 @@ def write_ground_truth(directory: str | os.PathLike, gbuffer: GBuffer, truth: Tr
         for name, picture in previews.items():
             images.save_png(out.path(name), np.asarray(picture))
     return out.written
+
+
+def _variant_layer_name(variant: str) -> str:
+    return "composite-" + variant.replace("+", "-")
+
+
+def trace_files(method: str) -> dict:
+    """What ``ssrtruth trace`` writes for a method, file -> what it holds."""
+    return {
+        f"ssr-{method}.exr": "layers ssr (colour SSR fetched), hit, hit_pixel (x, y), hit_position, steps, "
+                             "refine_steps, confidence, reflection (SSR with the chosen fallback and blend) and "
+                             "one composite-<variant> per variant (ssr, ssr-cm, ssr-pccm, cm, pccm)",
+        f"ssr-{method}-reflection.png": "the reflection layer, tone-mapped like the render previews",
+        f"ssr-{method}-composite.png": "the composite with the chosen fallback",
+        f"ssr-{method}-steps.png": "march + refinement steps per pixel, black 0 to white at the most",
+    }
+
+
+def write_trace(directory: str | os.PathLike, gbuffer: GBuffer, trace, resolved, *, fallback: str,
+                metadata: dict | None = None) -> list[Path]:
+    """Write ``ssr-<method>.exr`` and its previews into ``directory``, all or nothing."""
+    from .exr import save_trace
+
+    out_dir = prepare_output_dir(directory)
+    variant = {"none": "ssr", "cm": "ssr+cm", "pccm": "ssr+pccm"}[fallback]
+    meta = dict(metadata or {})
+    meta.setdefault("versions", versions())
+    meta["fallback"] = fallback
+    exposure = float(meta.get("preview_exposure") or images.auto_exposure(resolved.composite["ssr+cm"]))
+    extra = {"reflection": resolved.reflection[variant]}
+    extra.update({_variant_layer_name(k): v for k, v in resolved.composite.items()})
+    steps = trace.steps.astype(np.float64)
+    method = trace.method
+    with OutputSet(out_dir) as out:
+        save_trace(out.path(f"ssr-{method}.exr"), trace, gbuffer.camera, extra_layers=extra, metadata=meta)
+        images.save_png(out.path(f"ssr-{method}-reflection.png"),
+                        images.tonemap(resolved.reflection[variant], exposure=exposure))
+        images.save_png(out.path(f"ssr-{method}-composite.png"),
+                        images.tonemap(resolved.composite[variant], exposure=exposure))
+        images.save_png(out.path(f"ssr-{method}-steps.png"), steps / max(steps.max(), 1.0))
+    return out.written

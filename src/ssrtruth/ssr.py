@@ -17,9 +17,11 @@ import numpy as np
 from .buffers import GBuffer, Layer, _Layered
 from .camera import Camera
 from .exceptions import InputError
-from .ssr_params import METHODS, NEAR_CLIP_MARGIN, SSRParams
+from ._array import clip, minimum
+from .optics import reflect
+from .ssr_params import METHODS, NEAR_CLIP_MARGIN, SCREEN_PHASE, SSRParams
 
-__all__ = ["Trace", "trace", "check_gbuffer", "reflection_directions"]
+__all__ = ["Trace", "trace", "check_gbuffer", "edge_confidence"]
 
 _MARCH, _REFINE, _DONE = 0, 1, 2
 
@@ -59,7 +61,7 @@ class Trace(_Layered):
 
     KIND: ClassVar[str] = "ssr"
     LAYERS: ClassVar[tuple[Layer, ...]] = (
-        Layer("color", "reflection", "RGB"),
+        Layer("color", "ssr", "RGB"),
         Layer("hit", "hit", "A", "mask"),
         Layer("hit_pixel", "hit_pixel", "XY"),
         Layer("hit_position", "hit_position", "XYZ"),
@@ -116,16 +118,6 @@ def check_gbuffer(gbuffer: GBuffer, camera: Camera | None = None, *, source: str
                          f"(off by up to {depth_error:.2e})")
 
 
-def reflection_directions(gbuffer: GBuffer) -> np.ndarray:
-    """Unit view-space mirror directions ``R = V - 2 (N.V) N`` of every pixel, (H, W, 3) float32."""
-    from .optics import reflect
-
-    p = gbuffer.position.astype(np.float64)
-    v = p / np.maximum(np.linalg.norm(p, axis=-1, keepdims=True), 1e-30)
-    r = reflect(v, gbuffer.normal.astype(np.float64))
-    return (r / np.maximum(np.linalg.norm(r, axis=-1, keepdims=True), 1e-30)).astype(np.float32)
-
-
 def trace(gbuffer: GBuffer, camera: Camera | None = None, *, method: str = "screen",
           params: SSRParams | None = None) -> Trace:
     """Trace the reflective pixels of a G-buffer with an SSR method.
@@ -141,6 +133,7 @@ def trace(gbuffer: GBuffer, camera: Camera | None = None, *, method: str = "scre
     Returns
     -------
     Trace
+        ``seconds`` holds the kernel's wall time (upload, march, outputs).
     """
     import time
 
@@ -156,64 +149,53 @@ def trace(gbuffer: GBuffer, camera: Camera | None = None, *, method: str = "scre
     xp = backend.array_module()
     import drjit as dr
 
-    h, w = camera.height, camera.width
-    rows, cols = np.nonzero(gbuffer.reflective)
-    count = rows.size
     start = time.perf_counter()
-    if count == 0:
-        outputs = {"hit": np.zeros(0, bool), "s": np.zeros(0, np.float32), "k": np.zeros(0, np.uint32),
-                   "b": np.zeros(0, np.uint32)}
-        setup = None
-    else:
-        origin = gbuffer.position[rows, cols].astype(np.float32)
-        direction = reflection_directions(gbuffer)[rows, cols]
-        scene_depth = gbuffer.linear_depth if params.depth == "linear" else gbuffer.depth
-        setup, outputs = _march(xp, dr, camera, params, method, origin, direction,
-                                np.ascontiguousarray(scene_depth, dtype=np.float32).ravel())
+    out = _march(xp, dr, gbuffer, params, method)
     seconds = time.perf_counter() - start
-
-    hit = np.zeros((h, w), bool)
-    hit_pixel = np.full((h, w, 2), np.nan, np.float32)
-    hit_position = np.zeros((h, w, 3), np.float32)
-    march_steps = np.zeros((h, w), np.int32)
-    refine_steps = np.zeros((h, w), np.int32)
-    if count:
-        found = outputs["hit"]
-        hit[rows, cols] = found
-        march_steps[rows, cols] = outputs["k"]
-        refine_steps[rows, cols] = outputs["b"]
-        xy = np.where(found[:, None], outputs["pixel"], np.nan)
-        hit_pixel[rows, cols] = xy
-        hit_position[rows, cols] = np.where(found[:, None], outputs["position"], 0.0)
-    color = np.zeros((h, w, 3), np.float32)
-    confidence = np.zeros((h, w), np.float32)
-    if hit.any():
-        x, y = hit_pixel[hit][:, 0], hit_pixel[hit][:, 1]
-        fetch_rows = np.clip(np.floor(y).astype(np.int64), 0, h - 1)
-        fetch_cols = np.clip(np.floor(x).astype(np.int64), 0, w - 1)
-        color[hit] = gbuffer.color[fetch_rows, fetch_cols]
-        confidence[hit] = edge_confidence(x, y, w, h, params.edge_fade)
-    return Trace(method=method, params=params, hit=hit, hit_pixel=hit_pixel, hit_position=hit_position,
-                 march_steps=march_steps, refine_steps=refine_steps, color=color, confidence=confidence,
-                 seconds=seconds)
+    h, w = camera.height, camera.width
+    return Trace(method=method, params=params, hit=out["hit"].reshape(h, w),
+                 hit_pixel=out["hit_pixel"].reshape(h, w, 2), hit_position=out["hit_position"].reshape(h, w, 3),
+                 march_steps=out["march_steps"].reshape(h, w), refine_steps=out["refine_steps"].reshape(h, w),
+                 color=out["color"].reshape(h, w, 3), confidence=out["confidence"].reshape(h, w), seconds=seconds)
 
 
-def edge_confidence(x, y, width: int, height: int, edge_fade: float) -> np.ndarray:
-    """The thesis's screen-edge fade: 1 inside, falling linearly to 0 at the border."""
+def edge_confidence(x, y, width: int, height: int, edge_fade, *, scale=None):
+    """The thesis's screen-edge fade: 1 inside, falling linearly to 0 at the
+    border over ``edge_fade * min(W, H)`` pixels (numpy or Dr.Jit arrays).
+
+    ``scale`` may pass ``1 / (edge_fade * min(W, H))`` precomputed (an opaque
+    kernel input, so that new values reuse the kernel).
+    """
     if edge_fade <= 0:
-        return np.ones_like(np.asarray(x, dtype=np.float32))
-    edge = np.minimum(np.minimum(x, width - x), np.minimum(y, height - y))
-    return np.clip(edge / (edge_fade * min(width, height)), 0.0, 1.0).astype(np.float32)
+        return x * 0.0 + 1.0
+    if scale is None:
+        scale = 1.0 / (edge_fade * min(width, height))
+    edge = minimum(minimum(x, width - x), minimum(y, height - y))
+    return clip(edge * scale, 0.0, 1.0)
 
 
-def _march(xp, dr, camera: Camera, params: SSRParams, method: str, origin: np.ndarray, direction: np.ndarray,
-           scene_depth: np.ndarray):
-    """One symbolic loop over all rays; returns the set-up and numpy outputs."""
-    Float, UInt32, Bool, Array3f = xp.Float, xp.UInt32, xp.Bool, xp.Array3f
+def _march(xp, dr, gbuffer: GBuffer, params: SSRParams, method: str) -> dict:
+    """One symbolic loop over the reflective pixels; full-size numpy outputs.
+
+    Set-up (view direction, mirror direction), the march, the colour fetch and
+    the confidence all run in one Dr.Jit kernel; results are scattered to
+    full-size buffers whose numpy views are returned.
+    """
+    Float, Int32, UInt32, Bool, Array3f = xp.Float, xp.Int32, xp.UInt32, xp.Bool, xp.Array3f
+    camera = gbuffer.camera
     w, h = camera.width, camera.height
-    depth_tex = Float(scene_depth)
-    p = Array3f(*(Float(np.ascontiguousarray(origin[:, c])) for c in range(3)))
-    r = Array3f(*(Float(np.ascontiguousarray(direction[:, c])) for c in range(3)))
+    pixels = w * h
+    scene_depth = gbuffer.linear_depth if params.depth == "linear" else gbuffer.depth
+    # Background never occludes and is never hit.
+    scene_depth = np.where(gbuffer.valid, scene_depth, np.inf).astype(np.float32)
+    depth_tex = Float(scene_depth.ravel())
+    reflective = np.flatnonzero(gbuffer.reflective).astype(np.uint32)
+    if reflective.size == 0:
+        return _empty_outputs(pixels)
+    index_of_ray = UInt32(reflective)
+    p = dr.gather(Array3f, Float(gbuffer.position.ravel()), index_of_ray)
+    normal = dr.gather(Array3f, Float(gbuffer.normal.ravel()), index_of_ray)
+    r = dr.normalize(reflect(dr.normalize(p), normal))
     ndc = params.depth == "ndc"
     max_steps = dr.opaque(UInt32, params.max_steps)
     binary_steps = dr.opaque(UInt32, params.binary_steps)
@@ -234,12 +216,15 @@ def _march(xp, dr, camera: Camera, params: SSRParams, method: str, origin: np.nd
         span = dr.maximum(dr.maximum(dr.abs(x1 - x0), dr.abs(y1 - y0)), 1e-6)
         ds = 1.0 / span
         s_end = Float(1.0)
+        phase = SCREEN_PHASE
+
+        dx, dy, dk = x1 - x0, y1 - y0, k1 - k0
+        dr.eval(x0, y0, k0, dx, dy, dk, ds)  # loop inputs, not recomputed per step
 
         def point(s):
-            k = k0 + s * (k1 - k0)
-            z = -1.0 / k
-            ray_depth = camera.window_depth(z) if ndc else -z
-            return x0 + s * (x1 - x0), y0 + s * (y1 - y0), ray_depth
+            k = dr.fma(s, dk, k0)
+            ray_depth = camera.window_depth(-1.0 / k) if ndc else 1.0 / k
+            return dr.fma(s, dx, x0), dr.fma(s, dy, y0), ray_depth
 
         def position(s):
             k = k0 + s * (k1 - k0)
@@ -247,6 +232,7 @@ def _march(xp, dr, camera: Camera, params: SSRParams, method: str, origin: np.nd
     else:
         ds = dr.opaque(Float, params.view_step) + Float(0.0) * p.x
         s_end = length
+        phase = 0.0
 
         def point(s):
             q = p + r * s
@@ -256,35 +242,43 @@ def _march(xp, dr, camera: Camera, params: SSRParams, method: str, origin: np.nd
         def position(s):
             return p + r * s
 
+    origin_x, origin_y, _ = camera.project(p.x, p.y, p.z)
+    min_distance2 = dr.opaque(Float, params.min_hit_distance ** 2)
+
     def sample(s, active):
         x, y, ray_depth = point(s)
         off = (x < 0) | (x >= w) | (y < 0) | (y >= h)
-        index = UInt32(dr.floor(y)) * w + UInt32(dr.floor(x))
+        index = UInt32(y) * w + UInt32(x)  # truncation is floor for on-screen (non-negative) points
         scene = dr.gather(Float, depth_tex, index, active & ~off)
         delta = dr.select(off, dr.inf, ray_depth - scene)
-        return off, delta
+        near_origin = dr.square(x - origin_x) + dr.square(y - origin_y) < min_distance2
+        return off, delta, near_origin
 
     n = dr.width(p.x)
     zero = dr.zeros(Float, n)
     state = (dr.select(usable, UInt32(_MARCH), UInt32(_DONE)), dr.zeros(UInt32, n), dr.zeros(UInt32, n),
-             dr.zeros(UInt32, n), zero, zero, zero + dr.inf, zero, dr.zeros(Bool, n))
+             dr.zeros(UInt32, n), zero, zero, zero + dr.inf, zero, dr.zeros(Bool, n), dr.full(Bool, True, n))
 
-    def cond(mode, k, b, rounds, lo, hi, delta_hi, s_hit, hit):
+    def cond(mode, k, b, rounds, lo, hi, delta_hi, s_hit, hit, front):
         return mode != _DONE
 
-    def body(mode, k, b, rounds, lo, hi, delta_hi, s_hit, hit):
+    def body(mode, k, b, rounds, lo, hi, delta_hi, s_hit, hit, front):
         marching = mode == _MARCH
         refining = mode == _REFINE
         k = dr.select(marching, k + 1, k)
-        s_march = Float(k) * ds
+        s_march = (Float(k) + phase) * ds
         exhausted = marching & ((k > max_steps) | (s_march > s_end))
         mid = (lo + hi) * 0.5
         s = dr.select(refining, mid, s_march)
         active = (marching & ~exhausted) | refining
-        off, delta = sample(s, active)
+        off, delta, near_origin = sample(s, active)
         behind = delta >= 0
         stop = exhausted | (marching & off)
-        enter = marching & ~exhausted & ~off & behind
+        on_screen = marching & ~exhausted & ~off
+        # Refine only where the ray goes from in front of the depth buffer to behind it.
+        crossing = behind & ~near_origin
+        enter = on_screen & crossing & front
+        front = dr.select(on_screen, ~crossing, front)
         lo = dr.select(enter, s_march - ds, lo)
         hi = dr.select(enter, s_march, hi)
         delta_hi = dr.select(enter, delta, delta_hi)
@@ -303,13 +297,43 @@ def _march(xp, dr, camera: Camera, params: SSRParams, method: str, origin: np.nd
         mode = dr.select(stop, _DONE, mode)
         mode = dr.select(enter & ~deciding, _REFINE, mode)
         mode = dr.select(deciding, dr.select(accept, _DONE, _MARCH), mode)
-        return mode, k, b, rounds, lo, hi, delta_hi, s_hit, hit
+        return mode, k, b, rounds, lo, hi, delta_hi, s_hit, hit, front
 
-    mode, k, b, rounds, lo, hi, delta_hi, s_hit, hit = dr.while_loop(state, cond, body)
+    mode, k, b, rounds, lo, hi, delta_hi, s_hit, hit, front = dr.while_loop(state, cond, body)
     x, y, _ = point(s_hit)
     q = position(s_hit)
-    dr.eval(hit, k, b, x, y, q)
-    outputs = {"hit": hit.numpy().astype(bool), "k": k.numpy().astype(np.int32), "b": b.numpy().astype(np.int32),
-               "pixel": np.stack([x.numpy(), y.numpy()], axis=1).astype(np.float32),
-               "position": np.stack([q.x.numpy(), q.y.numpy(), q.z.numpy()], axis=1).astype(np.float32)}
-    return None, outputs
+    fetch = UInt32(dr.floor(y)) * w + UInt32(dr.floor(x))
+    color = dr.gather(Array3f, Float(gbuffer.color.ravel()), fetch, hit)
+    fade_scale = dr.opaque(Float, 1.0 / (params.edge_fade * min(w, h))) if params.edge_fade > 0 else None
+    confidence = dr.select(hit, edge_confidence(x, y, w, h, params.edge_fade, scale=fade_scale), 0.0)
+    # The loop runs in one kernel; the scatters below only copy its results.
+    dr.eval(hit, k, b, x, y, q, color, confidence)
+
+    nan = float("nan")
+    values = {
+        "hit": (Bool, hit, 1, False),
+        "hit_pixel": (Float, (dr.select(hit, x, nan), dr.select(hit, y, nan)), 2, nan),
+        "hit_position": (Float, dr.select(hit, q, 0.0), 3, 0.0),
+        "march_steps": (Int32, Int32(k), 1, 0),
+        "refine_steps": (Int32, Int32(b), 1, 0),
+        "color": (Float, color, 3, 0.0),
+        "confidence": (Float, confidence, 1, 0.0),
+    }
+    # Materialise every target before the first scatter.
+    results = {key: dr.full(kind, fill, pixels * channels) for key, (kind, _, channels, fill) in values.items()}
+    dr.eval(*results.values())
+    for key, (_, value, channels, _) in values.items():
+        if channels == 1:
+            dr.scatter(results[key], value, index_of_ray)
+        else:
+            for c in range(channels):
+                dr.scatter(results[key], value[c], index_of_ray * channels + c)
+    dr.eval(*results.values())
+    return {key: value.numpy() for key, value in results.items()}
+
+
+def _empty_outputs(pixels: int) -> dict:
+    return {"hit": np.zeros(pixels, bool), "hit_pixel": np.full(pixels * 2, np.nan, np.float32),
+            "hit_position": np.zeros(pixels * 3, np.float32), "march_steps": np.zeros(pixels, np.int32),
+            "refine_steps": np.zeros(pixels, np.int32), "color": np.zeros(pixels * 3, np.float32),
+            "confidence": np.zeros(pixels, np.float32)}

@@ -18,7 +18,8 @@ Depth of the scene at pixel ``(r, c)``: ``scene = linear_depth[r, c]`` (metres,
 ``-z``) for ``depth="linear"``; ``scene = depth[r, c]`` (window depth) for
 ``depth="ndc"``. Depth of the ray at a point with view ``z``: ``-z``, or
 ``camera.window_depth(z)`` for ``"ndc"``. ``delta = ray - scene``; the ray is
-*behind* the surface when ``delta >= 0``. A sample at screen point ``(x, y)``
+*behind* the surface when ``delta >= 0``. Background pixels (``valid`` False)
+have scene depth ``+inf``: they never occlude and are never hit. A sample at screen point ``(x, y)``
 (pixels) reads pixel ``(floor(y), floor(x))``; it is *off-screen* when
 ``x < 0 or x >= W or y < 0 or y >= H``.
 
@@ -30,7 +31,11 @@ parameter ``s`` in [0, 1]: ``x = x0 + s (x1 - x0)``, ``y = y0 + s (y1 - y0)``,
 ``k = k0 + s (k1 - k0)`` (1/z is linear in screen space: perspective-correct),
 ray linear depth ``1 / k``; the view-space point is
 ``(P k0 + s (E k1 - P k0)) / k``. ``D = max(|x1 - x0|, |y1 - y0|, 1e-6)`` and
-``ds = 1 / D``: each step advances one pixel along the major axis.
+``ds = 1 / D``: each step advances one pixel along the major axis. March
+sample ``k`` sits at ``s = (k + SCREEN_PHASE) ds`` with ``SCREEN_PHASE = 1/3``:
+starting from a pixel centre, whole steps land on pixel centres and the first
+bisection midpoints on pixel borders, where float32 and float64 round to
+different pixels; a third of a pixel keeps every sample away from borders.
 
 ``view`` — view-space sampling (the thesis's "VSA"), a fixed metric step
 -----------------------------------------------------------------------
@@ -42,19 +47,29 @@ The march (both methods; one state machine)
 -------------------------------------------
 ::
 
-    k = 0 (march steps), b = 0 (refinement steps), hit = False
+    k = 0 (march steps), b = 0 (refinement steps), hit = False, front = True
     loop:
-        k += 1; s = k ds
+        k += 1; s = (k + phase) ds                             # phase: SCREEN_PHASE (screen), 0 (view)
         if k > max_steps or s > s_end: stop (no hit)         # s_end = 1 (screen) or L (view)
         sample s; if off-screen: stop (no hit)
+        if delta(s) < 0 or near_origin(s): front = True; continue   # in front of the surface
+        if not front: continue                                  # still behind the same surface
         if delta(s) >= 0:                                       # crossed behind the surface
+            front = False
             lo, hi, delta_hi = s - ds, s, delta(s)
             repeat binary_steps times:
                 b += 1; mid = (lo + hi) / 2; sample mid
                 if off-screen(mid) or delta(mid) >= 0: hi, delta_hi = mid, delta(mid)   # off-screen: delta = +inf
                 else: lo = mid
             if delta_hi <= thickness: hit at s_hit = hi; stop
-            # else: the ray passed behind something thicker than `thickness`: march on from s
+            # else: the ray passed behind something thicker than `thickness`:
+            # march on from s, refining again only after it is back in front
+
+``near_origin(s)``: the march sample's screen point lies less than
+``min_hit_distance`` pixels from the origin's screen point ``(x0, y0)`` (for
+``view`` too: ``camera.project(P)``). Such samples count as in front, so a
+ray does not hit the surface it starts from (AMD FidelityFX SSSR rejects hits
+within 2 px of the origin). Refinement samples are not tested for it.
 
 A hit reports: the screen point at ``s_hit`` (float pixels), its view-space
 point on the ray, the pixel ``(floor(y), floor(x))`` whose colour is fetched,
@@ -74,11 +89,12 @@ from dataclasses import asdict, dataclass, replace
 
 from .exceptions import InputError
 
-__all__ = ["SSRParams", "METHODS", "DEPTH_MODES", "NEAR_CLIP_MARGIN"]
+__all__ = ["SSRParams", "METHODS", "DEPTH_MODES", "NEAR_CLIP_MARGIN", "SCREEN_PHASE"]
 
 METHODS = ("screen", "view")
 DEPTH_MODES = ("linear", "ndc")
 NEAR_CLIP_MARGIN = 1.01
+SCREEN_PHASE = 1.0 / 3.0
 
 
 @dataclass(frozen=True)
@@ -87,10 +103,11 @@ class SSRParams:
 
     Attributes
     ----------
-    max_steps : int
+    max_steps : int or None
         Most march steps per ray (pixels for ``screen``, ``view_step``s for
-        ``view``). Default 512: half a 1080p screen's width at one pixel a step
-        (the thesis allowed up to ``max(W, H)``).
+        ``view``). Default 512 (engines use 64-96 coarser steps; 512 one-pixel
+        steps cross most of a 1080p screen); ``None``: ``max(W, H)``, the
+        thesis's budget (every pixel of a screen-space ray tested at most once).
     binary_steps : int
         Refinement steps once the ray is behind the depth buffer (O3DE uses 16,
         the thesis halves the step until the threshold is met). Default 8.
@@ -110,15 +127,19 @@ class SSRParams:
     edge_fade : float
         Width of the screen-edge fade of the confidence, as a fraction of
         ``min(W, H)``; 0 disables it. Default 0.1.
+    min_hit_distance : float
+        March samples nearer than this many pixels to the ray's origin never
+        start a hit (self-intersection guard, FidelityFX's 2 px). Default 2.
     """
 
-    max_steps: int = 512
+    max_steps: int | None = 512
     binary_steps: int = 8
     thickness: float = 0.2
     view_step: float | None = None
     max_distance: float | None = None
     depth: str = "linear"
     edge_fade: float = 0.1
+    min_hit_distance: float = 2.0
 
     def __post_init__(self):
         def bad(name, value, rule):
@@ -126,6 +147,8 @@ class SSRParams:
 
         for name, low, high in (("max_steps", 1, 1 << 20), ("binary_steps", 0, 64)):
             value = getattr(self, name)
+            if value is None and name == "max_steps":
+                continue
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
                 bad(name, value, f"must be an integer between {low} and {high}")
         if not (self.thickness >= 0 and self.thickness < float("inf")):
@@ -138,10 +161,13 @@ class SSRParams:
             bad("depth", self.depth, f"must be one of {', '.join(DEPTH_MODES)}")
         if not 0 <= self.edge_fade <= 0.5:
             bad("edge_fade", self.edge_fade, "must be between 0 and 0.5")
+        if not 0 <= self.min_hit_distance < float("inf"):
+            bad("min_hit_distance", self.min_hit_distance, "must be a finite number >= 0")
 
     def resolved(self, camera) -> "SSRParams":
         """The parameters with ``None`` defaults filled in from ``camera``."""
-        return replace(self, view_step=self.view_step or camera.far / 256.0,
+        return replace(self, max_steps=self.max_steps or max(camera.width, camera.height),
+                       view_step=self.view_step or camera.far / 256.0,
                        max_distance=self.max_distance or camera.far)
 
     def to_dict(self) -> dict:

@@ -1,0 +1,171 @@
+"""What a renderer shows where SSR finds nothing: cubemap (CM) and
+parallax-corrected cubemap (PCCM) lookups, the thesis's blend modes, blur,
+Fresnel and the composites of every variant.
+
+All functions are pure numpy: arrays and parameters in, arrays out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .buffers import Cubemap, GBuffer
+from .cube import direction_to_texel
+from .exceptions import InputError
+from .optics import composite, reflect, schlick_fresnel
+from .ssr import Trace
+
+__all__ = ["BLENDS", "FALLBACKS", "VARIANTS", "Resolved", "cubemap_lookup", "pccm_directions",
+           "reflection_world", "blur_along_screen_y", "blend", "fresnel", "resolve_variants"]
+
+BLENDS = ("add", "binary", "fade")
+FALLBACKS = ("none", "cm", "pccm")
+#: The reflection variants every report compares, in order.
+VARIANTS = ("ssr", "ssr+cm", "ssr+pccm", "cm", "pccm")
+
+
+def cubemap_lookup(cubemap: Cubemap, directions: np.ndarray) -> np.ndarray:
+    """Radiance of the nearest texel in world-space ``directions`` (..., 3), as ``samplerCube``."""
+    face, row, col = direction_to_texel(directions, cubemap.resolution)
+    return cubemap.faces[face, row, col]
+
+
+def pccm_directions(positions: np.ndarray, directions: np.ndarray, probe, box_min, box_max) -> np.ndarray:
+    """Parallax-corrected lookup directions (Lagarde and Zanuttini 2012).
+
+    The ray ``positions + t directions`` (world space) leaves the box proxy at
+    its exit point; the cubemap is looked up from ``probe`` towards that point.
+    Rays that start outside the box keep their own direction.
+
+    Returns
+    -------
+    (..., 3) float64 array of unit directions.
+    """
+    x = np.asarray(positions, dtype=np.float64)
+    d = np.asarray(directions, dtype=np.float64)
+    lo, hi = np.asarray(box_min, dtype=np.float64), np.asarray(box_max, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        far_plane = np.where(d > 0, hi, lo)
+        t_axes = np.where(d != 0, (far_plane - x) / d, np.inf)
+    t_exit = np.min(t_axes, axis=-1)
+    inside = np.all((x >= lo) & (x <= hi), axis=-1) & np.isfinite(t_exit) & (t_exit >= 0)
+    exit_point = x + d * np.where(inside, t_exit, 0.0)[..., None]
+    corrected = exit_point - np.asarray(probe, dtype=np.float64)
+    length = np.linalg.norm(corrected, axis=-1, keepdims=True)
+    corrected = np.where(length > 1e-12, corrected / np.maximum(length, 1e-12), d)
+    return np.where(inside[..., None], corrected, d / np.linalg.norm(d, axis=-1, keepdims=True))
+
+
+def reflection_world(gbuffer: GBuffer) -> tuple[np.ndarray, np.ndarray]:
+    """World-space positions and unit mirror directions of every pixel, (H, W, 3) float64 each."""
+    camera = gbuffer.camera
+    p = gbuffer.position.astype(np.float64)
+    v = p / np.maximum(np.linalg.norm(p, axis=-1, keepdims=True), 1e-30)
+    r = reflect(v, gbuffer.normal.astype(np.float64))
+    r /= np.maximum(np.linalg.norm(r, axis=-1, keepdims=True), 1e-30)
+    return camera.view_to_world(p), camera.view_to_world_directions(r)
+
+
+def fresnel(gbuffer: GBuffer) -> np.ndarray:
+    """Schlick F of every pixel from the G-buffer (the truth's F, computed as a renderer would)."""
+    p = gbuffer.position.astype(np.float64)
+    v = p / np.maximum(np.linalg.norm(p, axis=-1, keepdims=True), 1e-30)
+    cos_theta = -np.sum(gbuffer.normal * v, axis=-1)
+    return np.where(gbuffer.reflective[..., None], schlick_fresnel(gbuffer.r0, cos_theta), 0.0).astype(np.float32)
+
+
+def blur_along_screen_y(gbuffer: GBuffer, trace: Trace, *, pixels_per_metre: float) -> np.ndarray:
+    """The thesis's distance-dependent blur (its listing 8), as an option.
+
+    Each SSR hit's colour becomes the mean of the G-buffer colour over a
+    vertical window centred on the hit pixel, ``pixels_per_metre`` times the
+    reflected ray's length tall (at least one pixel): farther reflected objects
+    blur more.
+
+    Returns
+    -------
+    (H, W, 3) float32: the blurred SSR colour (0 without a hit).
+    """
+    if pixels_per_metre < 0:
+        raise InputError(f"--blur {pixels_per_metre}: must be >= 0")
+    out = trace.color.copy()
+    if pixels_per_metre == 0 or not trace.hit.any():
+        return out
+    h, w = trace.hit.shape
+    cumulative = np.zeros((h + 1, w, 3))
+    np.cumsum(gbuffer.color, axis=0, out=cumulative[1:])
+    rows, cols = np.nonzero(trace.hit)
+    x, y = trace.hit_pixel[rows, cols, 0], trace.hit_pixel[rows, cols, 1]
+    length = np.linalg.norm(trace.hit_position[rows, cols] - gbuffer.position[rows, cols], axis=-1)
+    half = np.maximum(0.5 * pixels_per_metre * length, 0.5)
+    column = np.clip(np.floor(x).astype(np.int64), 0, w - 1)
+    top = np.clip(np.floor(y - half).astype(np.int64), 0, h - 1)
+    bottom = np.clip(np.floor(y + half).astype(np.int64) + 1, 1, h)
+    bottom = np.maximum(bottom, top + 1)
+    total = cumulative[bottom, column] - cumulative[top, column]
+    out[rows, cols] = (total / (bottom - top)[:, None]).astype(np.float32)
+    return out
+
+
+def blend(ssr_color: np.ndarray, hit: np.ndarray, confidence: np.ndarray, fallback: np.ndarray,
+          mode: str) -> np.ndarray:
+    """Combine SSR with a fallback, as the thesis discusses.
+
+    ``add``: SSR plus fallback (too bright where both contribute); ``binary``:
+    SSR where it hit, the fallback elsewhere; ``fade``: ``c SSR + (1 - c)
+    fallback`` with the screen-edge confidence ``c`` (0 without a hit).
+    """
+    hit3 = hit[..., None]
+    if mode == "add":
+        return np.where(hit3, ssr_color, 0.0) + fallback
+    if mode == "binary":
+        return np.where(hit3, ssr_color, fallback)
+    if mode == "fade":
+        c = np.where(hit, confidence, 0.0)[..., None]
+        return c * ssr_color + (1.0 - c) * fallback
+    raise InputError(f"--blend {mode!r}: unknown blend mode (choose {', '.join(BLENDS)})")
+
+
+@dataclass(eq=False)
+class Resolved:
+    """Reflection layer and composite of every variant, (H, W, 3) float32 each."""
+
+    reflection: dict
+    composite: dict
+    fresnel: np.ndarray
+
+
+def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_mode: str = "fade",
+                     blur: float = 0.0) -> Resolved:
+    """Reflection layers and composites for :data:`VARIANTS`.
+
+    ``ssr`` is SSR alone (black without a hit); ``ssr+cm`` and ``ssr+pccm``
+    blend SSR with the cubemap or the parallax-corrected cubemap by
+    ``blend_mode``; ``cm`` and ``pccm`` are the fallbacks alone. Every
+    composite uses the same Schlick F, so composite errors come from the
+    reflection term alone.
+    """
+    if blend_mode not in BLENDS:
+        raise InputError(f"--blend {blend_mode!r}: unknown blend mode (choose {', '.join(BLENDS)})")
+    reflective = gbuffer.reflective
+    positions, directions = reflection_world(gbuffer)
+    cm = np.zeros_like(gbuffer.color)
+    pccm = np.zeros_like(gbuffer.color)
+    cm[reflective] = cubemap_lookup(cubemap, directions[reflective])
+    corrected = pccm_directions(positions[reflective], directions[reflective], cubemap.probe, cubemap.proxy_min,
+                                cubemap.proxy_max)
+    pccm[reflective] = cubemap_lookup(cubemap, corrected)
+    ssr_color = blur_along_screen_y(gbuffer, trace, pixels_per_metre=blur) if blur else trace.color
+    layers = {
+        "ssr": np.where(trace.hit[..., None], ssr_color, 0.0),
+        "ssr+cm": blend(ssr_color, trace.hit, trace.confidence, cm, blend_mode),
+        "ssr+pccm": blend(ssr_color, trace.hit, trace.confidence, pccm, blend_mode),
+        "cm": cm,
+        "pccm": pccm,
+    }
+    layers = {k: np.where(reflective[..., None], v, 0.0).astype(np.float32) for k, v in layers.items()}
+    f = fresnel(gbuffer)
+    composites = {k: composite(gbuffer.color, v, f, reflective).astype(np.float32) for k, v in layers.items()}
+    return Resolved(reflection=layers, composite=composites, fresnel=f)
