@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from scene_files import FLOOR_DIFFUSE, write_scene
@@ -146,3 +147,94 @@ def test_bench_command_prints_its_figures(capsys):
     assert code == 0, err
     for label in ("cold", "warm", "rays", "throughput", "peak memory", "bytes/pixel"):
         assert label in out
+
+
+@pytest.fixture(scope="module")
+def rendered_dir(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("render")
+    scene = write_scene(folder)
+    out = folder / "out"
+    assert main(["render", str(scene), "--size", "64x36", "--cubemap-size", "8", "-q", "-o", str(out)]) == 0
+    return out
+
+
+def test_trace_writes_its_layers_and_previews(capsys, rendered_dir):
+    import OpenEXR
+
+    from ssrtruth.outputs import trace_files
+
+    code, out, err = run_cli(capsys, "trace", rendered_dir, "--method", "view", "--fallback", "cm", "-q")
+    assert code == 0, err
+    for name in trace_files("view"):
+        assert (rendered_dir / name).is_file(), name
+    channels = set(OpenEXR.File(str(rendered_dir / "ssr-view.exr"), separate_channels=True).channels())
+    for layer in ("reflection.R", "hit.A", "hit_pixel.X", "hit_pixel.Y", "steps.I", "confidence.Y",
+                  "composite-ssr.R", "composite-ssr-cm.G", "composite-ssr-pccm.B", "composite-cm.R",
+                  "composite-pccm.R"):
+        assert layer in channels, layer
+
+
+def test_trace_round_trips_through_its_exr(rendered_dir, capsys):
+    from ssrtruth import exr
+    from ssrtruth.ssr import trace
+
+    assert run_cli(capsys, "trace", rendered_dir, "--method", "screen", "--thickness", "0.3", "-q")[0] == 0
+    loaded, meta, _ = exr.load_trace(rendered_dir / "ssr-screen.exr")
+    gbuffer, _ = exr.load_gbuffer(rendered_dir / "gbuffer.exr")
+    again = trace(gbuffer, method="screen", params=loaded.params)
+    assert loaded.params.thickness == 0.3 and meta["method"] == "screen"
+    np.testing.assert_array_equal(loaded.hit, again.hit)
+    np.testing.assert_array_equal(loaded.march_steps, again.march_steps)
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--method", "dda"], "invalid choice: 'dda'"),
+    (["--thickness", "-1"], "--thickness -1.0: must be a finite number >= 0"),
+    (["--max-steps", "0"], "--max-steps 0"),
+    (["--blur", "-2"], "--blur -2.0"),
+])
+def test_trace_bad_options(capsys, rendered_dir, args, fragment):
+    before = sorted(p.name for p in rendered_dir.iterdir())
+    code, _, err = run_cli(capsys, "trace", rendered_dir, *args)
+    assert_one_line_error(code, err, fragment)
+    assert sorted(p.name for p in rendered_dir.iterdir()) == before
+
+
+def test_trace_needs_the_render_outputs(capsys, tmp_path, rendered_dir):
+    import shutil
+
+    code, _, err = run_cli(capsys, "trace", tmp_path / "missing")
+    assert_one_line_error(code, err, "not a directory")
+    partial = tmp_path / "partial"
+    partial.mkdir()
+    shutil.copy(rendered_dir / "gbuffer.exr", partial / "gbuffer.exr")
+    code, _, err = run_cli(capsys, "trace", partial)
+    assert_one_line_error(code, err, "cubemap.exr", "file not found")
+    assert sorted(p.name for p in partial.iterdir()) == ["gbuffer.exr"]
+
+
+def test_trace_refuses_nan_depth(capsys, tmp_path, rendered_dir):
+    import shutil
+
+    from ssrtruth import exr
+
+    broken = tmp_path / "broken"
+    shutil.copytree(rendered_dir, broken)
+    gbuffer, meta = exr.load_gbuffer(broken / "gbuffer.exr")
+    gbuffer.linear_depth[2, 3] = np.nan
+    exr.save_gbuffer(broken / "gbuffer.exr", gbuffer, metadata={k: meta[k] for k in ("scene", "view")})
+    code, _, err = run_cli(capsys, "trace", broken)
+    assert_one_line_error(code, err, "linear_depth has 1 NaN/Inf values")
+
+
+def test_trace_refuses_a_cubemap_of_another_view(capsys, tmp_path, rendered_dir):
+    import shutil
+
+    from ssrtruth import exr
+
+    mixed = tmp_path / "mixed"
+    shutil.copytree(rendered_dir, mixed)
+    cubemap, meta = exr.load_cubemap(mixed / "cubemap.exr")
+    exr.save_cubemap(mixed / "cubemap.exr", cubemap, metadata={"scene": meta["scene"], "view": "other"})
+    code, _, err = run_cli(capsys, "trace", mixed)
+    assert_one_line_error(code, err, "view 'other' differs")

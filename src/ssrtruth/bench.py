@@ -137,15 +137,15 @@ def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> i
         print(f"        {steps.sum() / warm / 1e9:.3f} G steps/s")
     ratio = warm_times["view"] / warm_times["screen"]
     print(f"view/screen time   {ratio:.2f}x (the thesis measured screen-space sampling 2.1-2.5x faster)")
-    print("screen scaling     time per pixel relative to 1280x720; default budget max(W, H) steps, "
-          "and a fixed budget of 512")
+    print("screen scaling     time per pixel relative to 1280x720, with the default budget of 512 steps "
+          "and the thesis's max(W, H)")
     from .ssr_params import SSRParams
 
     base = {}
     for scaled in ((1280, 720), (1920, 1080), (3840, 2160)):
         g, _ = render_views(loaded, size=scaled)
         cells = []
-        for label, params in (("max(W,H)", SSRParams()), ("512", SSRParams(max_steps=512))):
+        for label, params in (("512 (default)", SSRParams()), ("max(W,H)", SSRParams(max_steps=None))):
             trace(g, method="screen", params=params)
             seconds = statistics.median([trace(g, method="screen", params=params).seconds
                                          for _ in range(max(1, min(repeat, 3)))])

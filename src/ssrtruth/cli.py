@@ -145,8 +145,16 @@ def _cmd_bench(args) -> int:
     return bench.bench_ssr(scene=args.scene, size=parse_size(args.size), repeat=args.repeat)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (``ssrtruth: error: ...``), exit status 2."""
+
+    def error(self, message):
+        command = self.prog.split()[-1] + ": " if " " in self.prog else ""
+        self.exit(2, f"ssrtruth: error: {command}{message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="ssrtruth", description="Ray-traced ground truth for screen-space "
+    parser = _Parser(prog="ssrtruth", description="Ray-traced ground truth for screen-space "
                                      "reflections: where and why SSR fails.")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -203,7 +211,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # usage errors (one line, status 2) and --help (status 0)
+        return int(exc.code or 0)
     try:
         return int(args.func(args) or 0)
     except (InputError, BackendError) as exc:
