@@ -23,8 +23,6 @@ from .ssr_params import METHODS, NEAR_CLIP_MARGIN, SCREEN_PHASE, SSRParams
 
 __all__ = ["Trace", "trace", "check_gbuffer", "edge_confidence"]
 
-_MARCH, _REFINE, _DONE = 0, 1, 2
-
 
 @dataclass(eq=False)
 class Trace(_Layered):
@@ -256,50 +254,41 @@ def _march(xp, dr, gbuffer: GBuffer, params: SSRParams, method: str) -> dict:
 
     n = dr.width(p.x)
     zero = dr.zeros(Float, n)
-    state = (dr.select(usable, UInt32(_MARCH), UInt32(_DONE)), dr.zeros(UInt32, n), dr.zeros(UInt32, n),
-             dr.zeros(UInt32, n), zero, zero, zero + dr.inf, zero, dr.zeros(Bool, n), dr.full(Bool, True, n))
 
-    def cond(mode, k, b, rounds, lo, hi, delta_hi, s_hit, hit, front):
-        return mode != _DONE
+    def refine(enter, s, delta, b):
+        """Bisection between the last sample in front and the first behind (lanes in ``enter``)."""
+        def cond(lo, hi, delta_hi, rounds, b):
+            return enter & (rounds < binary_steps)
 
-    def body(mode, k, b, rounds, lo, hi, delta_hi, s_hit, hit, front):
-        marching = mode == _MARCH
-        refining = mode == _REFINE
-        k = dr.select(marching, k + 1, k)
-        s_march = (Float(k) + phase) * ds
-        exhausted = marching & ((k > max_steps) | (s_march > s_end))
-        mid = (lo + hi) * 0.5
-        s = dr.select(refining, mid, s_march)
-        active = (marching & ~exhausted) | refining
-        off, delta, near_origin = sample(s, active)
-        behind = delta >= 0
-        stop = exhausted | (marching & off)
-        on_screen = marching & ~exhausted & ~off
+        def body(lo, hi, delta_hi, rounds, b):
+            mid = (lo + hi) * 0.5
+            off, delta_mid, _ = sample(mid, enter)
+            towards = off | (delta_mid >= 0)  # off-screen counts as behind, delta = +inf
+            return (dr.select(towards, lo, mid), dr.select(towards, mid, hi),
+                    dr.select(towards, delta_mid, delta_hi), rounds + 1, b + 1)
+
+        lo, hi, delta_hi, _, b = dr.while_loop((s - ds, s, delta, dr.zeros(UInt32, n), b), cond, body)
+        return hi, delta_hi, b
+
+    def cond(k, b, front, hit, s_hit, done):
+        return ~done
+
+    def body(k, b, front, hit, s_hit, done):
+        k = k + 1
+        s = (Float(k) + phase) * ds
+        exhausted = (k > max_steps) | (s > s_end)
+        off, delta, near_origin = sample(s, ~exhausted)
+        on_screen = ~exhausted & ~off
         # Refine only where the ray goes from in front of the depth buffer to behind it.
-        crossing = behind & ~near_origin
+        crossing = (delta >= 0) & ~near_origin
         enter = on_screen & crossing & front
         front = dr.select(on_screen, ~crossing, front)
-        lo = dr.select(enter, s_march - ds, lo)
-        hi = dr.select(enter, s_march, hi)
-        delta_hi = dr.select(enter, delta, delta_hi)
-        rounds = dr.select(enter, 0, rounds)
-        # One bisection step for refining lanes (off-screen counts as behind).
-        b = dr.select(refining, b + 1, b)
-        rounds = dr.select(refining, rounds + 1, rounds)
-        towards = refining & (off | behind)
-        hi = dr.select(towards, mid, hi)
-        delta_hi = dr.select(towards, delta, delta_hi)
-        lo = dr.select(refining & ~(off | behind), mid, lo)
-        deciding = (enter & (binary_steps == 0)) | (refining & (rounds >= binary_steps))
-        accept = deciding & (delta_hi <= thickness)
-        hit = hit | accept
-        s_hit = dr.select(accept, hi, s_hit)
-        mode = dr.select(stop, _DONE, mode)
-        mode = dr.select(enter & ~deciding, _REFINE, mode)
-        mode = dr.select(deciding, dr.select(accept, _DONE, _MARCH), mode)
-        return mode, k, b, rounds, lo, hi, delta_hi, s_hit, hit, front
+        hi, delta_hi, b = refine(enter, s, delta, b)
+        accept = enter & (delta_hi <= thickness)
+        return k, b, front, hit | accept, dr.select(accept, hi, s_hit), exhausted | off | accept
 
-    mode, k, b, rounds, lo, hi, delta_hi, s_hit, hit, front = dr.while_loop(state, cond, body)
+    state = (dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(Bool, True, n), dr.zeros(Bool, n), zero, ~usable)
+    k, b, front, hit, s_hit, done = dr.while_loop(state, cond, body)
     x, y, _ = point(s_hit)
     q = position(s_hit)
     fetch = UInt32(dr.floor(y)) * w + UInt32(dr.floor(x))
