@@ -1,5 +1,5 @@
 # Two commands do all the set-up on a fresh machine:
-#   make run    install everything, then run the main job on the default scene
+#   make run    install everything, then run the main job (render, trace, compare, report) on the default scene
 #   make test   install everything, then run the test suite
 PYTHON ?= python3
 VENV   ?= .venv
@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml tools/ensure-llvm.sh
 	touch $@
 
 run: setup
-	$(VENV)/bin/ssrtruth render -o $(OUT)
+	$(VENV)/bin/ssrtruth run -o $(OUT)
 
 test: setup
 	$(PY) -m pytest
@@ -32,3 +32,6 @@ clean:
 
 docs-images: setup
 	$(PY) tools/make_docs_images.py
+
+accuracy-references: setup
+	$(PY) tools/measure_accuracy.py

@@ -136,6 +136,49 @@ def _cmd_trace(args) -> int:
     return 0
 
 
+def _methods(text: str) -> list[str]:
+    from .ssr_params import METHODS
+
+    methods = [m.strip() for m in text.split(",") if m.strip()]
+    for method in methods:
+        if method not in METHODS:
+            raise InputError(f"--method {method!r}: unknown SSR method (choose {', '.join(METHODS)})")
+    if not methods:
+        raise InputError(f"--method {text!r}: give at least one method")
+    return methods
+
+
+def _cmd_compare(args) -> int:
+    from .pipeline import compare_directory
+
+    progress = _Progress(args.quiet)
+    methods = _methods(args.method) if args.method else None
+    html, report = compare_directory(args.directory, methods, progress=progress)
+    _print_summary(report)
+    print(html)
+    return 0
+
+
+def _print_summary(report: dict) -> None:
+    for method, metrics in report["methods"].items():
+        correct = metrics["correct_share_of_visible"]
+        print(f"{method}: correct on {correct:.1%} of visible pixels, wrong hits on {metrics['wrong_share']:.1%} "
+              f"of reflective pixels, {metrics['steps']['mean']:.0f} steps per ray"
+              if correct is not None else f"{method}: no visible pixels", file=sys.stderr)
+
+
+def _cmd_run(args) -> int:
+    from .pipeline import DEFAULT_OUTPUT, run
+
+    progress = _Progress(args.quiet)
+    size = parse_size(args.size) if args.size else None
+    html, report = run(args.scene, view=args.view, size=size, methods=_methods(args.method), mirror=args.mirror,
+                       output=args.output or DEFAULT_OUTPUT, progress=progress)
+    _print_summary(report)
+    print(f"report: {html}")
+    return 0
+
+
 def _cmd_bench(args) -> int:
     from . import bench
 
@@ -198,6 +241,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--blur", type=float, default=0.0, help="distance blur, pixels per metre of ray (0: off)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_trace)
+
+    p = sub.add_parser("compare", help="classify SSR's failures against the truth and write the report")
+    p.add_argument("directory", help="output directory of `ssrtruth render` and `ssrtruth trace`")
+    p.add_argument("--method", help="comma-separated methods (default: every ssr-<method>.exr found)")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("run", help="render, trace, compare and report in one go")
+    p.add_argument("scene", nargs="?", help="bundled scene or Mitsuba XML (default: the default bundled scene)")
+    p.add_argument("--view")
+    p.add_argument("--size", help="WIDTHxHEIGHT")
+    p.add_argument("--method", default="screen,view", help="comma-separated SSR methods (default screen,view)")
+    p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB")
+    p.add_argument("-o", "--output", help="output directory (default ./ssrtruth-out)")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("bench", help="print benchmark figures")
     p.add_argument("what", choices=["gt", "ssr"], help="gt: G-buffer + truth + cubemap; ssr: the SSR kernels")

@@ -1,0 +1,231 @@
+"""Plain-numpy references of the SSR marches and the PCCM lookup direction.
+
+Written from the specification in :mod:`ssrtruth.ssr_params` only (never from
+:mod:`ssrtruth.ssr`), one Python loop per ray, in float64, so that the tests can
+check the Dr.Jit kernels pixel for pixel. Where the specification leaves a
+choice open, the choice taken is marked ``# reading:``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ssrtruth.ssr_params import METHODS, NEAR_CLIP_MARGIN, SCREEN_PHASE
+
+__all__ = ["reference_trace", "reference_pccm_direction"]
+
+
+def _march(sample, ds, s_end, scene, width, height, params, origin, phase=0.0):
+    """The specification's state machine for one ray.
+
+    ``sample(s)`` returns ``(x, y, ray_depth)``. Returns ``(k, b, s_hit)``,
+    ``s_hit`` None without a hit.
+    """
+    max_steps, binary_steps, thickness = params.max_steps, params.binary_steps, params.thickness
+
+    def probe(s):
+        # delta at s, or None where s is off-screen.
+        x, y, ray = sample(s)
+        # reading: a non-finite screen point counts as off-screen (cannot occur
+        # for a ray whose segment stays in front of the camera).
+        if not (0.0 <= x < width and 0.0 <= y < height):
+            return None
+        return ray - scene[math.floor(y)][math.floor(x)]
+
+    k = b = 0
+    front = True
+    while True:
+        k += 1
+        s = (k + phase) * ds
+        if k > max_steps or s > s_end:
+            return k, b, None
+        delta = probe(s)
+        if delta is None:
+            return k, b, None
+        x, y, _ = sample(s)
+        near_origin = math.hypot(x - origin[0], y - origin[1]) < params.min_hit_distance
+        if delta < 0.0 or near_origin:
+            front = True  # in front of the surface (or too near the origin to start a hit)
+            continue
+        if not front:
+            continue  # still behind the surface that a rejected search found
+        # crossed behind the surface
+        front = False
+        lo, hi, delta_hi = s - ds, s, delta
+        for _ in range(binary_steps):
+            b += 1
+            mid = (lo + hi) / 2.0
+            delta_mid = probe(mid)
+            if delta_mid is None:
+                # off-screen counts as behind, with delta = +inf (so a search
+                # that ends there is rejected); it can only happen by rounding,
+                # the screen segment between lo and hi being on-screen
+                hi, delta_hi = mid, math.inf
+            elif delta_mid >= 0.0:
+                hi, delta_hi = mid, delta_mid
+            else:
+                lo = mid
+        if delta_hi <= thickness:
+            return k, b, hi
+        # thicker than `thickness`: march on from s (k and b keep counting),
+        # refining again only once the ray is back in front
+
+
+def reference_trace(gbuffer, *, method, params) -> dict:
+    """Run the ``screen`` or ``view`` march of the specification on every pixel.
+
+    Parameters
+    ----------
+    gbuffer : ssrtruth.buffers.GBuffer
+    method : {"screen", "view"}
+    params : ssrtruth.ssr_params.SSRParams
+        ``None`` fields are resolved from ``gbuffer.camera``.
+
+    Returns
+    -------
+    dict of numpy arrays, (H, W) or (H, W, C):
+        ``hit`` bool; ``hit_pixel`` (H, W, 2) float64 screen ``x, y`` of the
+        hit (NaN without a hit); ``hit_position`` (H, W, 3) float64 view-space
+        point on the ray at ``s_hit`` (0 without); ``march_steps`` int64 (the
+        spec's ``k`` when the loop stopped, the stopping step included; 0 on
+        non-reflective pixels and where ``L <= 0``); ``refine_steps`` int64
+        (``b``); ``color`` (H, W, 3) float64 G-buffer colour at the fetched
+        pixel (0 without); ``confidence`` float64.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method {method!r}: expected one of {METHODS}")
+    camera = gbuffer.camera
+    p = params.resolved(camera)
+    height, width = gbuffer.height, gbuffer.width
+    near = float(camera.near)
+    ndc = p.depth == "ndc"
+
+    position = np.asarray(gbuffer.position, dtype=np.float64)
+    normal = np.asarray(gbuffer.normal, dtype=np.float64)
+    colour = np.asarray(gbuffer.color, dtype=np.float64)
+    scene = np.asarray(gbuffer.depth if ndc else gbuffer.linear_depth, dtype=np.float64)
+    scene = np.where(np.asarray(gbuffer.valid, dtype=bool), scene, np.inf).tolist()  # background never occludes
+
+    hit = np.zeros((height, width), dtype=bool)
+    hit_pixel = np.full((height, width, 2), np.nan)
+    hit_position = np.zeros((height, width, 3))
+    march_steps = np.zeros((height, width), dtype=np.int64)
+    refine_steps = np.zeros((height, width), dtype=np.int64)
+    hit_colour = np.zeros((height, width, 3))
+    confidence = np.zeros((height, width))
+
+    for i, j in zip(*np.nonzero(np.asarray(gbuffer.reflective, dtype=bool))):
+        P = position[i, j]
+        N = normal[i, j]
+        V = P / np.linalg.norm(P)
+        R = V - 2.0 * np.dot(N, V) * N
+        # reading: "(unit)" means R is normalised after the reflection (N is
+        # used as stored; |N| = 1 up to float32 rounding).
+        R = R / np.linalg.norm(R)
+        px, py, pz = (float(v) for v in P)
+        rx, ry, rz = (float(v) for v in R)
+
+        L = float(p.max_distance)
+        if rz > 0.0:
+            L = min(L, (-NEAR_CLIP_MARGIN * near - pz) / rz)
+        if not L > 0.0:
+            continue  # no hit, 0 steps
+
+        if method == "screen":
+            ex, ey, ez = px + L * rx, py + L * ry, pz + L * rz
+            x0, y0, _ = camera.project(px, py, pz)
+            x1, y1, _ = camera.project(ex, ey, ez)
+            k0, k1 = 1.0 / -pz, 1.0 / -ez
+            D = max(abs(x1 - x0), abs(y1 - y0), 1e-6)
+            ds, s_end = 1.0 / D, 1.0
+
+            def screen_point(s):
+                return x0 + s * (x1 - x0), y0 + s * (y1 - y0), k0 + s * (k1 - k0)
+
+            def sample(s):
+                x, y, kk = screen_point(s)
+                # reading: in "ndc" mode the ray's view z is -1/k (the z of
+                # the interpolated view-space point, exactly).
+                return x, y, (camera.window_depth(-1.0 / kk) if ndc else 1.0 / kk)
+
+            def point(s):
+                _, _, kk = screen_point(s)
+                return tuple((a * k0 + s * (e * k1 - a * k0)) / kk
+                             for a, e in ((px, ex), (py, ey), (pz, ez)))
+        else:
+            ds, s_end = float(p.view_step), L
+
+            def point(s):
+                return px + s * rx, py + s * ry, pz + s * rz
+
+            def sample(s):
+                x, y, z = point(s)
+                sx, sy, _ = camera.project(x, y, z)
+                return sx, sy, (camera.window_depth(z) if ndc else -z)
+
+        origin = camera.project(px, py, pz)[:2]
+        phase = SCREEN_PHASE if method == "screen" else 0.0
+        k, b, s_hit = _march(sample, ds, s_end, scene, width, height, p, origin, phase)
+        march_steps[i, j] = k
+        refine_steps[i, j] = b
+        if s_hit is None:
+            continue
+        if method == "screen":
+            hx, hy, _ = screen_point(s_hit)
+        else:
+            hx, hy, _ = camera.project(*point(s_hit))
+        hit[i, j] = True
+        hit_pixel[i, j] = (hx, hy)
+        hit_position[i, j] = point(s_hit)
+        hit_colour[i, j] = colour[math.floor(hy), math.floor(hx)]
+        if p.edge_fade == 0:
+            confidence[i, j] = 1.0
+        else:
+            e = min(hx, width - hx, hy, height - hy)
+            confidence[i, j] = min(1.0, e / (p.edge_fade * min(width, height)))
+
+    return {
+        "hit": hit,
+        "hit_pixel": hit_pixel,
+        "hit_position": hit_position,
+        "march_steps": march_steps,
+        "refine_steps": refine_steps,
+        "color": hit_colour,
+        "confidence": confidence,
+    }
+
+
+def reference_pccm_direction(position_world, direction_world, probe, box_min, box_max) -> np.ndarray:
+    """Parallax-corrected cubemap lookup direction, (..., 3) float64.
+
+    The ray ``position + t direction`` (``t >= 0``) leaves the axis-aligned box
+    ``[box_min, box_max]`` at the smallest of the three slabs' far-plane ``t``;
+    the result is the unit vector from ``probe`` to that exit point. Where the
+    position is not inside the box (closed), where the exit ``t`` is not > 0
+    (a point on the box's surface leaving it), or where the exit point is the
+    probe itself, ``direction`` is returned unchanged (the plain cubemap lookup).
+    All arguments broadcast against each other over their leading axes.
+    """
+    p = np.asarray(position_world, dtype=np.float64)
+    d = np.asarray(direction_world, dtype=np.float64)
+    probe = np.asarray(probe, dtype=np.float64)
+    lo = np.asarray(box_min, dtype=np.float64)
+    hi = np.asarray(box_max, dtype=np.float64)
+    p, d, probe, lo, hi = np.broadcast_arrays(p, d, probe, lo, hi)
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        plane = np.where(d > 0, hi, lo)
+        t_axis = np.where(d != 0, (plane - p) / d, np.inf)
+    t_exit = np.min(t_axis, axis=-1)
+    inside = np.all((p >= lo) & (p <= hi), axis=-1)
+    ok = inside & (t_exit > 0) & np.isfinite(t_exit)
+    t_safe = np.where(ok, t_exit, 0.0)
+    exit_point = p + t_safe[..., None] * d
+    v = exit_point - probe
+    length = np.linalg.norm(v, axis=-1)
+    ok &= length > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corrected = v / np.where(ok, length, 1.0)[..., None]
+    return np.where(ok[..., None], corrected, d)
