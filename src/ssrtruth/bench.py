@@ -155,3 +155,41 @@ def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> i
         print(f"  {scaled[0]}x{scaled[1]:<5d} " + "; ".join(cells))
         del g
     return 0
+
+
+def bench_run(*, scene: str | None = None, size=(1280, 720), repeat: int = 2) -> int:
+    """Time `ssrtruth run` (render, trace both methods, compare, report) and `compare` alone."""
+    import subprocess
+    import sys
+    import tempfile
+
+    from .pipeline import compare_directory, run
+
+    width, height = size
+    with tempfile.TemporaryDirectory() as folder:
+        # Cold: a fresh process, as a user's first command (imports, scene load,
+        # kernels from Dr.Jit's disk cache or compiled).
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "ssrtruth", "run", *([scene] if scene else []), "--size",
+                        f"{width}x{height}", "-q", "-o", f"{folder}/cold"], check=True, capture_output=True)
+        cold = time.perf_counter() - start
+        run(scene, size=size, output=f"{folder}/warm")  # warm-up in this process
+        timings = {}
+        for label, perceptual in (("full", True), ("fast", False)):
+            runs, compares = [], []
+            for _ in range(max(1, repeat)):
+                start = time.perf_counter()
+                run(scene, size=size, output=f"{folder}/warm", perceptual=perceptual)
+                runs.append(time.perf_counter() - start)
+                start = time.perf_counter()
+                compare_directory(f"{folder}/warm", perceptual=perceptual)
+                compares.append(time.perf_counter() - start)
+            timings[label] = (statistics.median(runs), statistics.median(compares))
+    print(f"ssrtruth bench run: scene {scene or 'default'}, {width}x{height}, methods screen and view")
+    print(f"machine            {_machine()}")
+    print(f"run cold           {cold:.2f} s (new process)   target <= 20 s: {'met' if cold <= 20 else 'MISSED'}")
+    for label, (run_s, compare_s) in timings.items():
+        what = "all metrics" if label == "full" else "--fast: no SSIM, no FLIP"
+        print(f"run warm ({label})  {run_s:.2f} s, compare alone {compare_s:.2f} s ({what})   target <= 5 s: "
+              f"{'met' if run_s <= 5 else 'MISSED'}")
+    return 0

@@ -153,7 +153,7 @@ def _cmd_compare(args) -> int:
 
     progress = _Progress(args.quiet)
     methods = _methods(args.method) if args.method else None
-    html, report = compare_directory(args.directory, methods, progress=progress)
+    html, report = compare_directory(args.directory, methods, progress=progress, perceptual=not args.fast)
     _print_summary(report)
     print(html)
     return 0
@@ -173,7 +173,7 @@ def _cmd_run(args) -> int:
     progress = _Progress(args.quiet)
     size = parse_size(args.size) if args.size else None
     html, report = run(args.scene, view=args.view, size=size, methods=_methods(args.method), mirror=args.mirror,
-                       output=args.output or DEFAULT_OUTPUT, progress=progress)
+                       output=args.output or DEFAULT_OUTPUT, progress=progress, perceptual=not args.fast)
     _print_summary(report)
     print(f"report: {html}")
     return 0
@@ -182,10 +182,16 @@ def _cmd_run(args) -> int:
 def _cmd_bench(args) -> int:
     from . import bench
 
+    args.size_default = args.size is None
+    args.size = args.size or "1920x1080"
     if args.what == "gt":
         return bench.bench_gt(scene=args.scene, size=parse_size(args.size), cubemap_size=args.cubemap_size,
                               repeat=args.repeat)
-    return bench.bench_ssr(scene=args.scene, size=parse_size(args.size), repeat=args.repeat)
+    if args.what == "ssr":
+        return bench.bench_ssr(scene=args.scene, size=parse_size(args.size), repeat=args.repeat)
+    return bench.bench_run(scene=None if args.scene == "atrium" and args.size_default else args.scene,
+                           size=parse_size(args.size if not args.size_default else "1280x720"),
+                           repeat=min(args.repeat, 3))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -245,6 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="classify SSR's failures against the truth and write the report")
     p.add_argument("directory", help="output directory of `ssrtruth render` and `ssrtruth trace`")
     p.add_argument("--method", help="comma-separated methods (default: every ssr-<method>.exr found)")
+    p.add_argument("--fast", action="store_true", help="skip SSIM and FLIP, the slowest metrics")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_compare)
 
@@ -255,13 +262,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", default="screen,view", help="comma-separated SSR methods (default screen,view)")
     p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB")
     p.add_argument("-o", "--output", help="output directory (default ./ssrtruth-out)")
+    p.add_argument("--fast", action="store_true", help="skip SSIM and FLIP, the slowest metrics")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("bench", help="print benchmark figures")
-    p.add_argument("what", choices=["gt", "ssr"], help="gt: G-buffer + truth + cubemap; ssr: the SSR kernels")
-    p.add_argument("--scene", default="atrium")
-    p.add_argument("--size", default="1920x1080")
+    p.add_argument("what", choices=["gt", "ssr", "run"],
+                   help="gt: G-buffer + truth + cubemap; ssr: the SSR kernels; run: the whole `ssrtruth run`")
+    p.add_argument("--scene", default="atrium", help="default atrium (run: the default bundled scene)")
+    p.add_argument("--size", help="default 1920x1080 (run: 1280x720)")
     p.add_argument("--cubemap-size", type=int, default=256)
     p.add_argument("--repeat", type=int, default=5, help="warm runs (median reported)")
     p.set_defaults(func=_cmd_bench)

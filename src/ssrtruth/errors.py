@@ -162,16 +162,18 @@ def pixel_error(reflection: np.ndarray, truth_reflection: np.ndarray) -> np.ndar
     return np.mean(np.abs(reflection - truth_reflection), axis=-1).astype(np.float32)
 
 
-def _error_stats(test: np.ndarray, reference: np.ndarray, data_range: float) -> dict:
-    """Mean absolute error, RMSE and PSNR of (N, 3) arrays (None when empty)."""
-    from skimage.metrics import mean_squared_error, peak_signal_noise_ratio
+def _stats_from_sums(pixels: int, absolute_sum: float, squared_sum: float, data_range: float) -> dict:
+    """Mean absolute error, RMSE and PSNR over ``pixels`` RGB pixels from their error sums.
 
-    if test.size == 0:
+    PSNR is ``10 log10(data_range**2 / MSE)``, the definition of
+    ``skimage.metrics.peak_signal_noise_ratio``; None where undefined.
+    """
+    if pixels == 0:
         return {"pixels": 0, "mae": None, "rmse": None, "psnr": None}
-    mse = float(mean_squared_error(reference, test))
-    psnr = None if mse == 0 else float(peak_signal_noise_ratio(reference, test, data_range=data_range))
-    return {"pixels": int(test.shape[0]), "mae": float(np.mean(np.abs(test - reference))),
-            "rmse": float(np.sqrt(mse)), "psnr": psnr}
+    mse = squared_sum / (3 * pixels)
+    psnr = None if mse == 0 else float(10.0 * np.log10(data_range**2 / mse))
+    return {"pixels": int(pixels), "mae": float(absolute_sum / (3 * pixels)), "rmse": float(np.sqrt(mse)),
+            "psnr": psnr}
 
 
 def _flip_crop(reflective: np.ndarray, margin: int = 8) -> tuple[slice, slice]:
@@ -181,7 +183,8 @@ def _flip_crop(reflective: np.ndarray, margin: int = 8) -> tuple[slice, slice]:
             slice(max(cols.min() - margin, 0), min(cols.max() + margin + 1, w)))
 
 
-def _image_metrics(reference: np.ndarray, test: np.ndarray, reflective: np.ndarray, exposure: float) -> dict:
+def _image_metrics(reference: np.ndarray, test: np.ndarray, reflective: np.ndarray, exposure: float,
+                   perceptual: bool = True) -> dict:
     """PSNR and SSIM (scikit-image) of the linear composites; mean FLIP (NVIDIA,
     LDR) over the reflective pixels of the composites as displayed (the
     previews' exposure and sRGB), computed on the reflective pixels' bounding
@@ -196,6 +199,8 @@ def _image_metrics(reference: np.ndarray, test: np.ndarray, reflective: np.ndarr
     test = np.ascontiguousarray(np.clip(test, 0.0, None), dtype=np.float32)
     equal = np.array_equal(reference, test)
     psnr = None if equal else float(peak_signal_noise_ratio(reference, test, data_range=data_range))
+    if not perceptual:
+        return {"psnr": psnr, "ssim": None, "flip": None}
     small = min(reference.shape[:2]) < 7
     ssim = None if small else float(structural_similarity(reference, test, data_range=data_range,
                                                           channel_axis=-1))
@@ -214,7 +219,7 @@ def _image_metrics(reference: np.ndarray, test: np.ndarray, reflective: np.ndarr
 def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
             tolerance: ErrorTolerance | None = None, blend_mode: str = "fade", blur: float = 0.0,
             classes: ClassMap | None = None, exposure: float | None = None,
-            shared: dict | None = None) -> tuple[dict, ClassMap, dict]:
+            shared: dict | None = None, perceptual: bool = True) -> tuple[dict, ClassMap, dict]:
     """Metrics of one SSR method against the truth.
 
     Returns
@@ -253,30 +258,39 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
 
     reference = truth.reflection
     data_range = float(max(reference[reflective].max() if total else 1.0, 1e-6))
-    reflection_error = {}
-    errors = {}
+    # Sums of absolute and squared error per class code in one pass
+    # (np.bincount), instead of a mask per cell.
+    codes = classes.code.ravel().astype(np.int64)
+    pixels_per_code = np.bincount(codes, minlength=60)
+    reflection_error, errors, absolute_sums = {}, {}, {}
     for variant in VARIANTS:
-        layer = resolved.reflection[variant]
-        errors[variant] = np.where(reflective, pixel_error(layer, reference), 0.0).astype(np.float32)
-        cells = {cname: {oname: _error_stats(layer[(category == c) & (outcome == o) & reflective],
-                                             reference[(category == c) & (outcome == o) & reflective], data_range)
-                         for o, oname in OUTCOME_NAMES.items()} for c, cname in CATEGORY_NAMES.items()}
-        by_category = {cname: _error_stats(layer[(category == c) & reflective], reference[(category == c) & reflective],
-                                           data_range) for c, cname in CATEGORY_NAMES.items()}
-        reflection_error[variant] = {"all": _error_stats(layer[reflective], reference[reflective], data_range),
-                                     "category": by_category, "cells": cells}
+        difference = (resolved.reflection[variant] - reference).reshape(-1, 3).astype(np.float64)
+        absolute = np.abs(difference).sum(axis=1)
+        squared = np.square(difference).sum(axis=1)
+        errors[variant] = np.where(reflective, (absolute / 3.0).reshape(reflective.shape), 0.0).astype(np.float32)
+        abs_per_code = np.bincount(codes, weights=absolute, minlength=60)
+        sq_per_code = np.bincount(codes, weights=squared, minlength=60)
+        absolute_sums[variant] = abs_per_code
+
+        def stats(code_list):
+            n = int(pixels_per_code[code_list].sum())
+            return _stats_from_sums(n, abs_per_code[code_list].sum(), sq_per_code[code_list].sum(), data_range)
+
+        cells = {cname: {oname: stats([10 * c + o]) for o, oname in OUTCOME_NAMES.items()}
+                 for c, cname in CATEGORY_NAMES.items()}
+        by_category = {cname: stats([10 * c + o for o in Outcome]) for c, cname in CATEGORY_NAMES.items()}
+        every = [10 * c + o for c in CATEGORY_NAMES for o in Outcome]
+        reflection_error[variant] = {"all": stats(every), "category": by_category, "cells": cells}
 
     recovered = {}
-    ssr_abs = np.abs(resolved.reflection["ssr"] - reference).sum(axis=-1)
     for variant in ("ssr+cm", "ssr+pccm", "cm", "pccm"):
-        variant_abs = np.abs(resolved.reflection[variant] - reference).sum(axis=-1)
         per_category = {}
         for c, cname in CATEGORY_NAMES.items():
-            mask = (category == c) & reflective
-            base = float(ssr_abs[mask].sum())
-            per_category[cname] = None if base == 0 else float((base - variant_abs[mask].sum()) / base)
-        base = float(ssr_abs[reflective].sum())
-        per_category["all"] = None if base == 0 else float((base - variant_abs[reflective].sum()) / base)
+            cell = [10 * c + o for o in Outcome]
+            base = float(absolute_sums["ssr"][cell].sum())
+            per_category[cname] = None if base == 0 else float((base - absolute_sums[variant][cell].sum()) / base)
+        base = float(absolute_sums["ssr"][1:].sum())
+        per_category["all"] = None if base == 0 else float((base - absolute_sums[variant][1:].sum()) / base)
         recovered[variant] = per_category
 
     from concurrent.futures import ThreadPoolExecutor
@@ -289,8 +303,8 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
     shared = {} if shared is None else shared
     todo = [v for v in VARIANTS if not (v in ("cm", "pccm") and v in shared)]
     with ThreadPoolExecutor(max_workers=2) as pool:  # FLIP and SSIM release the GIL for most of their time
-        futures = {v: pool.submit(_image_metrics, truth.composite, resolved.composite[v], reflective, exposure)
-                   for v in todo}
+        futures = {v: pool.submit(_image_metrics, truth.composite, resolved.composite[v], reflective, exposure,
+                                  perceptual) for v in todo}
         composite = {v: f.result() for v, f in futures.items()}
     for v in ("cm", "pccm"):
         composite[v] = shared.setdefault(v, composite.get(v))

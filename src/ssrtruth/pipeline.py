@@ -77,7 +77,7 @@ def _load_inputs(directory: Path, methods: Sequence[str] | None):
 
 
 def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | None = None, *,
-                      tolerance=None, progress: Progress | None = None) -> tuple[Path, dict]:
+                      tolerance=None, progress: Progress | None = None, perceptual: bool = True) -> tuple[Path, dict]:
     """Compare every traced method of a render directory with the truth; write the report.
 
     Returns
@@ -103,7 +103,7 @@ def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | Non
         metrics, classes, layers = compare(gbuffer, truth, trace, cubemap, tolerance=tolerance,
                                            blend_mode=trace_meta.get("blend", "fade"),
                                            blur=float(trace_meta.get("blur", 0.0)), exposure=exposure,
-                                           shared=shared)
+                                           shared=shared, perceptual=perceptual)
         results[method] = (metrics, classes, layers)
     report = {
         "scene": meta.get("scene"), "view": meta.get("view"), "scene_file": meta.get("scene_file"),
@@ -160,7 +160,7 @@ def _json_default(value):
 
 def run(scene: str | None = None, *, view: str | None = None, size=None, methods: Sequence[str] = ("screen", "view"),
         mirror: Sequence[str] | None = None, output: str | os.PathLike = DEFAULT_OUTPUT,
-        progress: Progress | None = None, params=None) -> tuple[Path, dict]:
+        progress: Progress | None = None, params=None, perceptual: bool = True) -> tuple[Path, dict]:
     """Render, trace every method, compare and write the report (``ssrtruth run``)."""
     from .fallback import resolve_variants
     from .gt import camera_for, default_scene_name, load_scene, render
@@ -194,4 +194,4 @@ def run(scene: str | None = None, *, view: str | None = None, size=None, methods
         resolved = resolve_variants(gbuffer, result, cubemap)
         write_trace(output, gbuffer, result, resolved, fallback="pccm",
                     metadata=dict(metadata, blend="fade", blur=0.0))
-    return compare_directory(output, list(methods), progress=progress)
+    return compare_directory(output, list(methods), progress=progress, perceptual=perceptual)

@@ -164,7 +164,7 @@ def save_class_map(path, classes, *, title: str) -> None:
     h, w = code.shape
     fig, ax = plt.subplots(figsize=_figure_size(w, h, inches=7.0))
     try:
-        ax.imshow(class_map_image(code), interpolation="nearest")
+        ax.imshow(_thin(class_map_image(code), _display_stride(w)), interpolation="nearest")
         ax.set_axis_off()
         ax.set_title(title)
         handles = [Patch(facecolor=_rgb01(int(v)), edgecolor="black", linewidth=0.5, label=label)
@@ -214,12 +214,24 @@ def shared_error_scale(errors: dict, reflective) -> float:
     return max(level, 1e-6)
 
 
+def _display_stride(width: int, pixels: int = 800) -> int:
+    """Pixel stride that brings an image near the figure's pixel width: matplotlib
+    resamples every image it draws, which dominates the cost of large pictures."""
+    return max(1, int(math.ceil(width / pixels)))
+
+
+def _thin(array: np.ndarray, stride: int) -> np.ndarray:
+    return array[::stride, ::stride] if stride > 1 else array
+
+
 def _heatmap_axes(ax, error: np.ndarray, reflective: np.ndarray, vmax: float):
     """Draw a masked error map on ``ax``; returns the image for a colour bar."""
     plt = _pyplot()
     from matplotlib.colors import Normalize
 
     cmap = plt.get_cmap("magma").with_extremes(bad=_MASKED_COLOR)
+    stride = _display_stride(error.shape[1])
+    error, reflective = _thin(error, stride), _thin(reflective, stride)
     masked = np.ma.masked_array(error, mask=~reflective | ~np.isfinite(error))
     image = ax.imshow(masked, cmap=cmap, norm=Normalize(vmin=0.0, vmax=vmax), interpolation="nearest")
     ax.set_xticks([])
@@ -259,13 +271,15 @@ def save_error_heatmap(path, error, reflective, *, vmax: float, title: str) -> N
     error, reflective = _check_error(error, reflective)
     vmax = _check_vmax(vmax)
     h, w = error.shape
-    fig, ax = plt.subplots(figsize=_figure_size(w, h, inches=7.0), layout="constrained")
+    fig, ax = plt.subplots(figsize=_figure_size(w, h, inches=7.0))
     try:
         image = _heatmap_axes(ax, error, reflective, vmax)
         ax.set_title(title)
         bar = fig.colorbar(image, ax=ax, extend=_extend(error, reflective, vmax), shrink=0.9)
         bar.set_label(ERROR_LABEL)
-        fig.savefig(os.fspath(path), format="png", dpi=110)
+        # bbox_inches="tight" instead of the constrained layout engine: same
+        # picture, a third of the time.
+        fig.savefig(os.fspath(path), format="png", dpi=110, bbox_inches="tight")
     finally:
         plt.close(fig)
 
@@ -311,7 +325,8 @@ def save_panels(path, *, truth, variants: dict, error, reflective, exposure: flo
                              layout="constrained")
     try:
         for ax, (name, picture) in zip(axes, pictures):
-            ax.imshow(np.clip(tonemap(np.asarray(picture), exposure=exposure), 0.0, 1.0), interpolation="nearest")
+            picture = _thin(np.asarray(picture), _display_stride(w, 400))
+            ax.imshow(np.clip(tonemap(picture, exposure=exposure), 0.0, 1.0), interpolation="nearest")
             ax.set_title(name)
             ax.set_xticks([])
             ax.set_yticks([])
