@@ -238,3 +238,11 @@ def test_trace_refuses_a_cubemap_of_another_view(capsys, tmp_path, rendered_dir)
     exr.save_cubemap(mixed / "cubemap.exr", cubemap, metadata={"scene": meta["scene"], "view": "other"})
     code, _, err = run_cli(capsys, "trace", mixed)
     assert_one_line_error(code, err, "view 'other' differs")
+
+
+def test_outputs_are_readable_by_others(capsys, rendered_dir):
+    import os
+    import stat
+
+    mode = stat.S_IMODE(os.stat(rendered_dir / "gbuffer.exr").st_mode)
+    assert mode & stat.S_IRGRP and mode & stat.S_IROTH, oct(mode)

@@ -26,6 +26,18 @@ def panel(scene: str, view: str, size=(480, 270)) -> Path:
     return path
 
 
+def class_map(scene: str, view: str, size=(640, 360)) -> Path:
+    from ssrtruth import errors, report, ssr
+
+    loaded = gt.load_scene(scene)
+    gbuffer, truth = gt.render_views(loaded, view=view, size=size)
+    classes = errors.classify(gbuffer, truth, ssr.trace(gbuffer, method="screen"))
+    path = OUT / f"{scene}-classes.png"
+    report.save_class_map(path, classes, title=f"{scene} / {view}: screen")
+    return path
+
+
 if __name__ == "__main__":
     for scene, view in [("mirror-sphere", "front"), ("atrium", "nave"), ("table-room", "table")]:
         print(panel(scene, view), file=sys.stderr)
+    print(class_map("atrium", "nave"), file=sys.stderr)

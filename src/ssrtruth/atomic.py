@@ -33,6 +33,12 @@ def prepare_output_dir(path: str | os.PathLike, *, name: str = "-o", create: boo
     return out
 
 
+def _umask() -> int:
+    current = os.umask(0)
+    os.umask(current)
+    return current
+
+
 class OutputSet:
     """Collect the files of one command; publish them together.
 
@@ -65,9 +71,11 @@ class OutputSet:
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         if exc_type is None:
+            mode = 0o666 & ~_umask()  # mkstemp makes 0600 files; outputs get the usual permissions
             for tmp, final in self._pending:
                 if final.exists():
                     self.replaced.append(final)
+                os.chmod(tmp, mode)
                 os.replace(tmp, final)
                 self.written.append(final)
         else:
