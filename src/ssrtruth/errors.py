@@ -239,11 +239,17 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         ``reflection`` and ``composite`` per variant and ``error`` per variant
         ((H, W) mean absolute reflection error), for pictures and EXR layers.
     """
-    from .fallback import VARIANTS, resolve_variants
+    from .fallback import VARIANTS, fallback_layers, resolve_variants
 
     tolerance = tolerance or ErrorTolerance()
     classes = classes or classify(gbuffer, truth, trace, tolerance=tolerance)
-    resolved = resolve_variants(gbuffer, trace, cubemap, blend_mode=blend_mode, blur=blur)
+    # CM and PCCM alone do not depend on the SSR method: callers comparing
+    # several methods pass one `shared` dict so they are computed once.
+    shared = {} if shared is None else shared
+    if "fallbacks" not in shared:
+        shared["fallbacks"] = fallback_layers(gbuffer, cubemap)
+    resolved = resolve_variants(gbuffer, trace, cubemap, blend_mode=blend_mode, blur=blur,
+                                fallbacks=shared["fallbacks"])
     reflective = gbuffer.reflective
     category, outcome = classes.category, classes.outcome
     total = int(reflective.sum())
@@ -298,9 +304,6 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
     from .images import auto_exposure
 
     exposure = exposure or auto_exposure(truth.composite)
-    # CM and PCCM alone do not depend on the SSR method: callers comparing
-    # several methods pass one `shared` dict so they are measured once.
-    shared = {} if shared is None else shared
     todo = [v for v in VARIANTS if not (v in ("cm", "pccm") and v in shared)]
     with ThreadPoolExecutor(max_workers=2) as pool:  # FLIP and SSIM release the GIL for most of their time
         futures = {v: pool.submit(_image_metrics, truth.composite, resolved.composite[v], reflective, exposure,

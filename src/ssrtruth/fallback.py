@@ -17,7 +17,7 @@ from .exceptions import InputError
 from .optics import composite, reflect, schlick_fresnel
 from .ssr import Trace
 
-__all__ = ["BLENDS", "FALLBACKS", "VARIANTS", "Resolved", "cubemap_lookup", "pccm_directions",
+__all__ = ["BLENDS", "FALLBACKS", "VARIANTS", "Resolved", "cubemap_lookup", "pccm_directions", "fallback_layers",
            "reflection_world", "blur_along_screen_y", "blend", "fresnel", "resolve_variants"]
 
 BLENDS = ("add", "binary", "fade")
@@ -137,18 +137,12 @@ class Resolved:
     fresnel: np.ndarray
 
 
-def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_mode: str = "fade",
-                     blur: float = 0.0) -> Resolved:
-    """Reflection layers and composites for :data:`VARIANTS`.
+def fallback_layers(gbuffer: GBuffer, cubemap: Cubemap) -> tuple[np.ndarray, np.ndarray]:
+    """The CM and PCCM reflection layers of every reflective pixel, (H, W, 3) float32 each.
 
-    ``ssr`` is SSR alone (black without a hit); ``ssr+cm`` and ``ssr+pccm``
-    blend SSR with the cubemap or the parallax-corrected cubemap by
-    ``blend_mode``; ``cm`` and ``pccm`` are the fallbacks alone. Every
-    composite uses the same Schlick F, so composite errors come from the
-    reflection term alone.
+    They do not depend on the SSR method: compute them once per view and pass
+    them to :func:`resolve_variants` for each method.
     """
-    if blend_mode not in BLENDS:
-        raise InputError(f"--blend {blend_mode!r}: unknown blend mode (choose {', '.join(BLENDS)})")
     reflective = gbuffer.reflective
     positions, directions = reflection_world(gbuffer)
     cm = np.zeros_like(gbuffer.color)
@@ -157,6 +151,24 @@ def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_
     corrected = pccm_directions(positions[reflective], directions[reflective], cubemap.probe, cubemap.proxy_min,
                                 cubemap.proxy_max)
     pccm[reflective] = cubemap_lookup(cubemap, corrected)
+    return cm, pccm
+
+
+def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_mode: str = "fade",
+                     blur: float = 0.0, fallbacks: tuple[np.ndarray, np.ndarray] | None = None) -> Resolved:
+    """Reflection layers and composites for :data:`VARIANTS`.
+
+    ``ssr`` is SSR alone (black without a hit); ``ssr+cm`` and ``ssr+pccm``
+    blend SSR with the cubemap or the parallax-corrected cubemap by
+    ``blend_mode``; ``cm`` and ``pccm`` are the fallbacks alone. Every
+    composite uses the same Schlick F, so composite errors come from the
+    reflection term alone. ``fallbacks`` may pass :func:`fallback_layers`
+    computed once for several methods.
+    """
+    if blend_mode not in BLENDS:
+        raise InputError(f"--blend {blend_mode!r}: unknown blend mode (choose {', '.join(BLENDS)})")
+    reflective = gbuffer.reflective
+    cm, pccm = fallbacks if fallbacks is not None else fallback_layers(gbuffer, cubemap)
     ssr_color = blur_along_screen_y(gbuffer, trace, pixels_per_metre=blur) if blur else trace.color
     layers = {
         "ssr": np.where(trace.hit[..., None], ssr_color, 0.0),

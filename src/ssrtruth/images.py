@@ -41,7 +41,8 @@ def save_png(path, display: np.ndarray) -> None:
     """Save an (H, W), (H, W, 3) display image with values in [0, 1]."""
     from PIL import Image
 
-    Image.fromarray(to_uint8(display)).save(str(path), format="PNG")
+    # Level 1: previews are written often and read rarely; a third of level 6's time.
+    Image.fromarray(to_uint8(display)).save(str(path), format="PNG", compress_level=1)
 
 
 def normal_image(normal: np.ndarray, valid: np.ndarray) -> np.ndarray:

@@ -162,7 +162,7 @@ def run(scene: str | None = None, *, view: str | None = None, size=None, methods
         mirror: Sequence[str] | None = None, output: str | os.PathLike = DEFAULT_OUTPUT,
         progress: Progress | None = None, params=None, perceptual: bool = True) -> tuple[Path, dict]:
     """Render, trace every method, compare and write the report (``ssrtruth run``)."""
-    from .fallback import resolve_variants
+    from .fallback import fallback_layers, resolve_variants
     from .gt import camera_for, default_scene_name, load_scene, render
     from .outputs import write_ground_truth, write_trace
     from .ssr import trace
@@ -188,10 +188,11 @@ def run(scene: str | None = None, *, view: str | None = None, size=None, methods
     from .images import auto_exposure
 
     metadata["preview_exposure"] = auto_exposure(truth.composite)
+    fallbacks = fallback_layers(gbuffer, cubemap)
     for method in methods:
         say(f"tracing with {method}")
         result = trace(gbuffer, method=method, params=params or SSRParams())
-        resolved = resolve_variants(gbuffer, result, cubemap)
+        resolved = resolve_variants(gbuffer, result, cubemap, fallbacks=fallbacks)
         write_trace(output, gbuffer, result, resolved, fallback="pccm",
                     metadata=dict(metadata, blend="fade", blur=0.0))
     return compare_directory(output, list(methods), progress=progress, perceptual=perceptual)
