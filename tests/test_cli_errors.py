@@ -183,6 +183,7 @@ def test_trace_round_trips_through_its_exr(rendered_dir, capsys):
     gbuffer, _ = exr.load_gbuffer(rendered_dir / "gbuffer.exr")
     again = trace(gbuffer, method="screen", params=loaded.params)
     assert loaded.params.thickness == 0.3 and meta["method"] == "screen"
+    assert loaded.seconds > 0  # the kernel's time travels with the trace, for the report
     np.testing.assert_array_equal(loaded.hit, again.hit)
     np.testing.assert_array_equal(loaded.march_steps, again.march_steps)
 

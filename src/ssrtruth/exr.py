@@ -138,7 +138,7 @@ def load_cubemap(path) -> tuple[Cubemap, dict]:
 def save_trace(path, trace, camera: Camera, *, extra_layers: dict | None = None, metadata: dict | None = None) -> None:
     """Write an SSR trace, plus ``extra_layers`` (name -> (H, W, 3) RGB image), e.g. composites."""
     meta = dict(metadata or {})
-    meta.update(method=trace.method, params=trace.params.to_dict())
+    meta.update(method=trace.method, params=trace.params.to_dict(), seconds=trace.seconds)
     channels = trace.to_channels()
     for name, image in (extra_layers or {}).items():
         for c, channel in enumerate("RGB"):
@@ -160,4 +160,5 @@ def load_trace(path):
     except (KeyError, TypeError) as exc:
         raise InputError(f"{path}: SSR metadata lacks or mangles {exc}") from None
     fields = Trace.decode_channels(channels, source=str(path))
-    return Trace(method=method, params=params, **fields), meta, channels
+    seconds = float(meta.get("seconds", 0.0))
+    return Trace(method=method, params=params, seconds=seconds, **fields), meta, channels
