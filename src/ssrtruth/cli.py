@@ -36,6 +36,16 @@ def parse_vector(text: str, *, name: str) -> tuple[float, float, float]:
     return values
 
 
+def _announce_replacements(progress, directory, names) -> None:
+    """Outputs replace earlier ones of the same name: say so, never silently."""
+    from pathlib import Path
+
+    existing = [name for name in names if (Path(directory) / name).exists()]
+    if existing:
+        progress(f"replacing {len(existing)} earlier output(s) in {directory}: {', '.join(existing[:4])}"
+                 + (" ..." if len(existing) > 4 else ""))
+
+
 class _Progress:
     """Progress lines on stderr with the elapsed time."""
 
@@ -64,7 +74,7 @@ def _cmd_scenes(args) -> int:
 def _cmd_render(args) -> int:
     from . import backend
     from .gt import ShadingOptions, camera_for, load_scene, render
-    from .outputs import write_ground_truth
+    from .outputs import GROUND_TRUTH_FILES, write_ground_truth
 
     progress = _Progress(args.quiet)
     size = parse_size(args.size) if args.size else None
@@ -89,6 +99,7 @@ def _cmd_render(args) -> int:
     metadata = {"scene": scene.name, "scene_file": str(scene.source), "view": view,
                 "mirror": list(args.mirror or []), "shading": {"samples": args.samples,
                 "environment_lighting": scene.environment_lighting}}
+    _announce_replacements(progress, args.output, GROUND_TRUTH_FILES)
     written = write_ground_truth(args.output, gbuffer, truth, cubemap, metadata=metadata)
     reflective = int(gbuffer.reflective.sum())
     escaped = int((gbuffer.reflective & ~truth.hit).sum())
@@ -103,7 +114,7 @@ def _cmd_trace(args) -> int:
 
     from . import exr
     from .fallback import resolve_variants
-    from .outputs import write_trace
+    from .outputs import trace_files, write_trace
     from .ssr import trace
     from .ssr_params import SSRParams
 
@@ -130,6 +141,7 @@ def _cmd_trace(args) -> int:
     resolved = resolve_variants(gbuffer, result, cubemap, blend_mode=args.blend, blur=args.blur)
     metadata = {key: meta[key] for key in ("scene", "scene_file", "view", "mirror", "preview_exposure") if key in meta}
     metadata.update(blend=args.blend, blur=args.blur)
+    _announce_replacements(progress, directory, trace_files(args.method))
     written = write_trace(directory, gbuffer, result, resolved, fallback=args.fallback, metadata=metadata)
     for path in written:
         print(path)

@@ -119,7 +119,8 @@ def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | Non
     vmax = pictures.shared_error_scale({f"{m}/{v}": r[2]["error"][v] for m, r in results.items() for v in VARIANTS},
                                        reflective)
     report["error_scale"] = vmax
-    say(f"writing the report into {directory}")
+    existing = [name for name in report_files(methods) if (directory / name).exists()]
+    say(f"writing the report into {directory}" + (f" (replacing {len(existing)} earlier files)" if existing else ""))
     with OutputSet(prepare_output_dir(directory, name="DIR")) as out:
         images = {}
         for method, (metrics, classes, layers) in results.items():
