@@ -203,9 +203,10 @@ def reference_pccm_direction(position_world, direction_world, probe, box_min, bo
     The ray ``position + t direction`` (``t >= 0``) leaves the axis-aligned box
     ``[box_min, box_max]`` at the smallest of the three slabs' far-plane ``t``;
     the result is the unit vector from ``probe`` to that exit point. Where the
-    position is not inside the box (closed), where the exit ``t`` is not > 0
-    (a point on the box's surface leaving it), or where the exit point is the
-    probe itself, ``direction`` is returned unchanged (the plain cubemap lookup).
+    position is not inside the box (closed, with a relative tolerance of 1e-4
+    of its size; points within it are clamped onto the box), or where the exit
+    point is the probe itself, ``direction`` is returned unchanged (the plain
+    cubemap lookup).
     All arguments broadcast against each other over their leading axes.
     """
     p = np.asarray(position_world, dtype=np.float64)
@@ -215,12 +216,17 @@ def reference_pccm_direction(position_world, direction_world, probe, box_min, bo
     hi = np.asarray(box_max, dtype=np.float64)
     p, d, probe, lo, hi = np.broadcast_arrays(p, d, probe, lo, hi)
 
+    # Points within a relative 1e-4 of the box's size count as inside (floors
+    # that are the proxy's face come back from float32 a hair outside it) and
+    # are clamped onto the box.
+    slack = 1e-4 * np.max(hi - lo, axis=-1, keepdims=True)
+    inside = np.all((p >= lo - slack) & (p <= hi + slack), axis=-1)
+    p = np.clip(p, lo, hi)
     with np.errstate(divide="ignore", invalid="ignore"):
         plane = np.where(d > 0, hi, lo)
         t_axis = np.where(d != 0, (plane - p) / d, np.inf)
     t_exit = np.min(t_axis, axis=-1)
-    inside = np.all((p >= lo) & (p <= hi), axis=-1)
-    ok = inside & (t_exit > 0) & np.isfinite(t_exit)
+    ok = inside & (t_exit >= 0) & np.isfinite(t_exit)
     t_safe = np.where(ok, t_exit, 0.0)
     exit_point = p + t_safe[..., None] * d
     v = exit_point - probe

@@ -225,7 +225,7 @@ def test_trace_refuses_nan_depth(capsys, tmp_path, rendered_dir):
     gbuffer.linear_depth[2, 3] = np.nan
     exr.save_gbuffer(broken / "gbuffer.exr", gbuffer, metadata={k: meta[k] for k in ("scene", "view")})
     code, _, err = run_cli(capsys, "trace", broken)
-    assert_one_line_error(code, err, "linear_depth has 1 NaN/Inf values")
+    assert_one_line_error(code, err, "'linear_depth' has 1 NaN/Inf values")
 
 
 def test_trace_refuses_a_cubemap_of_another_view(capsys, tmp_path, rendered_dir):
@@ -247,3 +247,62 @@ def test_outputs_are_readable_by_others(capsys, rendered_dir):
 
     mode = stat.S_IMODE(os.stat(rendered_dir / "gbuffer.exr").st_mode)
     assert mode & stat.S_IRGRP and mode & stat.S_IROTH, oct(mode)
+
+
+def run_subprocess(*args):
+    """The CLI in its own process: all of stderr, C libraries' output included."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "ssrtruth", *[str(a) for a in args]], capture_output=True,
+                          text=True)
+    return done.returncode, done.stdout, done.stderr
+
+
+def test_corrupt_exr_gives_exactly_one_line(tmp_path, rendered_dir):
+    import shutil
+
+    broken = tmp_path / "corrupt"
+    shutil.copytree(rendered_dir, broken)
+    data = (broken / "gbuffer.exr").read_bytes()
+    (broken / "gbuffer.exr").write_bytes(data[: len(data) // 3])
+    code, _, err = run_subprocess("trace", broken, "-q")
+    assert code == 2
+    assert err.count("\n") == 1 and err.startswith("ssrtruth: error:"), err
+    assert "gbuffer.exr" in err
+
+
+def test_output_name_taken_by_a_directory_publishes_nothing(tmp_path):
+    out = tmp_path / "out"
+    (out / "truth.exr").mkdir(parents=True)
+    code, _, err = run_subprocess("render", write_scene(tmp_path), "--size", "32x18", "--cubemap-size", "4", "-q",
+                                  "-o", out)
+    assert code == 2 and err.count("\n") == 1, err
+    assert "truth.exr" in err and "not a file" in err
+    assert sorted(p.name for p in out.iterdir()) == ["truth.exr"]  # no new file, no temporaries
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-1"])
+def test_trace_refuses_non_finite_blur(capsys, rendered_dir, value):
+    code, _, err = run_cli(capsys, "trace", rendered_dir, "--blur", value)
+    assert_one_line_error(code, err, "--blur", "finite number >= 0")
+
+
+def test_broken_camera_metadata_is_one_line(capsys, tmp_path, rendered_dir):
+    import json as json_module
+    import shutil
+
+    from ssrtruth import exr
+
+    broken = tmp_path / "camera"
+    shutil.copytree(rendered_dir, broken)
+    channels, attributes = exr.read_exr(broken / "gbuffer.exr")
+    camera = json_module.loads(attributes["camera"])
+    camera["width"] = "abc"
+    exr.write_exr(broken / "gbuffer.exr", channels, {"kind": "gbuffer", "camera": json_module.dumps(camera)})
+    code, _, err = run_cli(capsys, "trace", broken)
+    assert_one_line_error(code, err, "camera metadata")
+    camera["width"] = 10
+    exr.write_exr(broken / "gbuffer.exr", channels, {"kind": "gbuffer", "camera": json_module.dumps(camera)})
+    code, _, err = run_cli(capsys, "trace", broken)
+    assert_one_line_error(code, err, "gbuffer.exr", "shape")

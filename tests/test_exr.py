@@ -61,7 +61,9 @@ def test_layers_are_named_for_viewers(tmp_path, rendered):
                      "shape.I", "r0.R", "roughness.Y"):
         assert expected in names
     header = OpenEXR.File(str(tmp_path / "g.exr")).header()
-    np.testing.assert_allclose(header["worldToCamera"], gbuffer.camera.view_matrix, atol=1e-6)
+    # Imath M44f is row-vector: the transpose of our column-vector view matrix.
+    np.testing.assert_allclose(header["worldToCamera"], gbuffer.camera.view_matrix.T, atol=1e-6)
+    np.testing.assert_allclose(header["worldToCamera"][3, :3], gbuffer.camera.view_matrix[:3, 3], atol=1e-6)
 
 
 def test_random_values_including_special_floats_round_trip(tmp_path):

@@ -24,6 +24,20 @@ def test_pccm_directions_match_the_reference():
     np.testing.assert_allclose(ours, reference, atol=1e-9)
 
 
+def test_pccm_corrects_points_on_the_boxs_own_floor():
+    # The mirror floor is the proxy's bottom face; float32 puts its points a
+    # hair below it. They must still be parallax-corrected, not fall back to CM.
+    lo, hi = np.array([-5.0, 0.0, -5.0]), np.array([5.0, 4.0, 5.0])
+    floor = np.array([[1.0, -1e-7, 2.0], [-3.0, 0.0, 0.5]])
+    up = np.array([[0.0, 1.0, 0.0], [0.6, 0.8, 0.0]])
+    probe = np.array([0.0, 2.0, 0.0])
+    ours = fallback.pccm_directions(floor, up, probe, lo, hi)
+    exit_points = np.array([[1.0, 4.0, 2.0], [-3.0 + 0.75 * 4.0, 4.0, 0.5]])
+    expected = (exit_points - probe) / np.linalg.norm(exit_points - probe, axis=1, keepdims=True)
+    np.testing.assert_allclose(ours, expected, atol=1e-6)
+    np.testing.assert_allclose(reference_pccm_direction(floor, up, probe, lo, hi), expected, atol=1e-6)
+
+
 def test_pccm_at_the_probe_is_the_plain_cubemap_direction():
     d = np.array([[0.3, 0.4, -0.866]])
     d /= np.linalg.norm(d)

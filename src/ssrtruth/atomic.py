@@ -70,16 +70,24 @@ class OutputSet:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
-        if exc_type is None:
-            mode = 0o666 & ~_umask()  # mkstemp makes 0600 files; outputs get the usual permissions
-            for tmp, final in self._pending:
-                if final.exists():
-                    self.replaced.append(final)
-                os.chmod(tmp, mode)
-                os.replace(tmp, final)
-                self.written.append(final)
-        else:
+        try:
+            if exc_type is None:
+                blocked = [final for _, final in self._pending if final.exists() and not final.is_file()]
+                if blocked:
+                    raise InputError(f"{blocked[0]}: exists and is not a file; nothing was written")
+                mode = 0o666 & ~_umask()  # mkstemp makes 0600 files; outputs get the usual permissions
+                for tmp, final in self._pending:
+                    if final.exists():
+                        self.replaced.append(final)
+                    os.chmod(tmp, mode)
+                    os.replace(tmp, final)
+                    self.written.append(final)
+        except OSError as exc:
+            done = ", ".join(p.name for p in self.written) or "none"
+            raise InputError(f"{self.directory}: publishing the outputs failed ({exc.strerror}); "
+                             f"already replaced: {done}") from None
+        finally:
             for tmp, _ in self._pending:
                 tmp.unlink(missing_ok=True)
-        self._pending.clear()
+            self._pending.clear()
         return False

@@ -265,8 +265,8 @@ class Camera:
         try:
             return cls(int(data["width"]), int(data["height"]), float(data["fov_y"]),
                        float(data["near"]), float(data["far"]), np.asarray(data["camera_to_world"]))
-        except (KeyError, TypeError) as exc:
-            raise InputError(f"camera metadata: missing or malformed field {exc}") from None
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"camera metadata: missing or malformed field ({exc})") from None
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict())

@@ -7,6 +7,7 @@ status 2; nothing is half-written.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 
@@ -34,6 +35,15 @@ def parse_vector(text: str, *, name: str) -> tuple[float, float, float]:
     if len(values) != 3:
         raise InputError(f"{name} {text!r}: expected X,Y,Z")
     return values
+
+
+def _max_steps(text: str):
+    if text == "auto":
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer or 'auto', got {text!r}") from None
 
 
 def _announce_replacements(progress, directory, names) -> None:
@@ -125,8 +135,8 @@ def _cmd_trace(args) -> int:
     params = SSRParams(max_steps=args.max_steps, binary_steps=args.binary_steps, thickness=args.thickness,
                        view_step=args.view_step, max_distance=args.max_distance, depth=args.depth,
                        edge_fade=args.edge_fade)
-    if args.blur < 0:
-        raise InputError(f"--blur {args.blur}: must be >= 0")
+    if not (math.isfinite(args.blur) and args.blur >= 0):
+        raise InputError(f"--blur {args.blur}: must be a finite number >= 0")
     progress(f"reading {directory}")
     gbuffer, meta = exr.load_gbuffer(directory / "gbuffer.exr")
     cubemap, cube_meta = exr.load_cubemap(directory / "cubemap.exr")
@@ -243,8 +253,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("trace", help="trace a render's G-buffer with an SSR method")
     p.add_argument("directory", help="output directory of `ssrtruth render`")
     p.add_argument("--method", choices=METHODS, default="screen")
-    p.add_argument("--max-steps", type=int, default=defaults.max_steps,
-                   help="march steps per ray (default max(W, H), the thesis's budget)")
+    p.add_argument("--max-steps", type=_max_steps, default=defaults.max_steps,
+                   help=f"march steps per ray (default {defaults.max_steps}; 'auto': max(W, H), the thesis's budget)")
     p.add_argument("--binary-steps", type=int, default=defaults.binary_steps, help="refinement steps")
     p.add_argument("--thickness", type=float, default=defaults.thickness,
                    help="accepted depth difference, metres (window depth with --depth ndc)")
@@ -299,6 +309,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except (InputError, BackendError) as exc:
         print(f"ssrtruth: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # disk full, permissions: still one line
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"ssrtruth: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("ssrtruth: interrupted", file=sys.stderr)

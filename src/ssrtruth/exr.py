@@ -53,19 +53,67 @@ def read_exr(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
     if not path.is_file():
         raise InputError(f"{path}: file not found")
     try:
-        file = OpenEXR.File(str(path), separate_channels=True)
-        channels = {name: ch.pixels for name, ch in file.channels().items()}
-        header = file.header()
+        with _quiet_stderr():  # OpenEXR's C core prints its own complaints to fd 2
+            file = OpenEXR.File(str(path), separate_channels=True)
+            channels = {name: ch.pixels for name, ch in file.channels().items()}
+            header = file.header()
     except Exception as exc:  # OpenEXR raises bare RuntimeError/IOError variants
-        raise InputError(f"{path}: not a readable EXR file ({exc})") from None
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"{path}: not a readable EXR file ({first})") from None
     attributes = {k[len(PREFIX):] if k.startswith(PREFIX) else k: v for k, v in header.items()}
     return channels, attributes
 
 
+class _quiet_stderr:
+    """Point file descriptor 2 at /dev/null for the duration (C libraries' messages)."""
+
+    def __enter__(self):
+        import sys
+
+        sys.stderr.flush()
+        self.saved = os.dup(2)
+        self.null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(self.null, 2)
+        return self
+
+    def __exit__(self, *exc):
+        os.dup2(self.saved, 2)
+        os.close(self.saved)
+        os.close(self.null)
+        return False
+
+
+def _construct(cls, source, **fields):
+    """Build a buffer type; shape or value errors become one-line InputErrors naming the file."""
+    try:
+        return cls(**fields)
+    except (ValueError, TypeError) as exc:
+        raise InputError(f"{source}: {exc}") from None
+
+
+def _check_finite(source, named: dict) -> None:
+    for name, value in named.items():
+        value = np.asarray(value)
+        if value.dtype.kind == "f":
+            bad = ~np.isfinite(value)
+            if name == "hit_distance":
+                bad &= ~np.isposinf(value)  # inf means "escaped"
+            if bad.any():
+                raise InputError(f"{source}: layer {name!r} has {int(bad.sum())} NaN/Inf values")
+
+
+def _camera(attributes, path) -> Camera:
+    if "camera" not in attributes:
+        raise InputError(f"{path}: no ssrtruth:camera attribute (not written by ssrtruth?)")
+    return Camera.from_json(attributes["camera"])
+
+
 def _common_attributes(camera: Camera, kind: str, metadata: dict) -> dict:
+    # Imath's M44f multiplies row vectors (translation in the last row): the
+    # transposes of our column-vector matrices. The camera looks down -Z (OpenGL).
     attrs = {"kind": kind, "camera": camera.to_json(),
-             "worldToCamera": camera.view_matrix.astype(np.float32),
-             "worldToNDC": (camera.projection_matrix @ camera.view_matrix).astype(np.float32)}
+             "worldToCamera": np.ascontiguousarray(camera.view_matrix.T, dtype=np.float32),
+             "worldToNDC": np.ascontiguousarray((camera.projection_matrix @ camera.view_matrix).T, dtype=np.float32)}
     for key, value in metadata.items():
         attrs[key] = value if isinstance(value, str) else json.dumps(value)
     return attrs
@@ -99,9 +147,10 @@ def load_gbuffer(path) -> tuple[GBuffer, dict]:
     channels, attributes = read_exr(path)
     _check_kind(attributes, GBuffer.KIND, path)
     meta = _metadata(attributes)
-    camera = Camera.from_json(attributes["camera"])
+    camera = _camera(attributes, path)
     fields = GBuffer.decode_channels(channels, source=str(path))
-    return GBuffer(camera=camera, shape_names=tuple(meta.get("shape_names", ())), **fields), meta
+    _check_finite(path, fields)
+    return _construct(GBuffer, path, camera=camera, shape_names=tuple(meta.get("shape_names", ())), **fields), meta
 
 
 def save_truth(path, truth: Truth, camera: Camera, *, metadata: dict | None = None) -> None:
@@ -111,7 +160,9 @@ def save_truth(path, truth: Truth, camera: Camera, *, metadata: dict | None = No
 def load_truth(path) -> tuple[Truth, dict]:
     channels, attributes = read_exr(path)
     _check_kind(attributes, Truth.KIND, path)
-    return Truth(**Truth.decode_channels(channels, source=str(path))), _metadata(attributes)
+    fields = Truth.decode_channels(channels, source=str(path))
+    _check_finite(path, fields)
+    return _construct(Truth, path, **fields), _metadata(attributes)
 
 
 def save_cubemap(path, cubemap: Cubemap, *, metadata: dict | None = None) -> None:
@@ -132,7 +183,9 @@ def load_cubemap(path) -> tuple[Cubemap, dict]:
     except KeyError as exc:
         raise InputError(f"{path}: cubemap metadata lacks {exc}") from None
     faces = Cubemap.decode_faces(channels, source=str(path))
-    return Cubemap(faces, probe, lo, hi), meta
+    _check_finite(path, {"faces": faces, "probe": np.asarray(probe, dtype=float),
+                         "proxy_min": np.asarray(lo, dtype=float), "proxy_max": np.asarray(hi, dtype=float)})
+    return _construct(Cubemap, path, faces=faces, probe=probe, proxy_min=lo, proxy_max=hi), meta
 
 
 def save_trace(path, trace, camera: Camera, *, extra_layers: dict | None = None, metadata: dict | None = None) -> None:
@@ -157,8 +210,13 @@ def load_trace(path):
     try:
         params = SSRParams(**meta["params"])
         method = meta["method"]
-    except (KeyError, TypeError) as exc:
+    except (KeyError, TypeError, InputError) as exc:
         raise InputError(f"{path}: SSR metadata lacks or mangles {exc}") from None
+    from .ssr_params import METHODS
+
+    if method not in METHODS:
+        raise InputError(f"{path}: unknown SSR method {method!r} in its metadata")
     fields = Trace.decode_channels(channels, source=str(path))
+    _check_finite(path, {k: v for k, v in fields.items() if k != "hit_pixel"})  # hit_pixel is NaN without a hit
     seconds = float(meta.get("seconds", 0.0))
-    return Trace(method=method, params=params, seconds=seconds, **fields), meta, channels
+    return _construct(Trace, path, method=method, params=params, seconds=seconds, **fields), meta, channels

@@ -37,7 +37,8 @@ def pccm_directions(positions: np.ndarray, directions: np.ndarray, probe, box_mi
 
     The ray ``positions + t directions`` (world space) leaves the box proxy at
     its exit point; the cubemap is looked up from ``probe`` towards that point.
-    Rays that start outside the box keep their own direction.
+    Rays that start outside the box (beyond a relative tolerance of 1e-4 of its
+    size) keep their own direction.
 
     Returns
     -------
@@ -46,11 +47,17 @@ def pccm_directions(positions: np.ndarray, directions: np.ndarray, probe, box_mi
     x = np.asarray(positions, dtype=np.float64)
     d = np.asarray(directions, dtype=np.float64)
     lo, hi = np.asarray(box_min, dtype=np.float64), np.asarray(box_max, dtype=np.float64)
+    # Reflective floors usually *are* the proxy's bottom face; their positions
+    # come back from float32 view space a hair outside it. Points within a
+    # relative 1e-4 of the box count as inside and are clamped onto it.
+    slack = 1e-4 * float(np.max(hi - lo))
+    near_box = np.all((x >= lo - slack) & (x <= hi + slack), axis=-1)
+    x = np.clip(x, lo, hi)
     with np.errstate(divide="ignore", invalid="ignore"):
         far_plane = np.where(d > 0, hi, lo)
         t_axes = np.where(d != 0, (far_plane - x) / d, np.inf)
     t_exit = np.min(t_axes, axis=-1)
-    inside = np.all((x >= lo) & (x <= hi), axis=-1) & np.isfinite(t_exit) & (t_exit >= 0)
+    inside = near_box & np.isfinite(t_exit) & (t_exit >= 0)
     exit_point = x + d * np.where(inside, t_exit, 0.0)[..., None]
     corrected = exit_point - np.asarray(probe, dtype=np.float64)
     length = np.linalg.norm(corrected, axis=-1, keepdims=True)
@@ -88,8 +95,8 @@ def blur_along_screen_y(gbuffer: GBuffer, trace: Trace, *, pixels_per_metre: flo
     -------
     (H, W, 3) float32: the blurred SSR colour (0 without a hit).
     """
-    if pixels_per_metre < 0:
-        raise InputError(f"--blur {pixels_per_metre}: must be >= 0")
+    if not (np.isfinite(pixels_per_metre) and pixels_per_metre >= 0):
+        raise InputError(f"--blur {pixels_per_metre}: must be a finite number >= 0")
     out = trace.color.copy()
     if pixels_per_metre == 0 or not trace.hit.any():
         return out

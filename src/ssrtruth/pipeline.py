@@ -53,15 +53,24 @@ def _load_inputs(directory: Path, methods: Sequence[str] | None):
     truth, truth_meta = exr.load_truth(directory / "truth.exr")
     cubemap, cube_meta = exr.load_cubemap(directory / "cubemap.exr")
     if methods is None:
-        methods = sorted(p.name[len("ssr-"):-len(".exr")] for p in directory.glob("ssr-*.exr"))
+        from .ssr_params import METHODS as known
+
+        methods = [m for m in known if (directory / f"ssr-{m}.exr").is_file()]
         if not methods:
             raise InputError(f"DIR {directory}: no ssr-<method>.exr (run `ssrtruth trace {directory}` first)")
+    from .ssr_params import METHODS
+
+    for method in methods:
+        if method not in METHODS:
+            raise InputError(f"--method {method!r}: unknown SSR method (choose {', '.join(METHODS)})")
     traces = {}
     for method in methods:
         path = directory / f"ssr-{method}.exr"
         if not path.is_file():
             raise InputError(f"{path}: file not found (run `ssrtruth trace {directory} --method {method}`)")
         trace, trace_meta, _ = exr.load_trace(path)
+        if trace.method != method:
+            raise InputError(f"{path}: holds a trace of method {trace.method!r}, not {method!r}")
         traces[method] = (trace, trace_meta)
     for name, other in (("truth.exr", truth_meta), ("cubemap.exr", cube_meta),
                         *((f"ssr-{m}.exr", t[1]) for m, t in traces.items())):
