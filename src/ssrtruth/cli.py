@@ -92,6 +92,8 @@ def _cmd_render(args) -> int:
     from .atomic import prepare_output_dir
 
     prepare_output_dir(args.output, create=False)  # fail before the long work, not after
+    if not 1 <= args.cubemap_size <= 4096:
+        raise InputError(f"--cubemap-size {args.cubemap_size}: must be an integer between 1 and 4096")
     if args.scene is None:
         from .gt import default_scene_name
 
