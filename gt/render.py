@@ -211,6 +211,7 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
     shading = shading or ShadingOptions()
     camera = camera_for(scene, view, size)
     view_name = view or scene.default_view
+    mirror = list(mirror or ()) + list(scene.mirror)
     materials = shape_materials(scene.mitsuba.shapes(), scene.shape_names, mirror)
     h, w = camera.height, camera.width
     n = w * h
@@ -367,6 +368,7 @@ def render_cubemap(scene: Scene | str, *, probe=None, proxy=None, resolution: in
     if not 1 <= int(resolution) <= 4096 or int(resolution) != resolution:
         raise InputError(f"cubemap resolution {resolution}: must be an integer between 1 and 4096")
     shading = shading or ShadingOptions()
+    mirror = list(mirror or ()) + list(scene.mirror)
     materials = shape_materials(scene.mitsuba.shapes(), scene.shape_names, mirror)
     default_p, lo, hi = default_probe(scene, materials)
     probe = default_p if probe is None else np.asarray(probe, dtype=np.float64).reshape(3)

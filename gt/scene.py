@@ -77,6 +77,8 @@ class Scene:
     environment_lighting: bool
     shape_names: tuple[str, ...]
     bundled: bool = False
+    mirror: tuple[str, ...] = ()    #: shapes made mirrors by the loader (--mirror-floor)
+    defaults: tuple[str, ...] = ()  #: what the loader chose because the file did not say
 
     def sensor(self, view: str | None):
         """The sensor of a view (default view when ``None``)."""
@@ -102,7 +104,8 @@ def _load_xml(path: Path):
         raise InputError(f"scene {path}: cannot be loaded: {detail}") from None
 
 
-def load_scene(scene: str | os.PathLike, *, environment_lighting: bool | None = None) -> Scene:
+def load_scene(scene: str | os.PathLike, *, environment_lighting: bool | None = None, camera=None,
+               mirror_floor: bool = False) -> Scene:
     """Load a bundled scene by name or a Mitsuba XML file by path.
 
     Parameters
@@ -133,10 +136,17 @@ def load_scene(scene: str | os.PathLike, *, environment_lighting: bool | None = 
             raise InputError(f"scene {text}: file not found")
         if path.is_dir():
             raise InputError(f"scene {text}: is a directory, expected a Mitsuba XML file")
+        from .meshes import MESH_SUFFIXES
+
+        if path.suffix.lower() in MESH_SUFFIXES:
+            return _load_mesh(path, camera=camera, mirror_floor=mirror_floor)
         if path.suffix.lower() != ".xml":
             raise InputError(f"scene {text}: unsupported format {path.suffix or '(none)'!r}; "
-                             "expected a Mitsuba .xml file")
+                             f"expected a Mitsuba .xml file or a mesh ({', '.join(MESH_SUFFIXES)})")
         name = path.stem
+    if mirror_floor or camera is not None:
+        raise InputError(f"scene {text}: --mirror-floor and --look-from/--look-at/--fov apply to mesh files; "
+                         "a Mitsuba scene names its own sensors (use --mirror SHAPE for mirrors)")
     mitsuba_scene = _load_xml(path)
 
     views = {}
@@ -155,3 +165,24 @@ def load_scene(scene: str | os.PathLike, *, environment_lighting: bool | None = 
     return Scene(mitsuba=mitsuba_scene, name=name, source=path, views=views, default_view=default_view,
                  environment_lighting=bool(environment_lighting), shape_names=tuple(names),
                  bundled=bundled is not None)
+
+
+def _load_mesh(path: Path, *, camera=None, mirror_floor: bool = False) -> Scene:
+    import mitsuba as mi
+
+    from ssrtruth import backend
+
+    from .meshes import load_mesh_file
+
+    backend.init()
+    mi.set_log_level(mi.LogLevel.Warn)
+    loaded = load_mesh_file(path, camera=camera, mirror_floor=mirror_floor)
+    try:
+        mitsuba_scene = mi.load_dict(loaded.scene_dict, optimize=False)
+    except Exception as exc:
+        detail = re.sub(r"\[[\w.]+\.cpp:\d+\]\s*", "", str(exc).strip().splitlines()[-1])
+        raise InputError(f"scene {path}: cannot be built ({detail})") from None
+    names = tuple(shape.id() or f"shape-{i}" for i, shape in enumerate(mitsuba_scene.shapes()))
+    return Scene(mitsuba=mitsuba_scene, name=path.stem, source=path, views={"auto": mitsuba_scene.sensors()[0]},
+                 default_view="auto", environment_lighting=False, shape_names=names, mirror=tuple(loaded.mirror),
+                 defaults=tuple(loaded.defaults))

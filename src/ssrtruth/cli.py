@@ -99,7 +99,9 @@ def _cmd_render(args) -> int:
 
         args.scene = default_scene_name()
     progress(f"loading scene {args.scene}")
-    scene = load_scene(args.scene)
+    scene = load_scene(args.scene, camera=_camera_choice(args), mirror_floor=args.mirror_floor)
+    for line in scene.defaults:
+        progress(f"default {line}")
     view = args.view or scene.default_view
     scene.sensor(view)
     camera = camera_for(scene, view, size)
@@ -197,7 +199,8 @@ def _cmd_run(args) -> int:
     progress = _Progress(args.quiet)
     size = parse_size(args.size) if args.size else None
     html, report = run(args.scene, view=args.view, size=size, methods=_methods(args.method), mirror=args.mirror,
-                       output=args.output or DEFAULT_OUTPUT, progress=progress, perceptual=not args.fast)
+                       output=args.output or DEFAULT_OUTPUT, progress=progress, perceptual=not args.fast,
+                       camera=_camera_choice(args), mirror_floor=args.mirror_floor)
     _print_summary(report)
     print(f"report: {html}")
     return 0
@@ -216,6 +219,26 @@ def _cmd_bench(args) -> int:
     return bench.bench_run(scene=None if args.scene == "atrium" and args.size_default else args.scene,
                            size=parse_size(args.size if not args.size_default else "1280x720"),
                            repeat=min(args.repeat, 3))
+
+
+def _mesh_options(p) -> None:
+    p.add_argument("--mirror-floor", action="store_true",
+                   help="mesh files: the largest floor becomes a perfect mirror (one is added if there is none)")
+    p.add_argument("--look-from", metavar="X,Y,Z", help="mesh files: camera position (default: framing the bounds)")
+    p.add_argument("--look-at", metavar="X,Y,Z", help="mesh files: camera target (default: the bounds' centre)")
+    p.add_argument("--fov", type=float, help="mesh files: vertical field of view in degrees (default 45)")
+
+
+def _camera_choice(args):
+    from .gt.meshes import CameraChoice
+
+    if not (args.look_from or args.look_at or args.fov is not None):
+        return None
+    if args.fov is not None and not 0 < args.fov < 180:
+        raise InputError(f"--fov {args.fov}: must be between 0 and 180 degrees")
+    return CameraChoice(look_from=parse_vector(args.look_from, name="--look-from") if args.look_from else None,
+                        look_at=parse_vector(args.look_at, name="--look-at") if args.look_at else None,
+                        fov=args.fov)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -241,6 +264,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--view", help="sensor id (default: the scene's default view)")
     p.add_argument("--size", help="WIDTHxHEIGHT (default: the sensor's film size)")
     p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB", help="make these shapes perfect mirrors")
+    _mesh_options(p)
     p.add_argument("--cubemap-size", type=int, default=256, help="cubemap face size in texels (default 256)")
     p.add_argument("--probe", help="cubemap probe X,Y,Z in world space (default: above the reflective surfaces)")
     p.add_argument("--samples", type=int, default=16,
@@ -285,6 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--size", help="WIDTHxHEIGHT")
     p.add_argument("--method", default="screen,view", help="comma-separated SSR methods (default screen,view)")
     p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB")
+    _mesh_options(p)
     p.add_argument("-o", "--output", help="output directory (default ./ssrtruth-out)")
     p.add_argument("--fast", action="store_true", help="skip SSIM and FLIP, the slowest metrics")
     p.add_argument("-q", "--quiet", action="store_true")

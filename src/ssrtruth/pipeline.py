@@ -170,7 +170,8 @@ def _json_default(value):
 
 def run(scene: str | None = None, *, view: str | None = None, size=None, methods: Sequence[str] = ("screen", "view"),
         mirror: Sequence[str] | None = None, output: str | os.PathLike = DEFAULT_OUTPUT,
-        progress: Progress | None = None, params=None, perceptual: bool = True) -> tuple[Path, dict]:
+        progress: Progress | None = None, params=None, perceptual: bool = True, camera=None,
+        mirror_floor: bool = False) -> tuple[Path, dict]:
     """Render, trace every method, compare and write the report (``ssrtruth run``)."""
     from .fallback import fallback_layers, resolve_variants
     from .gt import camera_for, default_scene_name, load_scene, render
@@ -187,13 +188,16 @@ def run(scene: str | None = None, *, view: str | None = None, size=None, methods
     prepare_output_dir(output, create=False)
     scene_name = scene or default_scene_name()
     say(f"loading scene {scene_name}")
-    loaded = load_scene(scene_name)
+    loaded = load_scene(scene_name, camera=camera, mirror_floor=mirror_floor)
+    for line in loaded.defaults:
+        say(f"default {line}")
     view = view or loaded.default_view
     loaded.sensor(view)
     camera = camera_for(loaded, view, size)
     say(f"rendering the ground truth of view {view!r} ({camera.width}x{camera.height})")
     gbuffer, truth, cubemap = render(loaded, view=view, size=size, mirror=mirror)
-    metadata = {"scene": loaded.name, "scene_file": str(loaded.source), "view": view, "mirror": list(mirror or [])}
+    metadata = {"scene": loaded.name, "scene_file": str(loaded.source), "view": view,
+                "mirror": list(mirror or []) + list(loaded.mirror), "defaults": list(loaded.defaults)}
     write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata)
     from .images import auto_exposure
 

@@ -1,0 +1,122 @@
+"""Users' mesh files: OBJ + MTL (negative indices), PLY; defaults for camera,
+lights and a mirror floor. Tests on the third-party assets in ../shared/assets
+skip where that folder is absent."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import ASSETS
+from ssrtruth.exceptions import InputError
+
+CORNELL = ASSETS / "cornell-box"
+needs_assets = pytest.mark.skipif(not CORNELL.is_dir(), reason=f"third-party assets not found at {ASSETS}")
+
+OBJ = """mtllib box.mtl
+v 0 0 0
+v 1 0 0
+v 1 0 1
+v 0 0 1
+g floor
+usemtl shiny
+f -4 -3 -2 -1
+v 0 0 0
+v 0 1 0
+v 1 1 0
+g wall
+usemtl red
+f -3/1 -2/1 -1/1
+"""
+MTL = """newmtl shiny
+Kd 0.5 0.5 0.5
+Ks 0.9 0.9 0.9
+Ns 1000
+illum 5
+newmtl red
+Kd 0.8 0.1 0.1
+Ks 0 0 0
+"""
+
+
+def test_obj_negative_indices_count_back_from_the_vertices_read_so_far(tmp_path):
+    from ssrtruth.gt.obj import read_obj
+
+    (tmp_path / "box.obj").write_text(OBJ)
+    (tmp_path / "box.mtl").write_text(MTL)
+    objects, materials = read_obj(tmp_path / "box.obj")
+    assert [o.name for o in objects] == ["shiny", "red"]
+    floor, wall = objects
+    np.testing.assert_array_equal(floor.vertices, [[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1]])
+    assert floor.faces.shape == (2, 3)  # the quad fanned into two triangles
+    np.testing.assert_array_equal(wall.vertices, [[0, 0, 0], [0, 1, 0], [1, 1, 0]])  # the wall's own vertices
+    assert materials["shiny"].illum == 5 and materials["red"].kd == (0.8, 0.1, 0.1)
+
+
+def test_mtl_maps_to_a_diffuse_base_and_a_reflective_lobe():
+    from ssrtruth.gt.meshes import _bsdf_from_mtl
+    from ssrtruth.gt.obj import ObjMaterial
+
+    assert _bsdf_from_mtl(ObjMaterial("d", kd=(0.5, 0.5, 0.5)))["type"] == "diffuse"
+    assert _bsdf_from_mtl(ObjMaterial("m", kd=(0.01,) * 3, ks=(0.95,) * 3, illum=5))["type"] == "conductor"
+    glossy = _bsdf_from_mtl(ObjMaterial("g", kd=(0.5,) * 3, ks=(0.2,) * 3, ns=98.0, illum=2))
+    assert glossy["type"] == "roughplastic" and glossy["alpha"] == pytest.approx(np.sqrt(2 / 100))
+
+
+@pytest.mark.parametrize("text, fragment", [("v 0 0\n", "expected 3 numbers"), ("v 0 0 0\nf 1 2 3\n", "out of range"),
+                                            ("v 0 0 0\n", "no faces"), ("v 0 0 0\nv 1 0 0\nv x 0 0\n", "numbers")])
+def test_broken_obj_files(tmp_path, text, fragment):
+    from ssrtruth.gt.obj import read_obj
+
+    (tmp_path / "bad.obj").write_text(text)
+    with pytest.raises(InputError, match=fragment):
+        read_obj(tmp_path / "bad.obj")
+
+
+def test_obj_with_nan_vertices_is_refused(gt, tmp_path):
+    (tmp_path / "nan.obj").write_text("v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n")
+    with pytest.raises(InputError, match="NaN or infinite vertex"):
+        gt.load_scene(tmp_path / "nan.obj")
+
+
+def test_missing_mtl_warns_and_uses_grey(gt, tmp_path):
+    (tmp_path / "lone.obj").write_text("mtllib nowhere.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    with pytest.warns(UserWarning, match="nowhere.mtl not found"):
+        scene = gt.load_scene(tmp_path / "lone.obj")
+    assert scene.default_view == "auto" and any(d.startswith("camera:") for d in scene.defaults)
+
+
+@needs_assets
+def test_cornell_box_obj_loads_with_its_objects_and_mtl_colours(gt):
+    scene = gt.load_scene(CORNELL / "CornellBox-Original.obj", mirror_floor=True)
+    assert set(scene.shape_names) >= {"floor", "ceiling", "backWall", "leftWall", "rightWall", "tallBox",
+                                      "shortBox", "light"}
+    assert scene.mirror == ("floor",)
+    # Every vertex of McGuire's box lies within its 2-unit extent (trimesh scrambles these negative indices).
+    bbox = scene.mitsuba.bbox()
+    np.testing.assert_allclose(np.array(bbox.min), [-1.05, 0.0, -1.05], atol=0.06)
+    np.testing.assert_allclose(np.array(bbox.max), [1.05, 1.99, 1.0], atol=0.06)
+    gbuffer, truth = gt.render_views(scene, size=(160, 90))
+    left = scene.shape_names.index("leftWall")
+    albedo = gbuffer.albedo[gbuffer.shape_id == left]
+    np.testing.assert_allclose(albedo.mean(axis=0), [0.63, 0.065, 0.05], atol=1e-3)  # MTL Kd, linear
+    assert gbuffer.reflective.mean() > 0.01 and truth.hit[gbuffer.reflective].mean() > 0.9  # a closed box
+
+
+@needs_assets
+def test_cornell_mirror_box_reflects_through_its_mtl_mirror(gt):
+    scene = gt.load_scene(CORNELL / "CornellBox-Mirror.obj")
+    gbuffer, _ = gt.render_views(scene, size=(160, 90))
+    tall = scene.shape_names.index("tallBox")
+    assert gbuffer.reflective[gbuffer.shape_id == tall].all()
+    np.testing.assert_allclose(gbuffer.r0[gbuffer.shape_id == tall], 0.95, atol=1e-3)
+
+
+@needs_assets
+def test_bunny_ply_on_an_added_mirror_floor(gt):
+    scene = gt.load_scene(ASSETS / "stanford-bunny" / "bun_zipper.ply", mirror_floor=True)
+    assert "floor" in scene.mirror
+    gbuffer, truth = gt.render_views(scene, size=(160, 90))
+    bunny = [i for i, n in enumerate(scene.shape_names) if n.startswith("bun")]
+    assert gbuffer.reflective.mean() > 0.2
+    assert np.isin(truth.hit_shape[gbuffer.reflective], bunny).mean() > 0.05  # the bunny seen in the mirror
