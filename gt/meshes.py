@@ -136,7 +136,8 @@ def _mitsuba_mesh(name: str, vertices: np.ndarray, faces: np.ndarray, normals: n
     if normals is not None:
         params["vertex_normals"] = mi.Float(np.ascontiguousarray(normals, dtype=np.float32).ravel())
     params.update()
-    mesh.set_bsdf(mi.load_dict(bsdf))
+    # Users' meshes often mix face windings: every material is two-sided.
+    mesh.set_bsdf(mi.load_dict({"type": "twosided", "bsdf": bsdf}))
     return mesh
 
 
@@ -162,7 +163,7 @@ def load_mesh_file(path: Path, *, camera: CameraChoice | None = None, mirror_flo
         triangles = vertices[faces]
         cross = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
         areas = 0.5 * np.linalg.norm(cross, axis=1)
-        keep = areas > 1e-12 * max(float(np.ptp(vertices, axis=0).max()), 1e-30) ** 2
+        keep = areas > 0  # degenerate (zero-area) faces only: tiny ones are real geometry
         if not keep.any():
             continue  # only degenerate faces
         name = _name(str(raw_name), taken)

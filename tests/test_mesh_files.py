@@ -120,3 +120,30 @@ def test_bunny_ply_on_an_added_mirror_floor(gt):
     bunny = [i for i, n in enumerate(scene.shape_names) if n.startswith("bun")]
     assert gbuffer.reflective.mean() > 0.2
     assert np.isin(truth.hit_shape[gbuffer.reflective], bunny).mean() > 0.05  # the bunny seen in the mirror
+
+
+@needs_assets
+@pytest.mark.parametrize("box", ["CornellBox-Original", "CornellBox-Mirror", "CornellBox-Glossy-Floor"])
+def test_cornell_boxes_through_ssrtruth_run(tmp_path, box):
+    import json
+
+    from ssrtruth.cli import main
+
+    out = tmp_path / box
+    assert main(["run", str(CORNELL / f"{box}.obj"), "--mirror-floor", "--size", "64x36", "--fast", "-q",
+                 "-o", str(out)]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["methods"]["screen"]["counts"]["reflective"] > 0
+    assert (out / "report.html").is_file()
+
+
+@needs_assets
+def test_conference_room_ply_without_normals_loads(gt):
+    conference = ASSETS / "conference" / "conference.ply"
+    scene = gt.load_scene(conference, mirror_floor=True)
+    triangles = sum(int(s.face_count()) for s, name in zip(scene.mitsuba.shapes(), scene.shape_names)
+                    if name != "floor")  # the added mirror floor is a 2-triangle rectangle
+    # The file has 331,179 faces, 53,627 of them with zero area (counted with
+    # trimesh's area_faces); those are dropped, every other one kept.
+    assert triangles == 331_179 - 53_627
+    assert scene.mirror
