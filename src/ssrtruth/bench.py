@@ -193,3 +193,42 @@ def bench_run(*, scene: str | None = None, size=(1280, 720), repeat: int = 2) ->
         print(f"run warm ({label})  {run_s:.2f} s, compare alone {compare_s:.2f} s ({what})   target <= 5 s: "
               f"{'met' if run_s <= 5 else 'MISSED'}")
     return 0
+
+
+def bench_scenes(*, path: str | None = None, size=(1920, 1080)) -> int:
+    """Load time, acceleration-structure build and `ssrtruth run` on a large mesh file."""
+    import tempfile
+
+    import drjit as dr
+
+    from .gt import load_scene, render_views
+    from .pipeline import run
+
+    path = path or str(Path(__file__).resolve().parents[2].parent / "shared" / "assets" / "conference" /
+                       "conference.ply")
+    if not Path(path).is_file():
+        print(f"ssrtruth bench scenes: {path} not found (pass --scene PATH)")
+        return 2
+    reset_peak_rss()
+    base = rss_bytes()
+    start = time.perf_counter()
+    scene = load_scene(path, mirror_floor=True)  # parse, build mi.Mesh shapes, Mitsuba/Embree BVH
+    load = time.perf_counter() - start
+    triangles = sum(int(s.face_count()) for s in scene.mitsuba.shapes() if hasattr(s, "face_count"))
+    start = time.perf_counter()
+    render_views(scene, size=(64, 36))  # first trace: kernels and any lazy acceleration-structure work
+    dr.sync_thread()
+    first = time.perf_counter() - start
+    width, height = size
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        run(path, size=size, output=folder, mirror_floor=True)
+        seconds = time.perf_counter() - start
+    peak = peak_rss_bytes() - base
+    print(f"ssrtruth bench scenes: {Path(path).name}, {triangles} triangles")
+    print(f"machine            {_machine()}")
+    print(f"load + BVH         {load:.2f} s (parse, meshes, Mitsuba scene with its acceleration structure)")
+    print(f"first trace        {first:.2f} s (64x36, kernels compiled or cached)")
+    print(f"ssrtruth run       {seconds:.2f} s at {width}x{height} (render, both methods, compare, report)")
+    print(f"peak memory        {peak / 2**20:.0f} MiB above the start")
+    return 0

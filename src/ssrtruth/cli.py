@@ -216,6 +216,8 @@ def _cmd_bench(args) -> int:
                               repeat=args.repeat)
     if args.what == "ssr":
         return bench.bench_ssr(scene=args.scene, size=parse_size(args.size), repeat=args.repeat)
+    if args.what == "scenes":
+        return bench.bench_scenes(path=None if args.scene == "atrium" else args.scene, size=parse_size(args.size))
     return bench.bench_run(scene=None if args.scene == "atrium" and args.size_default else args.scene,
                            size=parse_size(args.size if not args.size_default else "1280x720"),
                            repeat=min(args.repeat, 3))
@@ -316,8 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("bench", help="print benchmark figures")
-    p.add_argument("what", choices=["gt", "ssr", "run"],
-                   help="gt: G-buffer + truth + cubemap; ssr: the SSR kernels; run: the whole `ssrtruth run`")
+    p.add_argument("what", choices=["gt", "ssr", "run", "scenes"],
+                   help="gt: G-buffer + truth + cubemap; ssr: the SSR kernels; run: the whole `ssrtruth run`; "
+                        "scenes: a large mesh file (default the conference room of ../shared/assets)")
     p.add_argument("--scene", default="atrium", help="default atrium (run: the default bundled scene)")
     p.add_argument("--size", help="default 1920x1080 (run: 1280x720)")
     p.add_argument("--cubemap-size", type=int, default=256)
