@@ -149,8 +149,6 @@ def load_mesh_file(path: Path, *, camera: CameraChoice | None = None, mirror_flo
     InputError
         Unreadable or empty file, non-finite vertices.
     """
-    import trimesh
-
     camera = camera or CameraChoice()
     parts = _read_parts(path)
     shapes, names, taken = {}, [], set()
@@ -210,8 +208,11 @@ def load_mesh_file(path: Path, *, camera: CameraChoice | None = None, mirror_flo
         distance = 1.05 * max(extent[1] / 2 / tan_half, extent[0] / 2 / (tan_half * 16 / 9)) + extent[2] / 2
         eye = target + np.array([0.05 * extent[0], 0.2 * extent[1], distance])
         defaults.append(f"camera: framing the bounds from {np.round(eye, 3).tolist()} (--look-from/--look-at/--fov)")
+    if np.linalg.norm(eye - target) <= 1e-9 * radius:
+        raise InputError(f"--look-from {eye.tolist()}: equals --look-at; the camera needs a direction")
+    far = float(np.linalg.norm(eye - centre)) + 4.0 * radius  # the whole bounds and an added floor
     scene["auto"] = {"type": "perspective", "fov": fov, "fov_axis": "y", "near_clip": radius * 1e-3,
-                     "far_clip": radius * 20, "to_world": _look_at(eye, target),
+                     "far_clip": far, "to_world": _look_at(eye, target),
                      "film": {"type": "hdrfilm", "width": 1280, "height": 720}}
     # Lights that work for an object on a floor and inside a closed room alike:
     # a headlight above the camera, one under the top of the bounds, a fill.

@@ -147,3 +147,24 @@ def test_conference_room_ply_without_normals_loads(gt):
     # trimesh's area_faces); those are dropped, every other one kept.
     assert triangles == 331_179 - 53_627
     assert scene.mirror
+
+
+def test_camera_options_for_mesh_files(gt, tmp_path, capsys):
+    from ssrtruth.cli import main
+    from ssrtruth.gt.meshes import CameraChoice
+
+    (tmp_path / "tri.obj").write_text("v -1 0 -1\nv 1 0 -1\nv 0 0 1\nf 1 2 3\nv 0 0.2 0\nv 0.3 0.6 0\nv 0 0.6 0.3\n"
+                                      "f 4 5 6\n")
+    scene = gt.load_scene(tmp_path / "tri.obj", camera=CameraChoice(look_from=(0, 3, 4), look_at=(0, 0, 0), fov=30))
+    camera = gt.camera_for(scene)
+    np.testing.assert_allclose(camera.eye, [0, 3, 4], atol=1e-5)
+    assert camera.fov_y == pytest.approx(30.0, rel=1e-5)
+    with pytest.raises(InputError, match="equals --look-at"):
+        gt.load_scene(tmp_path / "tri.obj", camera=CameraChoice(look_from=(1, 1, 1), look_at=(1, 1, 1)))
+    code = main(["render", str(tmp_path / "tri.obj"), "--fov", "200", "-o", str(tmp_path / "out")])
+    assert code == 2 and "--fov 200" in capsys.readouterr().err
+    # Mitsuba XML scenes keep their own sensors: the mesh-file options are refused there.
+    from scene_files import write_scene
+
+    code = main(["render", str(write_scene(tmp_path)), "--mirror-floor", "-o", str(tmp_path / "out2")])
+    assert code == 2 and "apply to mesh files" in capsys.readouterr().err
