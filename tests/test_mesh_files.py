@@ -113,13 +113,16 @@ def test_cornell_mirror_box_reflects_through_its_mtl_mirror(gt):
 
 
 @needs_assets
-def test_bunny_ply_on_an_added_mirror_floor(gt):
-    scene = gt.load_scene(ASSETS / "stanford-bunny" / "bun_zipper.ply", mirror_floor=True)
-    assert "floor" in scene.mirror
+@pytest.mark.parametrize("relative", ["stanford-bunny/bun_zipper.ply", "teapot/teapot.obj"])
+def test_model_on_an_added_mirror_floor(gt, relative):
+    scene = gt.load_scene(ASSETS / relative, mirror_floor=True)
+    assert scene.mirror == ("floor",), "a closed model's own base must not become the floor"
     gbuffer, truth = gt.render_views(scene, size=(160, 90))
-    bunny = [i for i, n in enumerate(scene.shape_names) if n.startswith("bun")]
+    model = [i for i, n in enumerate(scene.shape_names) if n != "floor"]
+    # Measured at 160x90 (default camera): reflective share 0.285 (bunny) / 0.32
+    # (teapot); 8.4 % / 19.4 % of mirror rays hit the model.
     assert gbuffer.reflective.mean() > 0.2
-    assert np.isin(truth.hit_shape[gbuffer.reflective], bunny).mean() > 0.05  # the bunny seen in the mirror
+    assert np.isin(truth.hit_shape[gbuffer.reflective], model).mean() > 0.05  # the model seen in the mirror
 
 
 @needs_assets
