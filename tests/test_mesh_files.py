@@ -171,3 +171,25 @@ def test_camera_options_for_mesh_files(gt, tmp_path, capsys):
 
     code = main(["render", str(write_scene(tmp_path)), "--mirror-floor", "-o", str(tmp_path / "out2")])
     assert code == 2 and "apply to mesh files" in capsys.readouterr().err
+
+
+TINY_PLY = ("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+            "element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+
+
+def test_truncated_and_corrupt_files_are_one_line_errors(gt, tmp_path, capsys):
+    from ssrtruth.cli import main
+
+    (tmp_path / "tiny.ply").write_text(TINY_PLY)
+    assert main(["render", str(tmp_path / "tiny.ply"), "--mirror-floor", "--size", "32x18", "--cubemap-size", "4",
+                 "-q", "-o", str(tmp_path / "ok")]) == 0
+    capsys.readouterr()
+    (tmp_path / "cut.ply").write_text(TINY_PLY[: TINY_PLY.index("0 1 0")])
+    (tmp_path / "junk.glb").write_bytes(bytes(range(200)))
+    # A PLY cut inside its vertices reads as a mesh without faces (trimesh);
+    # random bytes are not a GLB at all.
+    for name, fragment in (("cut.ply", "contains no triangles"), ("junk.glb", "cannot be read as GLB")):
+        code = main(["render", str(tmp_path / name), "--mirror-floor", "-q", "-o", str(tmp_path / "out")])
+        err = capsys.readouterr().err
+        assert code == 2 and fragment in err and err.count("\n") == 1, err
+        assert not (tmp_path / "out").exists()
