@@ -7,7 +7,7 @@ import pytest
 
 from scene_files import write_scene
 from ssrtruth import exr
-from ssrtruth.buffers import Cubemap, GBuffer, Truth
+from ssrtruth.buffers import GBuffer, Truth
 from ssrtruth.exceptions import InputError
 
 

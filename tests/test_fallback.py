@@ -73,7 +73,7 @@ def test_variants_share_the_truths_fresnel_and_keep_non_reflective_pixels(mirror
     resolved = fallback.resolve_variants(gbuffer, result, cubemap)
     assert set(resolved.reflection) == set(fallback.VARIANTS)
     np.testing.assert_allclose(resolved.fresnel, truth.fresnel, atol=1e-6)
-    for name, composite in resolved.composite.items():
+    for composite in resolved.composite.values():
         np.testing.assert_array_equal(composite[~gbuffer.reflective], gbuffer.color[~gbuffer.reflective])
     ssr_only = resolved.reflection["ssr"]
     assert np.all(ssr_only[gbuffer.reflective & ~result.hit] == 0)

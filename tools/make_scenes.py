@@ -273,6 +273,13 @@ def wall(mesh: Mesh, fr: Frame, u0, u1, v0, v1, t, openings=(), seg=16,
         mesh.quad(P(u1, v0, 0), P(u1, v1, 0), P(u1, v1, t), P(u1, v0, t), fr.n(1, 0, 0))
 
 
+def column_rows(x, prefix, mesh_file, offset_x, positions_z):
+    """Two mirrored rows of one column mesh, ids ``<prefix>-left-01`` ..."""
+    for side, sx in (("left", offset_x), ("right", -offset_x)):
+        for k, z in enumerate(positions_z):
+            x.ply(f"{prefix}-{side}-{k + 1:02d}", mesh_file, "mat-stone", [("translate", (sx, 0, z))])
+
+
 def column_mesh(base_w, base_h, r, shaft_top, cap_r, cap_top, abacus_w, top, segments=32):
     """A column standing at the origin: square plinth, smooth round shaft with a
     flared capital, square abacus on top."""
@@ -685,11 +692,8 @@ def scene_atrium():
     x.rect_y("ground", "mat-ground", 0, LEN + 25.0, 80.0, 49.4, -0.02)
 
     x.comment("columns: 2 rows of 10")
-    col = column_mesh(0.9, 0.35, 0.28, 3.55, 0.42, 3.85, 0.82, 4.0)
-    colfile = save_mesh("atrium-column", col)
-    for side, sx in (("left", NX), ("right", -NX)):
-        for k, z in enumerate(cz):
-            x.ply(f"column-{side}-{k + 1:02d}", colfile, "mat-stone", [("translate", (sx, 0, z))])
+    column_rows(x, "column", save_mesh("atrium-column", column_mesh(0.9, 0.35, 0.28, 3.55, 0.42, 3.85, 0.82, 4.0)),
+                NX, cz)
 
     x.comment("arcades (round arches on the columns) and upper galleries with arched openings")
     for side, sgn in (("left", 1), ("right", -1)):
@@ -904,11 +908,8 @@ def scene_nave():
     x.cube("altar-table", "mat-altar", (0, top_y + 0.5, 28.0), (2.4, 1.0, 1.0))
 
     x.comment("pillars: 2 rows of 8")
-    col = column_mesh(1.0, 0.45, 0.4, 5.35, 0.58, 5.8, 1.1, 6.0)
-    colfile = save_mesh("nave-pillar", col)
-    for side, sx in (("left", NX), ("right", -NX)):
-        for k, z in enumerate(pz):
-            x.ply(f"pillar-{side}-{k + 1:02d}", colfile, "mat-stone", [("translate", (sx, 0, z))])
+    column_rows(x, "pillar", save_mesh("nave-pillar", column_mesh(1.0, 0.45, 0.4, 5.35, 0.58, 5.8, 1.1, 6.0)),
+                NX, pz)
 
     x.comment("arcades, clerestory walls with arched windows, aisle walls and ceilings")
     for side, sgn in (("left", 1), ("right", -1)):

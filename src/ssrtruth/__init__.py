@@ -24,13 +24,12 @@ def render_to(output, scene, *, view=None, size=None, mirror=None, cubemap_size=
     :func:`ssrtruth.gt.render` for the parameters.
     """
     from .gt import load_scene, render
-    from .outputs import write_ground_truth
+    from .outputs import ground_truth_metadata, write_ground_truth
 
     loaded = scene if not isinstance(scene, str) else load_scene(scene)
     view = view or loaded.default_view
     gbuffer, truth, cubemap = render(loaded, view=view, size=size, mirror=mirror, probe=probe,
                                      cubemap_size=cubemap_size, progress=progress)
     written = write_ground_truth(output, gbuffer, truth, cubemap,
-                                 metadata={"scene": loaded.name, "scene_file": str(loaded.source), "view": view,
-                                           "mirror": list(mirror or [])})
+                                 metadata=ground_truth_metadata(loaded, view, mirror=mirror, truth=truth))
     return gbuffer, truth, cubemap, written

@@ -48,9 +48,9 @@ def _max_steps(text: str):
 
 def _announce_replacements(progress, directory, names) -> None:
     """Outputs replace earlier ones of the same name: say so, never silently."""
-    from pathlib import Path
+    from .outputs import existing_outputs
 
-    existing = [name for name in names if (Path(directory) / name).exists()]
+    existing = existing_outputs(directory, names)
     if existing:
         progress(f"replacing {len(existing)} earlier output(s) in {directory}: {', '.join(existing[:4])}"
                  + (" ..." if len(existing) > 4 else ""))
@@ -84,7 +84,7 @@ def _cmd_scenes(args) -> int:
 def _cmd_render(args) -> int:
     from . import backend
     from .gt import ShadingOptions, camera_for, load_scene, render
-    from .outputs import GROUND_TRUTH_FILES, write_ground_truth
+    from .outputs import GROUND_TRUTH_FILES, ground_truth_metadata, write_ground_truth
 
     progress = _Progress(args.quiet)
     size = parse_size(args.size) if args.size else None
@@ -110,9 +110,9 @@ def _cmd_render(args) -> int:
     gbuffer, truth, cubemap = render(scene, view=view, size=size, mirror=args.mirror, probe=probe,
                                      cubemap_size=args.cubemap_size, shading=shading, progress=progress)
     progress(f"writing {args.output}")
-    metadata = {"scene": scene.name, "scene_file": str(scene.source), "view": view,
-                "mirror": list(args.mirror or []), "shading": {"samples": args.samples,
-                "environment_lighting": scene.environment_lighting}}
+    metadata = ground_truth_metadata(scene, view, mirror=args.mirror, truth=truth,
+                                     shading={"samples": args.samples,
+                                              "environment_lighting": scene.environment_lighting})
     _announce_replacements(progress, args.output, GROUND_TRUTH_FILES)
     written = write_ground_truth(args.output, gbuffer, truth, cubemap, metadata=metadata)
     reflective = int(gbuffer.reflective.sum())

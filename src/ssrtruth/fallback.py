@@ -65,21 +65,24 @@ def pccm_directions(positions: np.ndarray, directions: np.ndarray, probe, box_mi
     return np.where(inside[..., None], corrected, d / np.linalg.norm(d, axis=-1, keepdims=True))
 
 
+def _view_directions(gbuffer: GBuffer) -> np.ndarray:
+    """Unit directions from the eye to every pixel's surface point, (H, W, 3) float64."""
+    p = gbuffer.position.astype(np.float64)
+    return p / np.maximum(np.linalg.norm(p, axis=-1, keepdims=True), 1e-30)
+
+
 def reflection_world(gbuffer: GBuffer) -> tuple[np.ndarray, np.ndarray]:
     """World-space positions and unit mirror directions of every pixel, (H, W, 3) float64 each."""
     camera = gbuffer.camera
     p = gbuffer.position.astype(np.float64)
-    v = p / np.maximum(np.linalg.norm(p, axis=-1, keepdims=True), 1e-30)
-    r = reflect(v, gbuffer.normal.astype(np.float64))
+    r = reflect(_view_directions(gbuffer), gbuffer.normal.astype(np.float64))
     r /= np.maximum(np.linalg.norm(r, axis=-1, keepdims=True), 1e-30)
     return camera.view_to_world(p), camera.view_to_world_directions(r)
 
 
 def fresnel(gbuffer: GBuffer) -> np.ndarray:
     """Schlick F of every pixel from the G-buffer (the truth's F, computed as a renderer would)."""
-    p = gbuffer.position.astype(np.float64)
-    v = p / np.maximum(np.linalg.norm(p, axis=-1, keepdims=True), 1e-30)
-    cos_theta = -np.sum(gbuffer.normal * v, axis=-1)
+    cos_theta = -np.sum(gbuffer.normal * _view_directions(gbuffer), axis=-1)
     return np.where(gbuffer.reflective[..., None], schlick_fresnel(gbuffer.r0, cos_theta), 0.0).astype(np.float32)
 
 

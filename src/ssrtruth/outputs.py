@@ -12,7 +12,8 @@ from .atomic import OutputSet, prepare_output_dir
 from .buffers import Cubemap, GBuffer, Truth
 from .exr import save_cubemap, save_gbuffer, save_truth
 
-__all__ = ["write_ground_truth", "versions", "GROUND_TRUTH_FILES"]
+__all__ = ["write_ground_truth", "write_trace", "ground_truth_metadata", "existing_outputs", "versions",
+           "GROUND_TRUTH_FILES", "trace_files"]
 
 #: What ``ssrtruth render`` writes, file -> what it holds.
 GROUND_TRUTH_FILES = {
@@ -47,6 +48,23 @@ def versions() -> dict:
     return out
 
 
+def ground_truth_metadata(scene, view: str, *, mirror=None, truth: Truth | None = None, **extra) -> dict:
+    """The metadata every output of a render carries: scene, view, mirrors (the
+    user's and the loader's), the loader's defaults and the preview exposure."""
+    meta = {"scene": scene.name, "scene_file": str(scene.source), "view": view,
+            "mirror": list(mirror or []) + list(getattr(scene, "mirror", ())),
+            "defaults": list(getattr(scene, "defaults", ()))}
+    if truth is not None:
+        meta["preview_exposure"] = images.auto_exposure(truth.composite)
+    meta.update(extra)
+    return meta
+
+
+def existing_outputs(directory, names) -> list[str]:
+    """Which of ``names`` already exist in ``directory`` (outputs replace them; callers say so)."""
+    return [name for name in names if (Path(directory) / name).exists()]
+
+
 def write_ground_truth(directory: str | os.PathLike, gbuffer: GBuffer, truth: Truth, cubemap: Cubemap, *,
                        metadata: dict | None = None) -> list[Path]:
     """Write ``gbuffer.exr``, ``truth.exr``, ``cubemap.exr`` and previews into ``directory``.
@@ -62,8 +80,7 @@ def write_ground_truth(directory: str | os.PathLike, gbuffer: GBuffer, truth: Tr
     out_dir = prepare_output_dir(directory)
     meta = dict(metadata or {})
     meta.setdefault("versions", versions())
-    exposure = images.auto_exposure(truth.composite)
-    meta["preview_exposure"] = exposure
+    exposure = meta.setdefault("preview_exposure", images.auto_exposure(truth.composite))
     with OutputSet(out_dir) as out:
         save_gbuffer(out.path("gbuffer.exr"), gbuffer, metadata=meta)
         save_truth(out.path("truth.exr"), truth, gbuffer.camera, metadata=meta)

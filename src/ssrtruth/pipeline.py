@@ -97,7 +97,7 @@ def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | Non
     from .errors import CLASS_CODES, ErrorTolerance, compare
     from .exr import write_exr
     from .fallback import VARIANTS
-    from .outputs import versions
+    from .outputs import existing_outputs, versions
 
     say = progress or (lambda message: None)
     directory = Path(directory)
@@ -128,11 +128,11 @@ def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | Non
     vmax = pictures.shared_error_scale({f"{m}/{v}": r[2]["error"][v] for m, r in results.items() for v in VARIANTS},
                                        reflective)
     report["error_scale"] = vmax
-    existing = [name for name in report_files(methods) if (directory / name).exists()]
+    existing = existing_outputs(directory, report_files(methods))
     say(f"writing the report into {directory}" + (f" (replacing {len(existing)} earlier files)" if existing else ""))
     with OutputSet(prepare_output_dir(directory, name="DIR")) as out:
         images = {}
-        for method, (metrics, classes, layers) in results.items():
+        for method, (_, classes, layers) in results.items():
             path = out.path(f"classes-{method}.png")
             pictures.save_class_map(path, classes, title=f"{report['scene']} / {report['view']}: {method}")
             images[f"classes ({method})"] = path
@@ -175,7 +175,7 @@ def run(scene: str | None = None, *, view: str | None = None, size=None, methods
     """Render, trace every method, compare and write the report (``ssrtruth run``)."""
     from .fallback import fallback_layers, resolve_variants
     from .gt import camera_for, default_scene_name, load_scene, render
-    from .outputs import write_ground_truth, write_trace
+    from .outputs import ground_truth_metadata, write_ground_truth, write_trace
     from .ssr import trace
     from .ssr_params import METHODS, SSRParams
 
@@ -196,12 +196,8 @@ def run(scene: str | None = None, *, view: str | None = None, size=None, methods
     camera = camera_for(loaded, view, size)
     say(f"rendering the ground truth of view {view!r} ({camera.width}x{camera.height})")
     gbuffer, truth, cubemap = render(loaded, view=view, size=size, mirror=mirror)
-    metadata = {"scene": loaded.name, "scene_file": str(loaded.source), "view": view,
-                "mirror": list(mirror or []) + list(loaded.mirror), "defaults": list(loaded.defaults)}
+    metadata = ground_truth_metadata(loaded, view, mirror=mirror, truth=truth)
     write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata)
-    from .images import auto_exposure
-
-    metadata["preview_exposure"] = auto_exposure(truth.composite)
     fallbacks = fallback_layers(gbuffer, cubemap)
     for method in methods:
         say(f"tracing with {method}")
