@@ -11,8 +11,8 @@ STAMP  := $(VENV)/.ssrtruth-installed
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml tools/ensure-llvm.sh
-	bash tools/ensure-llvm.sh
+$(STAMP): pyproject.toml tools/ensure-system-libs.sh
+	bash tools/ensure-system-libs.sh
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'

@@ -62,3 +62,26 @@ def save_failure_images(name: str, **images: np.ndarray) -> Path:
             picture = np.where(finite, np.abs(value) / (hi or 1.0), 1.0)
         im.save_png(folder / f"{key}.png", picture)
     return folder
+
+
+@pytest.fixture(scope="session")
+def _gl_session():
+    from ssrtruth.raster import RasterError, create_context
+
+    try:
+        ctx = create_context()
+    except RasterError as exc:  # the only reason a raster test may skip
+        pytest.skip(f"no GL context can be created here: {exc}")
+    yield ctx
+    ctx.release()
+
+
+@pytest.fixture
+def gl_context(_gl_session):
+    """A headless GL context (EGL); the test fails on any GL error it leaves
+    behind, as moderngl's own test suite does."""
+    ctx = _gl_session
+    ctx.error  # clear errors of earlier tests (reading resets the flag)
+    yield ctx
+    error = ctx.error
+    assert error == "GL_NO_ERROR", f"GL error after the test: {error}"

@@ -1,0 +1,84 @@
+"""GLSL programs: sources are package data, loaded by name, compiled once per context."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from importlib import resources
+
+from .context import RasterError
+
+__all__ = ["shader_source", "program", "fullscreen_pass"]
+
+
+@lru_cache(maxsize=None)
+def shader_source(name: str) -> str:
+    """The text of ``raster/shaders/<name>.glsl``."""
+    resource = resources.files("ssrtruth.raster").joinpath("shaders", f"{name}.glsl")
+    if not resource.is_file():
+        raise RasterError(f"shader {name!r}: no such file in ssrtruth.raster/shaders")
+    return resource.read_text()
+
+
+def _with_defines(source: str, defines: dict) -> str:
+    if not defines:
+        return source
+    lines = source.splitlines(keepends=True)
+    # #version must stay the first line.
+    head = lines[0] if lines and lines[0].startswith("#version") else ""
+    body = lines[1:] if head else lines
+    block = "".join(f"#define {key} {value}\n" for key, value in sorted(defines.items()))
+    return head + block + "".join(body)
+
+
+def _first_error_line(log: str) -> str:
+    for line in str(log).splitlines():
+        line = line.strip()
+        if line and ("error" in line.lower()):
+            return line
+    lines = [ln.strip() for ln in str(log).splitlines() if ln.strip()]
+    return lines[0] if lines else "no log"
+
+
+def program(ctx, vertex: str, fragment: str, *, defines: dict | None = None):
+    """The linked program of two shaders, cached in ``ctx.extra``.
+
+    Parameters
+    ----------
+    vertex, fragment : str
+        Shader names (files ``raster/shaders/<name>.glsl``).
+    defines : dict, optional
+        ``#define`` lines inserted after ``#version`` (compile-time variants).
+
+    Raises
+    ------
+    RasterError
+        With the first error line of the compiler's log.
+    """
+    defines = dict(defines or {})
+    key = ("program", vertex, fragment, tuple(sorted(defines.items())))
+    cache = ctx.extra.setdefault("ssrtruth.programs", {}) if isinstance(ctx.extra, dict) else None
+    if cache is None:
+        ctx.extra = {}
+        cache = ctx.extra.setdefault("ssrtruth.programs", {})
+    if key in cache:
+        return cache[key]
+    try:
+        linked = ctx.program(vertex_shader=_with_defines(shader_source(vertex), defines),
+                             fragment_shader=_with_defines(shader_source(fragment), defines))
+    except Exception as exc:  # moderngl.Error carries the compiler log
+        raise RasterError(f"shader {vertex}+{fragment}: does not compile: {_first_error_line(exc)}") from None
+    cache[key] = linked
+    return linked
+
+
+def fullscreen_pass(ctx, prog, framebuffer) -> None:
+    """Draw one triangle covering the framebuffer with ``prog`` (vertex shader ``fullscreen_vertex``)."""
+    import moderngl
+
+    arrays = ctx.extra.setdefault("ssrtruth.fullscreen_vao", {})
+    vao = arrays.get(prog.glo)
+    if vao is None:
+        vao = arrays[prog.glo] = ctx.vertex_array(prog, [])
+    framebuffer.use()
+    ctx.disable(moderngl.DEPTH_TEST)
+    vao.render(moderngl.TRIANGLES, vertices=3)

@@ -1,0 +1,107 @@
+"""G-buffers as GL textures, and images in and out of them.
+
+This module is the raster boundary: numpy images (row 0 at the top) are
+flipped into GL's bottom-up texel rows on upload and back on read-back.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ssrtruth.buffers import GBuffer
+from ssrtruth.camera import Camera
+
+__all__ = ["GBufferTextures", "upload_image", "read_image", "upload_gbuffer"]
+
+
+def upload_image(ctx, image: np.ndarray, *, dtype: str = "f4"):
+    """A texture holding ``image`` (H, W) or (H, W, C), C <= 4, flipped to GL rows.
+
+    Float images become 32-bit float textures (nearest filtering: texelFetch
+    reads them exactly); ``dtype="i4"`` gives an integer texture.
+    """
+    import moderngl
+
+    array = np.asarray(image)
+    height, width = array.shape[:2]
+    components = 1 if array.ndim == 2 else array.shape[2]
+    if components == 3:  # RGB32F is not colour-renderable everywhere; keep 4 channels
+        array = np.concatenate([array, np.ones((height, width, 1), array.dtype)], axis=-1)
+        components = 4
+    numpy_type = np.int32 if dtype == "i4" else np.float32
+    data = np.ascontiguousarray(np.flipud(array), dtype=numpy_type)
+    texture = ctx.texture((width, height), components, data.tobytes(), dtype=dtype)
+    texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    texture.repeat_x = texture.repeat_y = False
+    return texture
+
+
+def read_image(texture, *, components: int | None = None, dtype=np.float32) -> np.ndarray:
+    """Read a texture back as a numpy image (row 0 at the top).
+
+    ``components`` keeps the first channels only (e.g. 3 of an RGBA texture);
+    one-channel results are (H, W).
+    """
+    width, height = texture.size
+    stored = texture.components
+    raw = np.frombuffer(texture.read(), dtype=np.int32 if texture.dtype == "i4" else np.float32)
+    image = np.flipud(raw.reshape(height, width, stored))
+    if components is not None:
+        image = image[..., :components]
+    if image.shape[-1] == 1:
+        image = image[..., 0]
+    return np.ascontiguousarray(image, dtype=dtype)
+
+
+@dataclass(eq=False)
+class GBufferTextures:
+    """A G-buffer on the GPU, in the layout every raster pass reads.
+
+    All textures are W x H, nearest-filtered, GL row order (row 0 at the bottom).
+
+    Attributes
+    ----------
+    camera : Camera
+    color : RGBA32F
+        rgb: linear colour (the base, non-specular part on reflective surfaces).
+    position : RGBA32F
+        xyz: view-space position; w: 1 where the primary ray hit geometry (``valid``).
+    normal : RGBA32F
+        xyz: view-space unit normal, towards the camera; w: 1 on reflective surfaces.
+    material : RGBA32F
+        rgb: Fresnel R0; a: roughness.
+    linear_depth : R32F
+        ``-z_view`` in scene units.
+    depth : texture
+        Window depth in [0, 1]: an R32F copy, or the depth attachment itself
+        (16, 24 or 32-bit float) for rasterized G-buffers.
+    """
+
+    camera: Camera
+    color: object
+    position: object
+    normal: object
+    material: object
+    linear_depth: object
+    depth: object
+
+    def release(self) -> None:
+        for texture in (self.color, self.position, self.normal, self.material, self.linear_depth, self.depth):
+            texture.release()
+
+
+def upload_gbuffer(ctx, gbuffer: GBuffer) -> GBufferTextures:
+    """Upload a (Mitsuba or any other) :class:`GBuffer` in the raster layout."""
+    valid = gbuffer.valid.astype(np.float32)[..., None]
+    reflective = gbuffer.reflective.astype(np.float32)[..., None]
+    return GBufferTextures(
+        camera=gbuffer.camera,
+        color=upload_image(ctx, gbuffer.color),
+        position=upload_image(ctx, np.concatenate([gbuffer.position, valid], axis=-1)),
+        normal=upload_image(ctx, np.concatenate([gbuffer.normal, reflective], axis=-1)),
+        material=upload_image(ctx, np.concatenate([gbuffer.r0, gbuffer.roughness[..., None]], axis=-1)),
+        linear_depth=upload_image(ctx, gbuffer.linear_depth),
+        depth=upload_image(ctx, gbuffer.depth),
+    )
