@@ -1,0 +1,123 @@
+"""The composite pass: SSR plus a cubemap fallback, Fresnel, as a game resolves it."""
+
+from __future__ import annotations
+
+from contextlib import nullcontext
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ssrtruth.buffers import Cubemap
+from ssrtruth.exceptions import InputError
+
+from .context import check_errors
+from .programs import fullscreen_pass, program
+from .textures import GBufferTextures, read_image, upload_image
+
+__all__ = ["CompositePass", "VARIANT_SETTINGS", "upload_cubemap", "upload_trace"]
+
+#: What each reflection variant of :data:`ssrtruth.fallback.VARIANTS` runs:
+#: (SSR used, fallback).
+VARIANT_SETTINGS = {"ssr": (True, "none"), "ssr+cm": (True, "cm"), "ssr+pccm": (True, "pccm"),
+                    "cm": (False, "cm"), "pccm": (False, "pccm")}
+_FALLBACK_CODES = {"none": 0, "cm": 1, "pccm": 2}
+_BLEND_CODES = {"add": 0, "binary": 1, "fade": 2}
+
+
+def upload_cubemap(ctx, cubemap: Cubemap):
+    """The cubemap as a ``samplerCube`` with nearest filtering (faces are in GL layout already)."""
+    import moderngl
+
+    faces = cubemap.faces.astype(np.float32)
+    rgba = np.concatenate([faces, np.ones(faces.shape[:3] + (1,), np.float32)], axis=-1)
+    texture = ctx.texture_cube((cubemap.resolution,) * 2, 4, np.ascontiguousarray(rgba).tobytes(), dtype="f4")
+    texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    return texture
+
+
+@dataclass(eq=False)
+class TraceTextures:
+    """An SSR result in the layout the composite reads (see ``ssrtruth.raster.ssr``)."""
+
+    result: object
+    color: object
+    hit_position: object
+
+    def release(self) -> None:
+        for texture in (self.result, self.color, self.hit_position):
+            texture.release()
+
+
+def upload_trace(ctx, trace) -> TraceTextures:
+    """Upload a :class:`ssrtruth.ssr.Trace` (e.g. from the Dr.Jit kernel) for the composite."""
+    hit = trace.hit.astype(np.float32)
+    pixel = np.where(trace.hit[..., None], trace.hit_pixel, 0.0)
+    result = np.concatenate([pixel, hit[..., None], trace.confidence[..., None]], axis=-1)
+    return TraceTextures(result=upload_image(ctx, result), color=upload_image(ctx, trace.color),
+                         hit_position=upload_image(ctx, trace.hit_position))
+
+
+@dataclass(eq=False)
+class CompositePass:
+    """Full-screen composite of one variant into reusable float targets."""
+
+    ctx: object
+    _targets: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        self.program = program(self.ctx, "fullscreen_vertex", "composite_fragment")
+
+    def render(self, gbuffer: GBufferTextures, trace, cubemap_texture, cubemap: Cubemap, *, variant: str = "ssr+cm",
+               blend_mode: str = "fade", blur: float = 0.0, timer=None):
+        """Composite ``variant``; returns the (composite, reflection) textures, reused by the next call.
+
+        ``trace`` has ``result``, ``color`` and ``hit_position`` textures (an
+        :class:`~ssrtruth.raster.ssr.SSRTextures` or :class:`TraceTextures`);
+        it may be ``None`` for the fallback-only variants.
+        """
+        if variant not in VARIANT_SETTINGS:
+            raise InputError(f"--variant {variant!r}: unknown (choose {', '.join(VARIANT_SETTINGS)})")
+        if blend_mode not in _BLEND_CODES:
+            raise InputError(f"--blend {blend_mode!r}: unknown blend mode (choose {', '.join(_BLEND_CODES)})")
+        if not (np.isfinite(blur) and blur >= 0):
+            raise InputError(f"--blur {blur}: must be a finite number >= 0")
+        use_ssr, fallback = VARIANT_SETTINGS[variant]
+        if use_ssr and trace is None:
+            raise InputError(f"variant {variant!r}: needs an SSR result")
+        ctx = self.ctx
+        camera = gbuffer.camera
+        size = camera.size
+        if size not in self._targets:
+            outputs = [ctx.texture(size, 4, dtype="f4"), ctx.texture(size, 4, dtype="f4")]
+            self._targets[size] = (outputs, ctx.framebuffer(color_attachments=outputs))
+        outputs, fbo = self._targets[size]
+        prog = self.program
+        values = {"gbuffer_color": 0, "gbuffer_position": 1, "gbuffer_normal": 2, "gbuffer_material": 3,
+                  "ssr_result": 4, "ssr_color": 5, "ssr_hit_position": 6, "cubemap": 7,
+                  "fallback": _FALLBACK_CODES[fallback], "blend_mode": _BLEND_CODES[blend_mode],
+                  "ssr_enabled": use_ssr, "blur_pixels_per_metre": float(blur), "height": camera.height}
+        for name, value in values.items():
+            if name in prog:
+                prog[name].value = value
+        for name, value in {"view_to_world": camera.camera_to_world[:3, :3].T, "view_origin_world": camera.eye,
+                            "probe": cubemap.probe, "proxy_min": cubemap.proxy_min,
+                            "proxy_max": cubemap.proxy_max}.items():
+            if name in prog:  # .T: GLSL matrices are column-major
+                prog[name].write(np.ascontiguousarray(value, dtype=np.float32).tobytes())
+        with timer.measure("composite") if timer else nullcontext():
+            for unit, texture in enumerate((gbuffer.color, gbuffer.position, gbuffer.normal, gbuffer.material)):
+                texture.use(unit)
+            if trace is not None:
+                trace.result.use(4)
+                trace.color.use(5)
+                trace.hit_position.use(6)
+            cubemap_texture.use(7)
+            ctx.viewport = (0, 0, *size)
+            fullscreen_pass(ctx, prog, fbo)
+        check_errors(ctx, f"the composite pass ({variant})")
+        return outputs[0], outputs[1]
+
+
+def read_composite(textures) -> tuple[np.ndarray, np.ndarray]:
+    """(composite, reflection) as (H, W, 3) float32 images."""
+    return read_image(textures[0], components=3), read_image(textures[1], components=3)

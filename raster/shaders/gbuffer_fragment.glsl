@@ -1,0 +1,72 @@
+#version 430
+// The G-buffer pass: the thesis's deferred-renderer targets, with the same
+// direct lighting as the ground truth's colour layer (emission plus Lambert
+// through the BSDF's diffuse base from point, spot and directional lights),
+// but without shadows, as a G-buffer pass without shadow maps shows it.
+#define MAX_LIGHTS 32
+#define KIND_POINT 0.0
+#define KIND_SPOT 1.0
+#define KIND_DIRECTIONAL 2.0
+const float INV_PI = 0.31830988618379067;
+
+in vec3 view_position;
+in vec3 view_normal;
+in vec2 uv;
+
+uniform vec3 base_color;
+uniform bool has_texture;
+uniform sampler2D base_texture;
+uniform vec3 emission;
+uniform bool twosided;
+uniform bool reflective;
+uniform float roughness;
+uniform vec3 r0;
+uniform int shape_id;
+
+uniform int light_count;
+uniform vec4 light_position[MAX_LIGHTS];   // view space; w: kind
+uniform vec4 light_direction[MAX_LIGHTS];  // view space, where the light shines; w: cos(cutoff)
+uniform vec4 light_intensity[MAX_LIGHTS];  // rgb; w: cutoff angle (radians)
+uniform float light_beam[MAX_LIGHTS];      // beam width (radians)
+
+layout(location = 0) out vec4 out_color;
+layout(location = 1) out vec4 out_normal;    // xyz: view normal towards the camera; w: reflective
+layout(location = 2) out vec4 out_material;  // rgb: R0; a: roughness
+layout(location = 3) out vec4 out_albedo;    // rgb: diffuse reflectance; a: valid
+layout(location = 4) out int out_shape;
+
+void main() {
+    // gl_FrontFacing: Mitsuba's geometric normal (corner winding) faces the camera.
+    vec3 n = normalize(view_normal) * (gl_FrontFacing ? 1.0 : -1.0);
+    vec3 albedo = has_texture ? texture(base_texture, uv).rgb : base_color;
+    bool shaded = gl_FrontFacing || twosided;  // one-sided BSDFs are black from behind
+    vec3 color = gl_FrontFacing ? emission : vec3(0.0);
+    if (shaded) {
+        for (int i = 0; i < light_count; ++i) {
+            vec3 to_light;
+            vec3 incoming = light_intensity[i].rgb;
+            if (light_position[i].w == KIND_DIRECTIONAL) {
+                to_light = -light_direction[i].xyz;
+            } else {
+                vec3 offset = light_position[i].xyz - view_position;
+                float distance2 = dot(offset, offset);
+                to_light = offset * inversesqrt(distance2);
+                incoming /= distance2;
+                if (light_position[i].w == KIND_SPOT) {
+                    // Mitsuba's spot falloff: 1 inside the beam, linear in angle to the cutoff.
+                    float cos_theta = dot(-to_light, light_direction[i].xyz);
+                    float cutoff = light_intensity[i].w;
+                    float beam = light_beam[i];
+                    float falloff = cos_theta >= cos(beam) ? 1.0 : (cutoff - acos(clamp(cos_theta, -1.0, 1.0))) / max(cutoff - beam, 1e-6);
+                    incoming *= cos_theta > light_direction[i].w ? falloff : 0.0;
+                }
+            }
+            color += albedo * INV_PI * max(dot(n, to_light), 0.0) * incoming;
+        }
+    }
+    out_color = vec4(color, 1.0);
+    out_normal = vec4(n, reflective ? 1.0 : 0.0);
+    out_material = reflective ? vec4(r0, roughness) : vec4(0.0);
+    out_albedo = vec4(shaded ? albedo : vec3(0.0), 1.0);
+    out_shape = shape_id;
+}
