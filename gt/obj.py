@@ -3,10 +3,14 @@
 Mitsuba rejects negative (relative) indices and ignores MTL files, and trimesh
 resolves negative indices against the final vertex count instead of the count
 at the face (McGuire's Cornell boxes come out scrambled). So OBJ gets its own
-small reader: ``v``/``vn``/``f`` with ``v``, ``v/t``, ``v//n``, ``v/t/n``
-forms, negative indices relative to the vertices read so far, polygons fanned
-into triangles, one object per ``o``/``g`` group and material; and the MTL
-values the G-buffer needs (``Kd``, ``Ks``, ``Ns``, ``illum``, ``map_Kd``).
+small reader: ``v``/``vt``/``vn``/``f`` with ``v``, ``v/t``, ``v//n``,
+``v/t/n`` forms, negative indices relative to the vertices (texture
+coordinates, normals) read so far, polygons fanned into triangles, one object
+per ``o``/``g`` group and material; and the MTL values the G-buffer needs
+(``Kd``, ``Ks``, ``Ns``, ``illum``, ``map_Kd``).
+
+A mesh vertex is one distinct (position, texture coordinate, normal) triple of
+the file, so UV seams and hard edges keep their own vertices.
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ class ObjObject:
     vertices: np.ndarray                     # (N, 3) float64, this object's own
     faces: np.ndarray                        # (F, 3) int64 into `vertices`
     normals: np.ndarray | None = field(default=None)  # (N, 3) per vertex, where the file gives them all
+    texcoords: np.ndarray | None = field(default=None)  # (N, 2) per vertex (OBJ's v up), where the file gives them all
 
 
 def _floats(parts, path, line_number, count):
@@ -73,7 +78,8 @@ def read_mtl(path: Path) -> dict[str, ObjMaterial]:
         elif key == "illum" and args:
             current.illum = int(_floats(args, path, line_number, 1)[0])
         elif key == "map_kd" and args:
-            current.map_kd = args[-1]
+            # Options (-s, -o, -bm ...) come first; exporters on Windows write backslashes.
+            current.map_kd = args[-1].replace("\\", "/")
     return materials
 
 
@@ -89,6 +95,7 @@ def read_obj(path: Path) -> tuple[list[ObjObject], dict[str, ObjMaterial]]:
     text = path.read_text(errors="replace")
     positions: list[list[float]] = []
     normals: list[list[float]] = []
+    texcoords: list[list[float]] = []
     groups: dict[tuple[str, str | None], list] = {}
     order: list[tuple[str, str | None]] = []
     group, material = "default", None
@@ -102,6 +109,9 @@ def read_obj(path: Path) -> tuple[list[ObjObject], dict[str, ObjMaterial]]:
             positions.append(_floats(args, path, line_number, 3))
         elif key == "vn":
             normals.append(_floats(args, path, line_number, 3))
+        elif key == "vt":
+            texcoords.append((_floats(args, path, line_number, 2) if len(args) >= 2
+                              else _floats(args, path, line_number, 1) + [0.0]))
         elif key in ("o", "g"):
             group = " ".join(args) or "default"
         elif key == "usemtl":
@@ -119,16 +129,15 @@ def read_obj(path: Path) -> tuple[list[ObjObject], dict[str, ObjMaterial]]:
             for token in args:
                 fields = token.split("/")
                 try:
-                    index = int(fields[0])
-                    normal = int(fields[2]) if len(fields) > 2 and fields[2] else 0
+                    index = _index(fields[0], len(positions))
+                    texcoord = _index(fields[1], len(texcoords)) if len(fields) > 1 and fields[1] else -1
+                    normal = _index(fields[2], len(normals)) if len(fields) > 2 and fields[2] else -1
                 except ValueError:
                     raise InputError(f"scene {path}: line {line_number}: bad face index {token!r}") from None
-                # Negative indices count back from the vertices read so far.
-                index = index - 1 if index > 0 else len(positions) + index
-                normal = normal - 1 if normal > 0 else (len(normals) + normal if normal < 0 else -1)
-                if not 0 <= index < len(positions) or normal >= len(normals):
+                if not (0 <= index < len(positions) and texcoord < len(texcoords) and normal < len(normals)) \
+                        or min(texcoord, normal) < -1:
                     raise InputError(f"scene {path}: line {line_number}: face index {token!r} out of range")
-                corners.append((index, normal))
+                corners.append((index, texcoord, normal))
             key_ = (group, material)
             if key_ not in groups:
                 groups[key_] = []
@@ -138,22 +147,29 @@ def read_obj(path: Path) -> tuple[list[ObjObject], dict[str, ObjMaterial]]:
     if not order:
         raise InputError(f"scene {path}: contains no faces")
     all_positions = np.asarray(positions, dtype=np.float64)
-    all_normals = np.asarray(normals, dtype=np.float64) if normals else None
+    all_normals = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    all_texcoords = np.asarray(texcoords, dtype=np.float64).reshape(-1, 2)
     objects = []
     for group_name, material_name in order:
-        triangles = groups[(group_name, material_name)]
-        corners = np.array([[c[0] for c in t] for t in triangles], dtype=np.int64)
-        normal_ids = np.array([[c[1] for c in t] for t in triangles], dtype=np.int64)
-        used, local = np.unique(corners, return_inverse=True)
-        vertex_normals = None
-        if all_normals is not None and np.all(normal_ids >= 0):
-            # One normal per vertex where the file is consistent about it.
-            per_vertex = np.zeros((used.size, 3))
-            per_vertex[local.ravel()] = all_normals[normal_ids.ravel()]
-            vertex_normals = per_vertex
+        corners = np.asarray(groups[(group_name, material_name)], dtype=np.int64).reshape(-1, 3)  # (3F, 3)
+        has_normals = bool(np.all(corners[:, 2] >= 0))
+        has_texcoords = bool(np.all(corners[:, 1] >= 0))
+        # Attributes the object does not give at every corner are dropped for it,
+        # so they do not split vertices either.
+        keys = corners * np.array([1, has_texcoords, has_normals])
+        _, first, local = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        chosen = corners[first]
         # Files often switch material without a new group (McGuire's boxes): the
         # material names the object then.
-        name = material_name or group_name
-        objects.append(ObjObject(name=name, material=material_name, vertices=all_positions[used],
-                                 faces=local.reshape(-1, 3), normals=vertex_normals))
+        objects.append(ObjObject(name=material_name or group_name, material=material_name,
+                                 vertices=all_positions[chosen[:, 0]], faces=local.reshape(-1, 3),
+                                 normals=all_normals[chosen[:, 2]] if has_normals else None,
+                                 texcoords=all_texcoords[chosen[:, 1]] if has_texcoords else None))
     return objects, materials
+
+
+def _index(token: str, count: int) -> int:
+    """A 0-based index from an OBJ index: 1-based, or negative relative to the ``count`` read so far."""
+    value = int(token)
+    index = value - 1 if value > 0 else count + value
+    return index if value != 0 and index >= 0 else -2  # -2: out of range (-1 means "not given")

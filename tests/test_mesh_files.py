@@ -24,6 +24,7 @@ f -4 -3 -2 -1
 v 0 0 0
 v 0 1 0
 v 1 1 0
+vt 0 0
 g wall
 usemtl red
 f -3/1 -2/1 -1/1
@@ -53,6 +54,21 @@ def test_obj_negative_indices_count_back_from_the_vertices_read_so_far(tmp_path)
     assert materials["shiny"].illum == 5 and materials["red"].kd == (0.8, 0.1, 0.1)
 
 
+def test_obj_vertices_split_where_texcoords_or_normals_differ(tmp_path):
+    from ssrtruth.gt.obj import read_obj
+
+    (tmp_path / "edge.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nvt 0 0\nvt 1 0\nvt 0 1\nvt 0.5 0.5\n"
+                                       "vn 0 0 1\nvn 0 1 0\nf 1/1/1 2/2/1 3/3/1\nf 1/4/2 -3/2/-1 4/3/2\n")
+    (edge,), _ = read_obj(tmp_path / "edge.obj")
+    # Positions 1 and 2 are shared, but with another normal (and UV): six vertices.
+    assert len(edge.vertices) == 6
+    file_normals = np.array([[0, 0, 1], [0, 1, 0]])
+    np.testing.assert_array_equal(edge.normals[edge.faces[0]], file_normals[[0, 0, 0]])
+    np.testing.assert_array_equal(edge.normals[edge.faces[1]], file_normals[[1, 1, 1]])
+    np.testing.assert_array_equal(edge.texcoords[edge.faces[1]], [[0.5, 0.5], [1, 0], [0, 1]])
+    np.testing.assert_array_equal(edge.vertices[edge.faces[1]], [[0, 0, 0], [1, 0, 0], [0, 0, 1]])
+
+
 def test_mtl_maps_to_a_diffuse_base_and_a_reflective_lobe():
     from ssrtruth.gt.meshes import _bsdf_from_mtl
     from ssrtruth.gt.obj import ObjMaterial
@@ -64,6 +80,8 @@ def test_mtl_maps_to_a_diffuse_base_and_a_reflective_lobe():
 
 
 @pytest.mark.parametrize("text, fragment", [("v 0 0\n", "expected 3 numbers"), ("v 0 0 0\nf 1 2 3\n", "out of range"),
+                                            ("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/2 3/1\n", "out of range"),
+                                            ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1//0 2//0 3//0\n", "out of range"),
                                             ("v 0 0 0\n", "no faces"), ("v 0 0 0\nv 1 0 0\nv x 0 0\n", "numbers")])
 def test_broken_obj_files(tmp_path, text, fragment):
     from ssrtruth.gt.obj import read_obj
@@ -150,6 +168,9 @@ def test_conference_room_ply_without_normals_loads(gt):
     # trimesh's area_faces); those are dropped, every other one kept.
     assert triangles == 331_179 - 53_627
     assert scene.mirror
+    # No normals in the file: flat shading (no vertex normals), not trimesh's computed ones.
+    assert not any(shape.has_vertex_normals() for shape, name in zip(scene.mitsuba.shapes(), scene.shape_names)
+                   if name != "floor")
 
 
 def test_camera_options_for_mesh_files(gt, tmp_path, capsys):
