@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 
 from ssrtruth.exceptions import InputError
 
-__all__ = ["RasterError", "create_context", "renderer", "is_software", "check_errors", "PassTimer"]
+__all__ = ["RasterError", "create_context", "renderer", "is_software", "check_errors", "release_framebuffers",
+           "PassTimer"]
 
 #: Needed for compute-free fragment passes with integer textures, texelFetch and
 #: explicit attribute locations.
@@ -36,9 +37,22 @@ def create_context(*, backend: str = "egl"):
     except Exception as exc:
         detail = " ".join(str(exc).split()) or type(exc).__name__
         raise RasterError(f"GL context ({backend}): cannot be created: {detail}") from None
-    if ctx.extra is None:
-        ctx.extra = {}
+    ctx.extra = {"ssrtruth.idle_framebuffer": ctx.simple_framebuffer((1, 1))}
     return ctx
+
+
+def release_framebuffers(ctx, *framebuffers) -> None:
+    """Release framebuffers safely.
+
+    moderngl re-binds the last used framebuffer when it creates the next one;
+    if that one was deleted, GL reports GL_INVALID_OPERATION. A 1x1 framebuffer
+    kept for the context's lifetime is bound first.
+    """
+    idle = (ctx.extra or {}).get("ssrtruth.idle_framebuffer")
+    if idle is not None:
+        idle.use()
+    for framebuffer in framebuffers:
+        framebuffer.release()
 
 
 def renderer(ctx) -> str:

@@ -11,7 +11,7 @@ import numpy as np
 from ssrtruth.buffers import GBuffer
 from ssrtruth.camera import Camera
 
-from .context import RasterError, check_errors
+from .context import RasterError, check_errors, release_framebuffers
 from .programs import fullscreen_pass, program
 from .scene import RasterScene, environment_faces
 from .textures import GBufferTextures, read_image
@@ -226,7 +226,8 @@ class GBufferPass:
             if geometry.texture is not None:
                 geometry.texture.release()
         for targets in self._targets.values():
-            for key in ("geometry", "resolve", "depth", "position", "linear_depth"):
+            release_framebuffers(self.ctx, targets["geometry"], targets["resolve"])
+            for key in ("depth", "position", "linear_depth"):
                 targets[key].release()
             for texture in targets["color"]:
                 texture.release()
