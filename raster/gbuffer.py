@@ -44,6 +44,7 @@ def _depth_texture(ctx, size, bits: int):
     it is attached, so the depth test and the stored values use that format.
     """
     texture = ctx.depth_texture(size)
+    texture.compare_func = ""  # read as values by texelFetch, not as shadow-map comparisons
     if bits == 24:
         return texture
     gl = _gl_library()

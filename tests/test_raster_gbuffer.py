@@ -94,6 +94,11 @@ def test_rasterized_depth_and_normals_match_mitsuba(gl_context, render_cache, ra
     depth_ok = np.abs(ours.depth - mitsuba.depth) <= TOL.depth_tolerance(bits)
     normal_ok = np.sum(ours.normal * mitsuba.normal, axis=-1) >= TOL.normal_cos
     shapes_ok = (ours.shape_id == mitsuba.shape_id) & (ours.valid == mitsuba.valid)
+    # Linear depth is resolved from the depth buffer as an engine does, in
+    # float32: linearising a window depth near 1 amplifies its rounding by about
+    # z / near (measured max 4.1e-5 relative against float64, every view).
+    expected_linear = mitsuba.camera.linear_depth(ours.depth.astype(np.float64))
+    np.testing.assert_allclose(ours.linear_depth[ours.valid], expected_linear[ours.valid], rtol=2e-4)
     shares = {"depth": depth_ok[inner].mean(), "normal": normal_ok[inner].mean(), "shape": shapes_ok.mean()}
     if min(shares["depth"], shares["normal"]) < TOL.agreement or shares["shape"] < TOL.shape_agreement:
         save_failure_images(f"raster-gbuffer-{scene_name}-{view}-{bits}", depth_ok=depth_ok, normal_ok=normal_ok,
