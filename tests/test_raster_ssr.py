@@ -1,0 +1,201 @@
+"""The GLSL SSR pass (ssrtruth.raster.ssr) against the Dr.Jit kernel
+(ssrtruth.ssr.trace) on the same Mitsuba G-buffer, uploaded with upload_gbuffer.
+
+How the tolerances were measured: every case of this file (the five bundled
+scenes at 320x180, default views; both methods with the default SSRParams; the
+variants below), Mesa 22.3.6 llvmpipe (LLVM 15) against Dr.Jit 1.5.0 on the
+LLVM backend (AVX-512), 2 cores. All 20 cases gave the same hit flag and the
+same march and refinement counts on 100 % of the reflective pixels; 78-90 % of
+the common hits at the bit-identical screen point; the largest hit-point
+distance 0.028 px (table-room, view, linear); the largest hit-position
+distance 0.0016 m (atrium, screen, ndc); confidence within 3.6e-4; the same
+colour on >= 99.99 % of the common hits (atrium, view, ndc: one hit 0.014 px
+from a pixel border). The remaining differences come from Dr.Jit's rsqrt
+(rsqrt14 and a Newton step), which the shader cannot reproduce bit for bit:
+a 1-ulp change of R flips a comparison in the bisection now and then, which
+moves the hit by one bisection interval (2^-binary_steps of a step).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from conftest import save_failure_images
+
+from ssrtruth.exceptions import InputError
+from ssrtruth.ssr import trace as drjit_trace
+from ssrtruth.ssr_params import SSRParams
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    #: Share of reflective pixels whose hit flag agrees: the issue's bar
+    #: (measured: 1.0 in every case).
+    hit_mask_share: float = 0.995
+    #: Largest distance (pixels) between the hit points of a common hit, for
+    #: every common hit: the issue's bar (measured: at most 0.028 px).
+    hit_pixel: float = 0.5
+    #: Share of reflective pixels with the same march and refinement counts
+    #: (measured: 1.0 in every case; the margin is for a float tie at a step).
+    step_share: float = 0.995
+    #: Largest distance (scene units) between the view-space hit positions
+    #: (measured: at most 0.0016 on atrium).
+    hit_position: float = 0.01
+    #: Largest confidence difference on common hits (measured: at most 3.6e-4).
+    confidence: float = 1e-3
+    #: Share of common hits that fetch the same colour (measured: >= 0.9999;
+    #: a hit point a hundredth of a pixel from a pixel border may change pixel).
+    color_share: float = 0.999
+
+
+TOLERANCES = Tolerances()
+
+SCENES = ("mirror-sphere", "atrium", "cornell-mirror", "table-room", "nave")
+METHODS = ("screen", "view")
+#: Window-depth comparison, and a non-default parameter set (no refinement, thick
+#: surfaces), on scenes other than each other's; engine-like budgets on the sphere.
+VARIANTS = (
+    ("atrium", SSRParams(depth="ndc")),
+    ("table-room", SSRParams(depth="ndc")),
+    ("cornell-mirror", SSRParams(binary_steps=0, thickness=0.5)),
+    ("nave", SSRParams(binary_steps=0, thickness=0.5)),
+    ("mirror-sphere", SSRParams(max_steps=64, binary_steps=4, thickness=0.1, edge_fade=0.0, min_hit_distance=0.0)),
+)
+
+
+@pytest.fixture(scope="module")
+def uploaded(_gl_session, render_cache):
+    """``get(scene) -> (gbuffer, GBufferTextures)``: the 320x180 Mitsuba G-buffer
+    and its upload, once per module."""
+    from ssrtruth.raster.textures import upload_gbuffer
+
+    cache = {}
+
+    def get(scene: str):
+        if scene not in cache:
+            gbuffer = render_cache(scene)[1]
+            cache[scene] = (gbuffer, upload_gbuffer(_gl_session, gbuffer))
+        return cache[scene]
+
+    yield get
+    for _, textures in cache.values():
+        textures.release()
+
+
+def _agreement(glsl, drjit, reflective) -> dict:
+    """The measures the tolerances bound (shares of reflective pixels or of common hits)."""
+    both = glsl.hit & drjit.hit
+    distance = np.hypot(*(glsl.hit_pixel - drjit.hit_pixel)[both].T)
+    same_steps = (glsl.march_steps == drjit.march_steps) & (glsl.refine_steps == drjit.refine_steps)
+    return {
+        "hit_mask_share": float((glsl.hit == drjit.hit)[reflective].mean()),
+        "hit_pixel": float(distance.max(initial=0.0)),
+        "step_share": float(same_steps[reflective].mean()),
+        "hit_position": float(np.linalg.norm(glsl.hit_position - drjit.hit_position, axis=-1)[both].max(initial=0.0)),
+        "confidence": float(np.abs(glsl.confidence - drjit.confidence)[both].max(initial=0.0)),
+        "color_share": float(np.all(glsl.color == drjit.color, axis=-1)[both].mean()) if both.any() else 1.0,
+    }
+
+
+def _check_against_drjit(ctx, uploaded, scene: str, method: str, params: SSRParams, name: str):
+    from ssrtruth.raster.ssr import trace
+
+    gbuffer, textures = uploaded(scene)
+    glsl = trace(ctx, textures, method=method, params=params)
+    drjit = drjit_trace(gbuffer, method=method, params=params)
+    reflective = gbuffer.reflective
+    measured = _agreement(glsl, drjit, reflective)
+    passed = (measured["hit_mask_share"] >= TOLERANCES.hit_mask_share
+              and measured["hit_pixel"] <= TOLERANCES.hit_pixel
+              and measured["step_share"] >= TOLERANCES.step_share
+              and measured["hit_position"] <= TOLERANCES.hit_position
+              and measured["confidence"] <= TOLERANCES.confidence
+              and measured["color_share"] >= TOLERANCES.color_share)
+    if not passed:
+        folder = save_failure_images(name, glsl_hit=glsl.hit, drjit_hit=drjit.hit,
+                                     hit_differs=glsl.hit != drjit.hit,
+                                     steps_differ=glsl.march_steps != drjit.march_steps,
+                                     glsl_color=glsl.color, drjit_color=drjit.color)
+        pytest.fail(f"{scene} {method} {params}: {measured} against {TOLERANCES} (images in {folder})")
+    # Pixels that are not traced: no hit, no steps, as the kernel.
+    assert not glsl.hit[~reflective].any()
+    assert not glsl.march_steps[~reflective].any() and not glsl.refine_steps[~reflective].any()
+    assert glsl.hit.any(), "no hits at all: the comparison would be empty"
+    return glsl, drjit
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("scene", SCENES)
+def test_glsl_matches_drjit(gl_context, uploaded, scene, method):
+    _check_against_drjit(gl_context, uploaded, scene, method, SSRParams(), f"raster_ssr_{scene}_{method}")
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("scene, params", VARIANTS, ids=[f"{scene}-{index}" for index, (scene, _) in
+                                                          enumerate(VARIANTS)])
+def test_glsl_matches_drjit_variants(gl_context, uploaded, scene, params, method):
+    _check_against_drjit(gl_context, uploaded, scene, method, params,
+                         f"raster_ssr_{scene}_{method}_{params.depth}_{params.binary_steps}")
+
+
+def test_new_parameter_values_reuse_the_program(gl_context, uploaded):
+    """Numeric parameters are uniforms: new values compile nothing, and take effect."""
+    from ssrtruth.raster.ssr import ssr_pass
+
+    _, textures = uploaded("cornell-mirror")
+    for method in METHODS:
+        ssr_pass(gl_context, textures, method=method)
+    programs = gl_context.extra["ssrtruth.programs"]
+    compiled = len(programs)
+    changed = SSRParams(max_steps=40, binary_steps=3, thickness=0.05, view_step=0.05, max_distance=4.0,
+                        edge_fade=0.2, min_hit_distance=5.0)
+    for method in METHODS:
+        glsl, _ = _check_against_drjit(gl_context, uploaded, "cornell-mirror", method, changed,
+                                       f"raster_ssr_uniforms_{method}")
+        assert glsl.march_steps.max() <= changed.max_steps + 1
+        assert glsl.refine_steps.max() <= (changed.max_steps + 1) * changed.binary_steps
+        assert len(programs) == compiled, "a numeric parameter compiled a new program"
+
+
+def test_trace_layout(gl_context, uploaded):
+    from ssrtruth.raster.ssr import trace
+
+    gbuffer, textures = uploaded("mirror-sphere")
+    result = trace(gl_context, textures, method="screen")
+    h, w = gbuffer.height, gbuffer.width
+    assert result.method == "screen" and result.params == SSRParams().resolved(gbuffer.camera)
+    assert result.hit.shape == (h, w) and result.hit.dtype == bool
+    assert result.hit_pixel.shape == (h, w, 2) and result.hit_pixel.dtype == np.float32
+    assert result.hit_position.shape == (h, w, 3) and result.color.shape == (h, w, 3)
+    assert result.march_steps.dtype == np.int32 and result.refine_steps.dtype == np.int32
+    assert np.isnan(result.hit_pixel[~result.hit]).all() and np.isfinite(result.hit_pixel[result.hit]).all()
+    assert not result.hit_position[~result.hit].any() and not result.color[~result.hit].any()
+    assert not result.confidence[~result.hit].any()
+    assert ((result.confidence >= 0) & (result.confidence <= 1)).all()
+    assert result.seconds > 0
+
+
+def test_render_targets_are_reused_and_released(gl_context, uploaded):
+    from ssrtruth.raster.ssr import ssr_pass
+
+    _, textures = uploaded("mirror-sphere")
+    first = ssr_pass(gl_context, textures, method="view")
+    again = ssr_pass(gl_context, textures, method="view", params=SSRParams(thickness=0.3))
+    assert again.result is first.result and again.framebuffer is first.framebuffer
+    private = ssr_pass(gl_context, textures, method="view", reuse=False)
+    assert private.result is not first.result
+    private.release()
+    again.release()
+    fresh = ssr_pass(gl_context, textures, method="view")  # a released target is not handed out again
+    assert fresh.result is not first.result
+
+
+def test_unknown_method_is_one_line(gl_context, uploaded):
+    from ssrtruth.raster.ssr import ssr_pass
+
+    _, textures = uploaded("mirror-sphere")
+    with pytest.raises(InputError) as error:
+        ssr_pass(gl_context, textures, method="hiz")
+    assert "\n" not in str(error.value) and "'hiz'" in str(error.value)
