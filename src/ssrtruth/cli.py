@@ -200,9 +200,53 @@ def _cmd_run(args) -> int:
     size = parse_size(args.size) if args.size else None
     html, report = run(args.scene, view=args.view, size=size, methods=_methods(args.method), mirror=args.mirror,
                        output=args.output or DEFAULT_OUTPUT, progress=progress, perceptual=not args.fast,
-                       camera=_camera_choice(args), mirror_floor=args.mirror_floor)
+                       camera=_camera_choice(args), mirror_floor=args.mirror_floor, gbuffer_source=args.gbuffer,
+                       depth_bits=args.depth_bits)
     _print_summary(report)
     print(f"report: {html}")
+    return 0
+
+
+def _print_raster_timings(result) -> None:
+    summary = result.summary()
+    print(f"renderer: {result.renderer}; timed with {result.clock}; {result.frames} frames at "
+          f"{result.gbuffer.camera.width}x{result.gbuffer.camera.height}, {result.depth_bits}-bit depth")
+    print(f"{'pass':<20}{'median ms':>12}{'p90 ms':>12}")
+    for name, figures in summary["passes"].items():
+        print(f"{name:<20}{figures['median_ms']:>12.2f}{figures['p90_ms']:>12.2f}")
+    for method, figures in summary["frames"].items():
+        print(f"frame ({method}): {figures['frame_ms']:.2f} ms, {figures['fps']:.2f} frames per second")
+
+
+def _cmd_raster(args) -> int:
+    from .atomic import prepare_output_dir
+    from .gt import load_scene
+    from .outputs import ground_truth_metadata, raster_files, write_raster
+    from .raster.pipeline import pipeline
+    from .ssr_params import SSRParams
+
+    progress = _Progress(args.quiet)
+    size = parse_size(args.size) if args.size else None
+    methods = _methods(args.method)
+    prepare_output_dir(args.output, create=False)
+    if args.scene is None:
+        from .gt import default_scene_name
+
+        args.scene = default_scene_name()
+    progress(f"loading scene {args.scene}")
+    scene = load_scene(args.scene, camera=_camera_choice(args), mirror_floor=args.mirror_floor)
+    view = args.view or scene.default_view
+    scene.sensor(view)
+    progress(f"rasterizing view {view!r}: {args.frames} frames, methods {', '.join(methods)}")
+    result = pipeline(scene, view, size, methods=methods, params=SSRParams(), depth_bits=args.depth_bits,
+                      frames=args.frames, variant=args.variant, mirror=args.mirror, cubemap_size=args.cubemap_size)
+    for line in result.warnings:
+        progress(line)
+    _announce_replacements(progress, args.output, raster_files(methods))
+    written = write_raster(args.output, result, metadata=ground_truth_metadata(scene, view, mirror=args.mirror))
+    _print_raster_timings(result)
+    for path in written:
+        print(path)
     return 0
 
 
@@ -314,11 +358,32 @@ def build_parser() -> argparse.ArgumentParser:
     _mesh_options(p)
     p.add_argument("-o", "--output", help="output directory (default ./ssrtruth-out)")
     p.add_argument("--fast", action="store_true", help="skip SSIM and FLIP, the slowest metrics")
+    p.add_argument("--gbuffer", choices=("mitsuba", "raster"), default="mitsuba",
+                   help="G-buffer SSR traces: Mitsuba's exact one (default) or the moderngl rasterizer's")
+    p.add_argument("--depth-bits", type=int, choices=(16, 24, 32), default=24,
+                   help="with --gbuffer raster: depth-buffer precision (default 24)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_run)
 
+    p = sub.add_parser("raster", help="run the moderngl pipeline (G-buffer, GLSL SSR, composite) and time its passes")
+    p.add_argument("scene", nargs="?", help="bundled scene or Mitsuba XML/mesh file (default: the default bundled scene)")
+    p.add_argument("--view")
+    p.add_argument("--size", help="WIDTHxHEIGHT")
+    p.add_argument("--method", default="screen,view", help="comma-separated SSR methods (default screen,view)")
+    p.add_argument("--frames", type=int, default=10, help="frames rendered and timed (default 10)")
+    p.add_argument("--depth-bits", type=int, choices=(16, 24, 32), default=24,
+                   help="depth-buffer precision: 16, 24 or 32 (float) bits (default 24)")
+    p.add_argument("--variant", default="ssr+pccm", choices=("ssr", "ssr+cm", "ssr+pccm", "cm", "pccm"),
+                   help="what the composite shows (default ssr+pccm)")
+    p.add_argument("--cubemap-size", type=int, default=128, help="fallback cubemap face size (default 128)")
+    p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB")
+    _mesh_options(p)
+    p.add_argument("-o", "--output", required=True, help="output directory")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_raster)
+
     p = sub.add_parser("bench", help="print benchmark figures")
-    p.add_argument("what", choices=["gt", "ssr", "run", "scenes"],
+    p.add_argument("what", choices=["gt", "ssr", "run", "scenes", "raster"],
                    help="gt: G-buffer + truth + cubemap; ssr: the SSR kernels; run: the whole `ssrtruth run`; "
                         "scenes: a large mesh file (default the conference room of ../shared/assets)")
     p.add_argument("--scene", default="atrium", help="default atrium (run: the default bundled scene)")

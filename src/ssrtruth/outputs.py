@@ -138,3 +138,52 @@ def write_trace(directory: str | os.PathLike, gbuffer: GBuffer, trace, resolved,
                         images.tonemap(resolved.composite[variant], exposure=exposure))
         images.save_png(out.path(f"ssr-{method}-steps.png"), steps / max(steps.max(), 1.0))
     return out.written
+
+
+def raster_files(methods) -> dict:
+    """What ``ssrtruth raster`` writes, file -> what it holds."""
+    files = {
+        "raster-gbuffer.exr": "the rasterized G-buffer, same layers as gbuffer.exr (depth at the chosen precision); "
+                              "renderer and depth bits in the metadata",
+        "raster-color.png": "rasterized G-buffer colour, tone-mapped",
+        "raster-normal.png": "rasterized view-space normals as n * 0.5 + 0.5",
+        "raster-depth.png": "rasterized linear depth, near white",
+        "raster-timings.json": "milliseconds of every pass and frame, median and p90, frames per second, "
+                               "renderer string and clock",
+    }
+    for method in methods:
+        files[f"raster-ssr-{method}.exr"] = ("GLSL SSR layers as in ssr-<method>.exr (ssr, hit, hit_pixel, ...), "
+                                             "plus reflection and composite of the chosen variant")
+        files[f"raster-composite-{method}.png"] = "the composite of the chosen variant, tone-mapped"
+    return files
+
+
+def write_raster(directory: str | os.PathLike, result, *, metadata: dict | None = None) -> list[Path]:
+    """Write what :func:`ssrtruth.raster.pipeline` produced into ``directory``, all or nothing."""
+    import json
+
+    from .exr import save_gbuffer, save_trace
+
+    out_dir = prepare_output_dir(directory)
+    gbuffer = result.gbuffer
+    meta = dict(metadata or {})
+    meta.setdefault("versions", versions())
+    meta.update(renderer=result.renderer, clock=result.clock, depth_bits=result.depth_bits, variant=result.variant)
+    exposure = float(meta.get("preview_exposure") or images.auto_exposure(next(iter(result.composites.values()))))
+    timings = {"renderer": result.renderer, "clock": result.clock, "frames": result.frames,
+               "size": list(gbuffer.camera.size), "depth_bits": result.depth_bits, **result.summary(),
+               "samples_ms": result.timings}
+    with OutputSet(out_dir) as out:
+        save_gbuffer(out.path("raster-gbuffer.exr"), gbuffer, metadata=meta)
+        images.save_png(out.path("raster-color.png"), images.tonemap(gbuffer.color, exposure=exposure))
+        images.save_png(out.path("raster-normal.png"), images.normal_image(gbuffer.normal, gbuffer.valid))
+        images.save_png(out.path("raster-depth.png"), images.depth_image(gbuffer.linear_depth, gbuffer.valid))
+        for method, trace in result.traces.items():
+            extra = {"reflection": result.reflections[method],
+                     _variant_layer_name(result.variant): result.composites[method]}
+            save_trace(out.path(f"raster-ssr-{method}.exr"), trace, gbuffer.camera, extra_layers=extra,
+                       metadata=meta)
+            images.save_png(out.path(f"raster-composite-{method}.png"),
+                            images.tonemap(result.composites[method], exposure=exposure))
+        out.path("raster-timings.json").write_text(json.dumps(timings, indent=2) + "\n")
+    return out.written

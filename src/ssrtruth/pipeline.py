@@ -168,11 +168,36 @@ def _json_default(value):
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
+def _raster_gbuffer(loaded, view, size, exact, cubemap, *, mirror, depth_bits, say):
+    """The rasterizer's G-buffer of the view, restricted to pixels Mitsuba also calls reflective."""
+    from .raster.pipeline import pipeline
+
+    say(f"rasterizing the G-buffer ({depth_bits}-bit depth)")
+    result = pipeline(loaded, view, size, methods=["screen"], depth_bits=depth_bits, frames=1, cubemap=cubemap,
+                      mirror=mirror)
+    for line in result.warnings:
+        say(line)
+    raster = result.gbuffer
+    dropped = int(np.count_nonzero(raster.reflective & ~exact.reflective))
+    raster.reflective = raster.reflective & exact.reflective
+    source = {"kind": "raster", "renderer": result.renderer, "depth_bits": depth_bits,
+              "reflective_pixels_dropped": dropped,
+              "note": "rasterized without shadows; SSR traces it, the truth is Mitsuba's exact mirror ray"}
+    say(f"raster G-buffer: {result.renderer}; {dropped} reflective pixels not reflective in the truth dropped")
+    return raster, source
+
+
 def run(scene: str | None = None, *, view: str | None = None, size=None, methods: Sequence[str] = ("screen", "view"),
         mirror: Sequence[str] | None = None, output: str | os.PathLike = DEFAULT_OUTPUT,
         progress: Progress | None = None, params=None, perceptual: bool = True, camera=None,
-        mirror_floor: bool = False) -> tuple[Path, dict]:
-    """Render, trace every method, compare and write the report (``ssrtruth run``)."""
+        mirror_floor: bool = False, gbuffer_source: str = "mitsuba", depth_bits: int = 24) -> tuple[Path, dict]:
+    """Render, trace every method, compare and write the report (``ssrtruth run``).
+
+    ``gbuffer_source="raster"`` traces the moderngl rasterizer's G-buffer
+    (quantized to ``depth_bits``, positions reconstructed from depth) instead
+    of Mitsuba's exact one; the truth stays Mitsuba's. The comparison covers
+    the pixels both call reflective (silhouette pixels may differ).
+    """
     from .fallback import fallback_layers, resolve_variants
     from .gt import camera_for, default_scene_name, load_scene, render
     from .outputs import ground_truth_metadata, write_ground_truth, write_trace
@@ -195,8 +220,14 @@ def run(scene: str | None = None, *, view: str | None = None, size=None, methods
     loaded.sensor(view)
     camera = camera_for(loaded, view, size)
     say(f"rendering the ground truth of view {view!r} ({camera.width}x{camera.height})")
+    if gbuffer_source not in ("mitsuba", "raster"):
+        raise InputError(f"--gbuffer {gbuffer_source!r}: must be mitsuba or raster")
     gbuffer, truth, cubemap = render(loaded, view=view, size=size, mirror=mirror)
     metadata = ground_truth_metadata(loaded, view, mirror=mirror, truth=truth)
+    if gbuffer_source == "raster":
+        gbuffer, source = _raster_gbuffer(loaded, view, size, gbuffer, cubemap, mirror=mirror,
+                                          depth_bits=depth_bits, say=say)
+        metadata["gbuffer_source"] = source
     write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata)
     fallbacks = fallback_layers(gbuffer, cubemap)
     for method in methods:

@@ -1,0 +1,154 @@
+"""The real-time pipeline end to end: G-buffer, SSR and composite passes over N frames."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from ssrtruth.buffers import Cubemap, GBuffer
+from ssrtruth.exceptions import InputError
+
+__all__ = ["RasterResult", "pipeline", "summarize_timings"]
+
+
+@dataclass(eq=False)
+class RasterResult:
+    """What :func:`pipeline` rendered (the last frame) and how long each pass took.
+
+    Attributes
+    ----------
+    gbuffer : GBuffer
+        The rasterized G-buffer, read back (rows top to bottom).
+    traces : dict of str -> ssrtruth.ssr.Trace
+        The GLSL SSR result of each method.
+    composites, reflections : dict of str -> (H, W, 3) float32
+        The composite and reflection layer of ``variant`` for each method.
+    timings : dict of str -> list of float
+        Milliseconds of every frame by pass: ``gbuffer``, ``resolve``,
+        ``ssr-<method>``, ``composite-<method>``.
+    renderer : str
+        The GL renderer string (``llvmpipe ...`` or the GPU).
+    clock : str
+        How passes were timed (GL timer queries, or ``ctx.finish()`` and a wall clock).
+    """
+
+    gbuffer: GBuffer
+    traces: dict
+    composites: dict
+    reflections: dict
+    timings: dict
+    renderer: str
+    clock: str
+    depth_bits: int
+    frames: int
+    variant: str
+    warnings: list = field(default_factory=list)
+
+    def summary(self) -> dict:
+        """Median and p90 per pass, and frame time and frames per second per method."""
+        return summarize_timings(self.timings, [*self.traces])
+
+
+def summarize_timings(timings: dict, methods: Sequence[str]) -> dict:
+    passes = {name: {"median_ms": float(np.median(values)), "p90_ms": float(np.percentile(values, 90)),
+                     "frames": len(values)} for name, values in timings.items()}
+    frame = {}
+    for method in methods:
+        parts = ["gbuffer", "resolve", f"ssr-{method}", f"composite-{method}"]
+        total = sum(passes[p]["median_ms"] for p in parts if p in passes)
+        frame[method] = {"frame_ms": total, "fps": 1000.0 / total if total > 0 else float("inf")}
+    return {"passes": passes, "frames": frame}
+
+
+def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None, *,
+             methods: Sequence[str] = ("screen", "view"), params=None, depth_bits: int = 24, frames: int = 1,
+             cubemap: Cubemap | None = None, cubemap_size: int = 128, variant: str = "ssr+pccm",
+             blend_mode: str = "fade", blur: float = 0.0, mirror: Sequence[str] | None = None,
+             ctx=None) -> RasterResult:
+    """Render a view as a game would: G-buffer, SSR for each method, composite.
+
+    Parameters
+    ----------
+    scene : ssrtruth.gt.Scene or str
+        A loaded scene, a bundled name or a path.
+    view, size
+        As for :func:`ssrtruth.gt.render`.
+    methods : sequence of {"screen", "view"}
+    params : SSRParams, optional
+        Shared by both methods (defaults as the Dr.Jit kernels).
+    depth_bits : {16, 24, 32}
+    frames : int
+        Frames rendered and timed (the last one is read back).
+    cubemap : Cubemap, optional
+        The fallback (default: the ground truth's, rendered by Mitsuba at ``cubemap_size``).
+    variant : str
+        Which of :data:`ssrtruth.fallback.VARIANTS` the composite shows.
+    ctx : moderngl.Context, optional
+        Default: a new headless context.
+
+    Raises
+    ------
+    InputError
+        Bad parameters; :class:`~ssrtruth.raster.RasterError` for GL problems.
+    """
+    from ssrtruth import gt
+    from ssrtruth.ssr_params import METHODS, SSRParams
+
+    from .composite import VARIANT_SETTINGS, CompositePass, upload_cubemap
+    from .context import PassTimer, create_context, renderer
+    from .gbuffer import GBufferPass, read_gbuffer
+    from .scene import raster_scene
+    from .ssr import read_trace, ssr_pass
+
+    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or not 1 <= frames <= 10000:
+        raise InputError(f"--frames {frames!r}: must be an integer between 1 and 10000")
+    methods = list(methods)
+    for method in methods:
+        if method not in METHODS:
+            raise InputError(f"--method {method!r}: unknown SSR method (choose {', '.join(METHODS)})")
+    if not methods:
+        raise InputError("--method: give at least one method")
+    if variant not in VARIANT_SETTINGS:
+        raise InputError(f"--variant {variant!r}: unknown (choose {', '.join(VARIANT_SETTINGS)})")
+    loaded = scene if isinstance(scene, gt.Scene) else gt.load_scene(scene)
+    camera = gt.camera_for(loaded, view, size)
+    params = params or SSRParams()
+    drawn = raster_scene(loaded, mirror=mirror)
+    if cubemap is None:
+        cubemap = gt.render_cubemap(loaded, resolution=cubemap_size, mirror=mirror)
+    ctx = ctx or create_context()
+    gbuffer_pass = GBufferPass(ctx, drawn, depth_bits=depth_bits)
+    composite_pass = CompositePass(ctx)
+    cube_texture = upload_cubemap(ctx, cubemap)
+    timer = PassTimer(ctx)
+    try:
+        # One untimed frame compiles every program and allocates every target.
+        for frame in range(frames + 1):
+            record = timer if frame > 0 else None
+            textures = gbuffer_pass.render(camera, timer=record)
+            outputs = {}
+            for method in methods:
+                if record:
+                    with timer.measure(f"ssr-{method}"):
+                        traced = ssr_pass(ctx, textures, method=method, params=params)
+                else:
+                    traced = ssr_pass(ctx, textures, method=method, params=params)
+                composite_textures = composite_pass.render(textures, traced, cube_texture, cubemap, variant=variant,
+                                                           blend_mode=blend_mode, blur=blur, timer=record)
+                if record and "composite" in timer.samples:
+                    timer.samples.setdefault(f"composite-{method}", []).append(timer.samples.pop("composite")[-1])
+                if frame == frames:  # the last frame is read back
+                    from .composite import read_composite
+
+                    outputs[method] = (read_trace(traced), *read_composite(composite_textures))
+        result_gbuffer = read_gbuffer(textures, loaded.shape_names)
+        return RasterResult(gbuffer=result_gbuffer, traces={m: o[0] for m, o in outputs.items()},
+                            composites={m: o[1] for m, o in outputs.items()},
+                            reflections={m: o[2] for m, o in outputs.items()}, timings=dict(timer.samples),
+                            renderer=renderer(ctx), clock=timer.clock, depth_bits=depth_bits, frames=frames,
+                            variant=variant, warnings=list(drawn.warnings))
+    finally:
+        cube_texture.release()
+        gbuffer_pass.release()
