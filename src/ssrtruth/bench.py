@@ -8,7 +8,7 @@ import statistics
 import time
 from pathlib import Path
 
-__all__ = ["bench_gt", "rss_bytes", "reset_peak_rss", "peak_rss_bytes"]
+__all__ = ["bench_gt", "bench_raster", "rss_bytes", "reset_peak_rss", "peak_rss_bytes"]
 
 
 def _status_kib(field: str) -> int:
@@ -231,4 +231,42 @@ def bench_scenes(*, path: str | None = None, size=(1920, 1080)) -> int:
     print(f"first trace        {first:.2f} s (64x36, kernels compiled or cached)")
     print(f"ssrtruth run       {seconds:.2f} s at {width}x{height} (render, both methods, compare, report)")
     print(f"peak memory        {peak / 2**20:.0f} MiB above the start")
+    return 0
+
+
+def bench_raster(*, scenes=("atrium", "table-room"), size=(1920, 1080), frames: int = 5) -> int:
+    """Frame time by pass of the moderngl pipeline, screen vs view, and the GLSL
+    SSR pass next to the Dr.Jit kernel on the same (rasterized) G-buffer."""
+    from . import backend
+    from .gt import load_scene, render_cubemap
+    from .raster import create_context
+    from .raster.pipeline import pipeline
+    from .ssr import trace
+
+    backend.init()
+    ctx = create_context()
+    print(f"machine: {_machine()}; Dr.Jit variant {backend.variant()}")
+    for name in scenes:
+        loaded = load_scene(name)
+        cubemap = render_cubemap(loaded, resolution=128)
+        result = pipeline(loaded, None, size, methods=("screen", "view"), frames=frames, cubemap=cubemap, ctx=ctx)
+        summary = result.summary()
+        print(f"\n{name} {size[0]}x{size[1]}, {frames} frames; renderer: {result.renderer}; timed with {result.clock}")
+        print(f"  {'pass':<18}{'median ms':>11}{'p90 ms':>10}")
+        for pass_name, figures in summary["passes"].items():
+            print(f"  {pass_name:<18}{figures['median_ms']:>11.1f}{figures['p90_ms']:>10.1f}")
+        for method, figures in summary["frames"].items():
+            print(f"  frame ({method}): {figures['frame_ms']:.1f} ms, {figures['fps']:.2f} fps")
+        passes = summary["passes"]
+        screen, view = passes["ssr-screen"]["median_ms"], passes["ssr-view"]["median_ms"]
+        print(f"  SSR pass view / screen: {view / screen:.2f}x (the thesis measured screen 2.1-2.5x faster)")
+        gbuffer = result.gbuffer
+        for method in ("screen", "view"):
+            trace(gbuffer, method=method)  # compile
+            seconds = statistics.median(trace(gbuffer, method=method).seconds for _ in range(3))
+            glsl = passes[f"ssr-{method}"]["median_ms"]
+            steps = result.traces[method].steps[gbuffer.reflective].mean()
+            print(f"  {method}: GLSL pass {glsl:.1f} ms, Dr.Jit kernel {seconds * 1e3:.1f} ms on the same G-buffer "
+                  f"({steps:.1f} steps per reflective pixel)")
+    ctx.release()
     return 0

@@ -260,6 +260,9 @@ def _cmd_bench(args) -> int:
                               repeat=args.repeat)
     if args.what == "ssr":
         return bench.bench_ssr(scene=args.scene, size=parse_size(args.size), repeat=args.repeat)
+    if args.what == "raster":
+        scenes = ("atrium", "table-room") if args.scene == "atrium" else (args.scene,)
+        return bench.bench_raster(scenes=scenes, size=parse_size(args.size), frames=args.repeat)
     if args.what == "scenes":
         return bench.bench_scenes(path=None if args.scene == "atrium" else args.scene, size=parse_size(args.size))
     return bench.bench_run(scene=None if args.scene == "atrium" and args.size_default else args.scene,
