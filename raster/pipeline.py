@@ -112,13 +112,13 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
         raise InputError("--method: give at least one method")
     if variant not in VARIANT_SETTINGS:
         raise InputError(f"--variant {variant!r}: unknown (choose {', '.join(VARIANT_SETTINGS)})")
+    ctx = ctx or create_context()  # before the long work: no GL, no point
     loaded = scene if isinstance(scene, gt.Scene) else gt.load_scene(scene)
     camera = gt.camera_for(loaded, view, size)
     params = params or SSRParams()
     drawn = raster_scene(loaded, mirror=mirror)
     if cubemap is None:
         cubemap = gt.render_cubemap(loaded, resolution=cubemap_size, mirror=mirror)
-    ctx = ctx or create_context()
     gbuffer_pass = GBufferPass(ctx, drawn, depth_bits=depth_bits)
     composite_pass = CompositePass(ctx)
     cube_texture = upload_cubemap(ctx, cubemap)
