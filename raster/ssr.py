@@ -20,7 +20,7 @@ from ssrtruth.exceptions import InputError
 from ssrtruth.ssr import Trace
 from ssrtruth.ssr_params import METHODS, NEAR_CLIP_MARGIN, SCREEN_PHASE, SSRParams
 
-from .context import check_errors
+from .context import check_errors, release_framebuffers
 from .programs import fullscreen_pass, program
 from .textures import GBufferTextures, read_image
 
@@ -30,7 +30,6 @@ VERTEX_SHADER = "fullscreen_vertex"
 FRAGMENT_SHADER = "ssr_fragment"
 _TARGETS_KEY = "ssrtruth.ssr.targets"
 _FUSED_FMA_KEY = "ssrtruth.ssr.fused_fma"
-_SPARE_KEY = "ssrtruth.ssr.spare_framebuffer"
 
 
 @dataclass(eq=False)
@@ -78,10 +77,7 @@ class SSRTextures:
         cached = self._cache.get(self._cache_key) if self._cache is not None else None
         if cached is not None and cached[0] is self.result:
             del self._cache[self._cache_key]
-        # moderngl re-binds the last bound framebuffer when it creates one; if
-        # that one was released, GL records GL_INVALID_OPERATION. Bind another first.
-        _spare_framebuffer(self.framebuffer.ctx).use()
-        self.framebuffer.release()
+        release_framebuffers(self.framebuffer.ctx, self.framebuffer)
         for texture in (self.result, self.hit_position, self.steps, self.color):
             texture.release()
         self._cache = None
@@ -90,16 +86,6 @@ class SSRTextures:
 def _check_method(method: str) -> None:
     if method not in METHODS:
         raise InputError(f"--method {method!r}: unknown SSR method (choose {', '.join(METHODS)})")
-
-
-def _spare_framebuffer(ctx):
-    """A 1 x 1 RGBA32F framebuffer kept for the context's lifetime: the fma
-    probe's target, and what is bound before a framebuffer is released."""
-    spare = ctx.extra.get(_SPARE_KEY)
-    if spare is None:
-        texture = ctx.texture((1, 1), 4, dtype="f4")
-        spare = ctx.extra[_SPARE_KEY] = ctx.framebuffer(color_attachments=[texture])
-    return spare
 
 
 def fused_fma(ctx) -> bool:
@@ -112,12 +98,17 @@ def fused_fma(ctx) -> bool:
     extra = ctx.extra
     if _FUSED_FMA_KEY not in extra:
         probe = program(ctx, VERTEX_SHADER, FRAGMENT_SHADER, defines={"SSR_FMA_PROBE": 1})
-        framebuffer = _spare_framebuffer(ctx)
-        # (1 + 2^-12)^2 = 1 + 2^-11 + 2^-24: the last term is lost unless fused.
-        a = 1.0 + 2.0**-12
-        probe["probe"].value = (a, a, -(1.0 + 2.0**-11))
-        fullscreen_pass(ctx, probe, framebuffer)
-        value = float(np.frombuffer(framebuffer.color_attachments[0].read(), dtype=np.float32)[0])
+        target = ctx.texture((1, 1), 4, dtype="f4")
+        framebuffer = ctx.framebuffer(color_attachments=[target])
+        try:
+            # (1 + 2^-12)^2 = 1 + 2^-11 + 2^-24: the last term is lost unless fused.
+            a = 1.0 + 2.0**-12
+            probe["probe"].value = (a, a, -(1.0 + 2.0**-11))
+            fullscreen_pass(ctx, probe, framebuffer)
+            value = float(np.frombuffer(target.read(), dtype=np.float32)[0])
+        finally:
+            release_framebuffers(ctx, framebuffer)
+            target.release()
         check_errors(ctx, "the fma probe")
         extra[_FUSED_FMA_KEY] = value == 2.0**-24
     return extra[_FUSED_FMA_KEY]
