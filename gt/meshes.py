@@ -23,7 +23,7 @@ import numpy as np
 
 from ssrtruth.exceptions import InputError
 
-__all__ = ["MESH_SUFFIXES", "load_mesh_file", "CameraChoice", "MeshScene"]
+__all__ = ["MESH_SUFFIXES", "load_mesh_file", "place_room_camera", "CameraChoice", "MeshScene"]
 
 MESH_SUFFIXES = (".obj", ".ply", ".gltf", ".glb")
 
@@ -43,6 +43,8 @@ class MeshScene:
     shape_names: list
     defaults: list = field(default_factory=list)
     mirror: list = field(default_factory=list)
+    room_views: list = field(default_factory=list)  #: candidate (eye, target) pairs inside a closed room
+    room_lights: tuple = ()                         #: (ceiling height for lights, headlight lift) in a room
 
 
 def _name(raw: str, taken: set) -> str:
@@ -253,21 +255,30 @@ def _mitsuba_mesh(name: str, vertices: np.ndarray, faces: np.ndarray, normals: n
     return mesh
 
 
-def load_mesh_file(path: Path, *, camera: CameraChoice | None = None, mirror_floor: bool = False) -> MeshScene:
-    """Read a mesh file into a Mitsuba scene dict (shapes as ``mi.Mesh`` objects).
+@dataclass
+class _Object:
+    """A part after the checks: degenerate faces dropped, only the vertices its faces use."""
 
-    Raises
-    ------
-    InputError
-        Unreadable or empty file, non-finite vertices, face indices out of
-        range, only degenerate faces. Missing MTL or texture files, bad normals
-        and dropped degenerate faces are warnings.
-    """
-    camera = camera or CameraChoice()
-    parts = _read_parts(path)
-    shapes, names, taken = {}, [], set()
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    floors = []
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    bsdf: dict
+    normals: np.ndarray | None
+    texcoords: np.ndarray | None
+    face_normals: np.ndarray   # (F, 3) unit, from the winding
+    areas: np.ndarray          # (F,)
+
+    def subset(self, mask: np.ndarray, name: str) -> "_Object":
+        """The faces where ``mask`` holds, with only the vertices they use."""
+        used, local = np.unique(self.faces[mask], return_inverse=True)
+        return _Object(name, self.vertices[used], local.reshape(-1, 3), self.bsdf,
+                       None if self.normals is None else self.normals[used],
+                       None if self.texcoords is None else self.texcoords[used],
+                       self.face_normals[mask], self.areas[mask])
+
+
+def _checked_objects(path: Path, parts: list[_Part]) -> list[_Object]:
+    objects = []
     dropped = total = 0
     for part in parts:
         vertices, faces = np.asarray(part.vertices, dtype=np.float64), np.asarray(part.faces, dtype=np.int64)
@@ -285,53 +296,196 @@ def load_mesh_file(path: Path, *, camera: CameraChoice | None = None, mirror_flo
         dropped += int(np.count_nonzero(~keep))
         if not keep.any():
             continue  # only degenerate faces
-        name = _name(str(part.name), taken)
-        shapes[name] = _mitsuba_mesh(name, vertices, faces[keep], _checked_normals(path, part), part.bsdf,
-                                     part.texcoords)
-        names.append(name)
-        used = triangles[keep].reshape(-1, 3)  # bounds of what faces use (PLY scans carry stray vertices)
-        lo, hi = np.minimum(lo, used.min(axis=0)), np.maximum(hi, used.max(axis=0))
-        face_normals = cross[keep] / (2.0 * areas[keep][:, None])
-        horizontal = np.abs(face_normals[:, 1]) > 0.9
-        flat = np.ptp(vertices[:, 1]) <= 1e-2 * max(float(np.ptp(vertices, axis=0).max()), 1e-30)
-        if flat:  # a floor is a plane, not the base of a closed object
-            floors.append((name, triangles[keep][horizontal].mean(axis=1)[:, 1], areas[keep][horizontal]))
-    if not shapes:
+        whole = _Object(str(part.name), vertices, faces, part.bsdf, _checked_normals(path, part),
+                        None if part.texcoords is None else np.asarray(part.texcoords, np.float64),
+                        cross / np.maximum(2.0 * areas, 1e-300)[:, None], areas)
+        # Only the vertices faces use: PLY scans carry stray ones, and Mitsuba's
+        # bounds of a shape (the cubemap probe's) count every vertex.
+        objects.append(whole.subset(keep, whole.name))
+    if not objects:
         raise InputError(f"scene {path}: every face is degenerate (zero area; {total} faces)")
     if dropped:
-        warnings.warn(f"scene {path}: dropped {dropped} degenerate (zero-area) faces of {total}", stacklevel=2)
-    defaults = []
-    centre, radius = (lo + hi) / 2, max(float(np.linalg.norm(hi - lo)) / 2, 1e-6)
-    scene = {"type": "scene"}
-    scene.update(shapes)
+        warnings.warn(f"scene {path}: dropped {dropped} degenerate (zero-area) faces of {total}", stacklevel=3)
+    return objects
+
+
+#: A side of the bounds is walled where wall faces cover this share of it.
+ROOM_COVERAGE = 0.75
+
+
+def _closed_room(objects: list[_Object], lo: np.ndarray, hi: np.ndarray) -> bool:
+    """Whether the geometry is a closed room: each of the six sides of the bounds
+    is walled (faces within 5 % of the extent of that side, facing along its
+    axis, cover at least :data:`ROOM_COVERAGE` of a 16 x 16 grid on it) and most
+    of that wall area faces inwards (a closed object's shell faces outwards).
+
+    Measured on the third-party assets (coverage of the least covered side /
+    inward share): conference room 0.97 / 0.95; Cornell boxes 0.0-0.17 (their
+    open front) / 0.97-1.0; teapot 0.0 / 0.47; bunny 0.02 / 0.0.
+    """
+    rng = np.random.default_rng(0)  # deterministic sample points
+    extent = np.maximum(hi - lo, 1e-30)
+    triangles = np.concatenate([o.vertices[o.faces] for o in objects])
+    normals = np.concatenate([o.face_normals for o in objects])
+    areas = np.concatenate([o.areas for o in objects])
+    centroids = triangles.mean(axis=1)
+    cells, samples = 16, 4096
+    inward_area = wall_area = 0.0
+    for axis in range(3):
+        others = [a for a in range(3) if a != axis]
+        for side, plane in ((-1.0, lo[axis]), (1.0, hi[axis])):
+            wall = (np.abs(centroids[:, axis] - plane) <= 0.05 * extent[axis]) & (np.abs(normals[:, axis]) > 0.9)
+            if not wall.any():
+                return False
+            area, chosen = areas[wall], triangles[wall]
+            # Area-uniform points on the wall faces, binned on the side's grid.
+            pick = rng.choice(len(area), size=samples, p=area / area.sum())
+            r1, r2 = np.sqrt(rng.random(samples)), rng.random(samples)
+            points = ((1 - r1)[:, None] * chosen[pick, 0] + (r1 * (1 - r2))[:, None] * chosen[pick, 1]
+                      + (r1 * r2)[:, None] * chosen[pick, 2])
+            cell = np.clip(((points[:, others] - lo[others]) / extent[others] * cells).astype(int), 0, cells - 1)
+            grid = np.zeros((cells, cells), bool)
+            grid[cell[:, 0], cell[:, 1]] = True
+            if grid.mean() < ROOM_COVERAGE:
+                return False
+            inward_area += float(area[-side * normals[wall, axis] > 0].sum())
+            wall_area += float(area.sum())
+    return inward_area > 0.5 * wall_area
+
+
+def _split_room_floor(objects: list[_Object], lo: np.ndarray, hi: np.ndarray, taken: set) -> list[str]:
+    """Split the room's floor (its upward faces at the most covered level in
+    the bottom 5 % of the bounds) out of the objects that hold it, as shapes
+    named ``floor``; their names, empty where it covers under a quarter of the
+    bounds' footprint."""
+    height = hi[1] - lo[1]
+    candidates = []
+    for index, o in enumerate(objects):
+        centroid_y = o.vertices[o.faces][:, :, 1].mean(axis=1)
+        # Facing up: a room's faces face inwards (:func:`_closed_room`), and
+        # the down-facing soles of furniture at that level are no floor.
+        low = (o.face_normals[:, 1] > 0.9) & (centroid_y <= lo[1] + 0.05 * height)
+        candidates.append((index, centroid_y, low))
+    heights = np.concatenate([y[low] for _, y, low in candidates])
+    weights = np.concatenate([objects[i].areas[low] for i, _, low in candidates])
+    if not heights.size:
+        return []
+    # The floor's level: the area-weighted mean height in the area-weighted
+    # mode bin (0.5 % of the height); its faces lie within 0.1 % of the height
+    # of that level (the conference room: 2 floor triangles, 160 tiny faces of
+    # furniture feet on it; 14,900 more at up to 0.4 % above are not taken).
+    bins = np.floor((heights - lo[1]) / (0.005 * height)).astype(int)
+    mode = bins == np.argmax(np.bincount(bins, weights=weights))
+    level = float(np.average(heights[mode], weights=weights[mode]))
+    masks = [(i, low & (np.abs(y - level) <= 0.001 * height)) for i, y, low in candidates]
+    if sum(float(objects[i].areas[m].sum()) for i, m in masks) < 0.25 * (hi - lo)[0] * (hi - lo)[2]:
+        return []
+    names = []
+    for i, mask in masks:
+        if not mask.any():
+            continue
+        floor = objects[i].subset(mask, _name("floor", taken))
+        if mask.all():
+            objects[i] = floor
+        else:
+            objects[i] = objects[i].subset(~mask, objects[i].name)
+            objects.append(floor)
+        names.append(floor.name)
+    return names
+
+
+def load_mesh_file(path: Path, *, camera: CameraChoice | None = None, mirror_floor: bool = False) -> MeshScene:
+    """Read a mesh file into a Mitsuba scene dict (shapes as ``mi.Mesh`` objects).
+
+    Raises
+    ------
+    InputError
+        Unreadable or empty file, non-finite vertices, face indices out of
+        range, only degenerate faces. Missing MTL or texture files, bad normals
+        and dropped degenerate faces are warnings.
+    """
+    camera = camera or CameraChoice()
+    objects = _checked_objects(path, _read_parts(path))
+    lo = np.min([o.vertices.min(axis=0) for o in objects], axis=0)
+    hi = np.max([o.vertices.max(axis=0) for o in objects], axis=0)
+    extent = hi - lo
+    centre, radius = (lo + hi) / 2, max(float(np.linalg.norm(extent)) / 2, 1e-6)
+    room = _closed_room(objects, lo, hi)
+    taken: set = set()
+    for o in objects:
+        o.name = _name(o.name, taken)
+    defaults, mirror_names, added_floor = [], [], None
     if mirror_floor:
-        # The largest horizontal surface near the bottom of the bounds.
-        height = hi[1] - lo[1]
-        area, floor = max(((float(a[y <= lo[1] + 0.05 * height].sum()), n) for n, y, a in floors),
-                          default=(0.0, None))
-        if floor is None or area < 0.25 * (hi - lo)[0] * (hi - lo)[2]:
-            floor = _name("floor", taken)
-            size = 2.5 * radius
-            scene[floor] = {"type": "rectangle", "to_world": _floor_transform(centre, lo[1] - 1e-3 * radius, size),
-                            "bsdf": {"type": "diffuse"}}
-            names.append(floor)
-            defaults.append(f"floor: added a {2 * size:.3g} m plane under the bounds (the file has none)")
-        defaults.append(f"mirror: {floor!r} is a perfect mirror (--mirror-floor)")
-        mirror_names = [floor]
+        # The largest horizontal surface near the bottom of the bounds: a flat
+        # object (a closed object's base is no floor), or a room's own floor.
+        floors = []
+        for o in objects:
+            flat = np.ptp(o.vertices[:, 1]) <= 1e-2 * max(float(np.ptp(o.vertices, axis=0).max()), 1e-30)
+            if flat:
+                horizontal = np.abs(o.face_normals[:, 1]) > 0.9
+                low = o.vertices[o.faces][:, :, 1].mean(axis=1) <= lo[1] + 0.05 * extent[1]
+                floors.append((float(o.areas[horizontal & low].sum()), o.name))
+        area, floor = max(floors, default=(0.0, None))
+        if floor is not None and area >= 0.25 * extent[0] * extent[2]:
+            mirror_names = [floor]
+        elif room:
+            mirror_names = _split_room_floor(objects, lo, hi, taken)
+            if mirror_names:
+                defaults.append(f"floor: the room's floor faces, split out of the file's object as {mirror_names}")
+        if not mirror_names:
+            added_floor = _name("floor", taken)
+            mirror_names = [added_floor]
+            defaults.append(f"floor: added a {5 * radius:.3g}-unit plane under the bounds (the file has none)")
+        shown = mirror_names[0] if len(mirror_names) == 1 else mirror_names
+        defaults.append(f"mirror: {shown!r} {'is a perfect mirror' if len(mirror_names) == 1 else 'are perfect mirrors'}"
+                        " (--mirror-floor)")
+    scene = {"type": "scene"}
+    names = []
+    for o in objects:
+        scene[o.name] = _mitsuba_mesh(o.name, o.vertices, o.faces, o.normals, o.bsdf, o.texcoords)
+        names.append(o.name)
+    if added_floor is not None:
+        size = 2.5 * radius
+        scene[added_floor] = {"type": "rectangle", "to_world": _floor_transform(centre, lo[1] - 1e-3 * radius, size),
+                              "bsdf": {"type": "diffuse"}}
+        names.append(added_floor)
+
+    inside = room and camera.look_from is None
+    fov = camera.fov or (60.0 if inside else 45.0)
+    room_views = []
+    if inside:
+        # Candidates inside: near either end of the longest horizontal axis,
+        # looking along it and a little down (the floor in view); the one that
+        # sees the most front faces is chosen once the scene is built
+        # (:func:`place_room_camera`: rooms hold closed blocks, pillars, cupboards).
+        axis = 0 if extent[0] >= extent[2] else 2
+        across = 2 - axis
+        for inset in (0.05, 0.15, 0.3):
+            for lateral in (0.5, 0.25, 0.75):
+                for start, end in ((lo[axis], hi[axis]), (hi[axis], lo[axis])):
+                    eye, far_end = np.empty(3), np.empty(3)
+                    eye[axis] = start + np.sign(end - start) * inset * extent[axis]
+                    far_end[axis] = end - np.sign(end - start) * 0.05 * extent[axis]
+                    eye[across] = far_end[across] = lo[across] + lateral * extent[across]
+                    eye[1], far_end[1] = lo[1] + 0.6 * extent[1], lo[1] + 0.35 * extent[1]
+                    target = np.asarray(camera.look_at, float) if camera.look_at is not None else far_end
+                    room_views.append((eye, target))
+        eye, target = room_views[0]
+        defaults.append(f"camera: inside the closed room (every side of its bounds walled, the walls facing in), "
+                        f"along its longest horizontal axis ({'xyz'[axis]}), fov {fov:g}; "
+                        "(--look-from/--look-at/--fov)")
     else:
-        mirror_names = []
-    fov = camera.fov or 45.0
-    target = np.asarray(camera.look_at, float) if camera.look_at is not None else centre
-    if camera.look_from is not None:
-        eye = np.asarray(camera.look_from, float)
-    else:
-        # From the front (+Z, glTF's and most models' front), a little above:
-        # far enough back that the bounds' front face fills the 16:9 frame.
-        extent = hi - lo
-        tan_half = math.tan(math.radians(fov) / 2)
-        distance = 1.05 * max(extent[1] / 2 / tan_half, extent[0] / 2 / (tan_half * 16 / 9)) + extent[2] / 2
-        eye = target + np.array([0.05 * extent[0], 0.2 * extent[1], distance])
-        defaults.append(f"camera: framing the bounds from {np.round(eye, 3).tolist()} (--look-from/--look-at/--fov)")
+        target = np.asarray(camera.look_at, float) if camera.look_at is not None else centre
+        if camera.look_from is not None:
+            eye = np.asarray(camera.look_from, float)
+        else:
+            # From the front (+Z, glTF's and most models' front), a little above:
+            # far enough back that the bounds' front face fills the 16:9 frame.
+            tan_half = math.tan(math.radians(fov) / 2)
+            distance = 1.05 * max(extent[1] / 2 / tan_half, extent[0] / 2 / (tan_half * 16 / 9)) + extent[2] / 2
+            eye = target + np.array([0.05 * extent[0], 0.2 * extent[1], distance])
+            defaults.append(f"camera: framing the bounds from {np.round(eye, 3).tolist()} "
+                            "(--look-from/--look-at/--fov)")
     if np.linalg.norm(eye - target) <= 1e-9 * radius:
         raise InputError(f"--look-from {eye.tolist()}: equals --look-at; the camera needs a direction")
     far = float(np.linalg.norm(eye - centre)) + 4.0 * radius  # the whole bounds and an added floor
@@ -339,11 +493,13 @@ def load_mesh_file(path: Path, *, camera: CameraChoice | None = None, mirror_flo
                      "far_clip": far, "to_world": _look_at(eye, target),
                      "film": {"type": "hdrfilm", "width": 1280, "height": 720}}
     # Lights that work for an object on a floor and inside a closed room alike:
-    # a headlight above the camera, one under the top of the bounds, a fill.
+    # a headlight above the camera (under the ceiling in a room), one under the
+    # top of the bounds, a fill.
     intensity = 2.0 * radius**2
-    extent = hi - lo
-    up = np.array([0.0, 1.0, 0.0])
-    rig = (("key-light", eye + up * 0.15 * radius, 1.0),
+    key = eye + np.array([0.0, 0.15 * radius, 0.0])
+    if room:
+        key[1] = min(key[1], lo[1] + 0.9 * extent[1])
+    rig = (("key-light", key, 1.0),
            ("top-light", np.array([centre[0], lo[1] + 0.95 * extent[1], centre[2]]), 0.5),
            ("fill-light", centre + np.array([-0.4 * extent[0], 0.3 * extent[1], 0.4 * extent[2]]), 0.25))
     for label, position, weight in rig:
@@ -352,7 +508,74 @@ def load_mesh_file(path: Path, *, camera: CameraChoice | None = None, mirror_flo
     scene["sky"] = {"type": "constant", "radiance": {"type": "rgb", "value": [0.55, 0.7, 0.95]}}
     defaults.append("lights: a headlight above the camera, a light under the top of the bounds and a fill; "
                     "a constant sky seen by escaped rays")
-    return MeshScene(scene_dict=scene, shape_names=names, defaults=defaults, mirror=mirror_names)
+    return MeshScene(scene_dict=scene, shape_names=names, defaults=defaults, mirror=mirror_names,
+                     room_views=room_views, room_lights=(lo[1] + 0.9 * extent[1], 0.15 * radius))
+
+
+def _view_directions(eye, target, fov: float, columns: int = 32, rows: int = 18) -> np.ndarray:
+    """(rows * columns, 3) unit directions through a 16:9 grid of a view (vertical ``fov``)."""
+    forward = np.subtract(target, eye) / np.linalg.norm(np.subtract(target, eye))
+    right = np.cross(forward, [0.0, 1.0, 0.0])
+    right /= max(np.linalg.norm(right), 1e-12)
+    up = np.cross(right, forward)
+    tan_half = math.tan(math.radians(fov) / 2)
+    x = ((np.arange(columns) + 0.5) / columns * 2 - 1) * tan_half * 16 / 9
+    y = ((np.arange(rows) + 0.5) / rows * 2 - 1) * tan_half
+    xx, yy = np.meshgrid(x, y)
+    directions = forward + xx.reshape(-1, 1) * right + yy.reshape(-1, 1) * up
+    return directions / np.linalg.norm(directions, axis=1, keepdims=True)
+
+
+def front_face_shares(mitsuba_scene, views: list, fov: float) -> list[tuple[float, float]]:
+    """For each view ``(eye, target)``: the share of its rays (a 32 x 18 grid)
+    that hit a surface from its front (the side its winding's normal points to),
+    and their median hit distance (0 without such hits). One wavefront for all
+    views, so one kernel (scalars would be baked into one kernel per view)."""
+    import mitsuba as mi
+
+    grids = [_view_directions(eye, target, fov) for eye, target in views]
+    count = len(grids[0])
+    d = np.ascontiguousarray(np.concatenate(grids), np.float32)
+    o = np.ascontiguousarray(np.repeat([eye for eye, _ in views], count, axis=0), np.float32)
+    ray = mi.Ray3f(mi.Point3f(o[:, 0], o[:, 1], o[:, 2]), mi.Vector3f(d[:, 0], d[:, 1], d[:, 2]))
+    si = mitsuba_scene.ray_intersect(ray)
+    front = si.is_valid().numpy() & (np.sum(si.n.numpy().T * d, axis=1) < 0)
+    distance = si.t.numpy()
+    out = []
+    for k in range(len(views)):
+        chosen = slice(k * count, (k + 1) * count)
+        hits = distance[chosen][front[chosen]]
+        out.append((float(front[chosen].mean()), float(np.median(hits)) if hits.size else 0.0))
+    return out
+
+
+def place_room_camera(mitsuba_scene, loaded: MeshScene) -> None:
+    """Move the camera of a room (``loaded.room_views``) to the candidate view
+    that sees the most front faces (ties: the deeper view), with its headlight;
+    the choice is added to ``loaded.defaults``."""
+    import mitsuba as mi
+
+    if not loaded.room_views:
+        return
+    sensor = mitsuba_scene.sensors()[0]
+    params = mi.traverse(mitsuba_scene)
+    fov = float(loaded.scene_dict["auto"]["fov"])
+    scores = [(round(share, 2), depth) for share, depth in front_face_shares(mitsuba_scene, loaded.room_views, fov)]
+    best = max(range(len(scores)), key=lambda k: scores[k])
+    eye, target = loaded.room_views[best]
+    sensor_key = next(k for k in params.keys() if k.endswith("to_world") and k.startswith(f"{sensor.id()}."))
+    params[sensor_key] = _look_at(eye, target)
+    ceiling, lift = loaded.room_lights
+    key = [float(eye[0]), float(min(eye[1] + lift, ceiling)), float(eye[2])]
+    if "key-light.position" in params:
+        params["key-light.position"] = mi.Point3f(*key)
+    params.update()
+    loaded.scene_dict["auto"]["to_world"] = _look_at(eye, target)
+    loaded.scene_dict["key-light"]["position"] = key
+    line = next(k for k, text in enumerate(loaded.defaults) if text.startswith("camera: inside"))
+    loaded.defaults[line] = loaded.defaults[line].replace(
+        "; (", f"; from {np.round(eye, 3).tolist()} towards {np.round(target, 3).tolist()}, the best of "
+               f"{len(scores)} candidate views ({100 * scores[best][0]:.0f} % of its rays on front faces) (")
 
 
 def _look_at(eye, target):

@@ -172,7 +172,7 @@ def _load_mesh(path: Path, *, camera=None, mirror_floor: bool = False) -> Scene:
 
     from ssrtruth import backend
 
-    from .meshes import load_mesh_file
+    from .meshes import load_mesh_file, place_room_camera
 
     backend.init()
     mi.set_log_level(mi.LogLevel.Warn)
@@ -182,6 +182,7 @@ def _load_mesh(path: Path, *, camera=None, mirror_floor: bool = False) -> Scene:
     except Exception as exc:
         detail = re.sub(r"\[[\w.]+\.cpp:\d+\]\s*", "", str(exc).strip().splitlines()[-1])
         raise InputError(f"scene {path}: cannot be built ({detail})") from None
+    place_room_camera(mitsuba_scene, loaded)
     names = tuple(shape.id() or f"shape-{i}" for i, shape in enumerate(mitsuba_scene.shapes()))
     return Scene(mitsuba=mitsuba_scene, name=path.stem, source=path, views={"auto": mitsuba_scene.sensors()[0]},
                  default_view="auto", environment_lighting=False, shape_names=names, mirror=tuple(loaded.mirror),

@@ -135,6 +135,7 @@ def test_cornell_mirror_box_reflects_through_its_mtl_mirror(gt):
 def test_model_on_an_added_mirror_floor(gt, relative):
     scene = gt.load_scene(ASSETS / relative, mirror_floor=True)
     assert scene.mirror == ("floor",), "a closed model's own base must not become the floor"
+    assert any(d.startswith("camera: framing the bounds") for d in scene.defaults), "an object is seen from outside"
     gbuffer, truth = gt.render_views(scene, size=(160, 90))
     model = [i for i, n in enumerate(scene.shape_names) if n != "floor"]
     # Measured at 160x90 (default camera): reflective share 0.285 (bunny) / 0.32
@@ -162,8 +163,7 @@ def test_cornell_boxes_through_ssrtruth_run(tmp_path, box):
 def test_conference_room_ply_without_normals_loads(gt):
     conference = ASSETS / "conference" / "conference.ply"
     scene = gt.load_scene(conference, mirror_floor=True)
-    triangles = sum(int(s.face_count()) for s, name in zip(scene.mitsuba.shapes(), scene.shape_names)
-                    if name != "floor")  # the added mirror floor is a 2-triangle rectangle
+    triangles = sum(int(s.face_count()) for s in scene.mitsuba.shapes())  # the floor is split out of the room
     # The file has 331,179 faces, 53,627 of them with zero area (counted with
     # trimesh's area_faces); those are dropped, every other one kept.
     assert triangles == 331_179 - 53_627
@@ -214,3 +214,65 @@ def test_truncated_and_corrupt_files_are_one_line_errors(gt, tmp_path, capsys):
         err = capsys.readouterr().err
         assert code == 2 and fragment in err and err.count("\n") == 1, err
         assert not (tmp_path / "out").exists()
+
+
+@needs_assets
+def test_conference_room_camera_is_inside_and_sees_lit_front_faces(gt):
+    import mitsuba as mi
+
+    scene = gt.load_scene(ASSETS / "conference" / "conference.ply", mirror_floor=True)
+    camera_lines = [d for d in scene.defaults if d.startswith("camera:")]
+    assert len(camera_lines) == 1 and camera_lines[0].startswith("camera: inside the closed room")
+    # The mirror is the room's own floor (split out of the one object), not a plane under it.
+    assert scene.mirror == ("floor",) and "split out of the file's object" in " ".join(scene.defaults)
+    gbuffer, truth = gt.render_views(scene, size=(96, 54))
+    camera = gbuffer.camera
+    bbox = scene.mitsuba.bbox()
+    assert np.all(camera.eye > np.array(bbox.min)) and np.all(camera.eye < np.array(bbox.max))
+    # Trace every pixel's ray again and look at the file's winding: a front face
+    # is hit from the side its geometric normal points to.
+    directions = camera.view_to_world_directions(camera.view_ray_directions()).reshape(-1, 3).astype(np.float32)
+    ray = mi.Ray3f(mi.Point3f(*(float(v) for v in camera.eye)),
+                   mi.Vector3f(directions[:, 0], directions[:, 1], directions[:, 2]))
+    si = scene.mitsuba.ray_intersect(ray)
+    front = (si.is_valid().numpy() & (np.sum(si.n.numpy().T * directions, axis=1) < 0)).reshape(gbuffer.valid.shape)
+    lit = gbuffer.valid & (gbuffer.color.max(axis=2) > 1e-3)
+    # Measured at 96x54: 95.3 % of pixels on lit front faces, 98.4 % on front
+    # faces (from the earlier camera outside, at [468, 454, 2598]: 1.4 %, the
+    # rest the back of the walls).
+    assert (front & lit).mean() > 0.9
+    # A closed room: the mirror floor is in view and its rays come back.
+    assert gbuffer.reflective.mean() > 0.05 and truth.hit[gbuffer.reflective].mean() > 0.99
+
+
+def box_obj(size=(4.0, 2.0, 3.0), *, inward: bool) -> str:
+    """A closed box as one OBJ object, its faces wound outwards (an object) or inwards (a room)."""
+    sx, sy, sz = size
+    corners = [(x, y, z) for x in (0, sx) for y in (0, sy) for z in (0, sz)]
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]  # outward
+    lines = [f"v {x} {y} {z}" for x, y, z in corners]
+    for quad in quads:
+        order = quad[::-1] if inward else quad
+        lines.append("f " + " ".join(str(k + 1) for k in order))
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("inward", [False, True])
+def test_closed_box_is_a_room_only_when_its_faces_point_in(gt, tmp_path, inward):
+    from ssrtruth.gt.meshes import _Part, _checked_objects, _closed_room
+    from ssrtruth.gt.obj import read_obj
+
+    (tmp_path / "box.obj").write_text(box_obj(inward=inward))
+    (box,), _ = read_obj(tmp_path / "box.obj")
+    objects = _checked_objects(tmp_path / "box.obj", [_Part("box", box.vertices, box.faces, {"type": "diffuse"})])
+    assert _closed_room(objects, np.zeros(3), np.array([4.0, 2.0, 3.0])) == inward
+    scene = gt.load_scene(tmp_path / "box.obj", mirror_floor=True)
+    eye = gt.camera_for(scene).eye
+    inside = bool(np.all(eye > 0) and np.all(eye < [4, 2, 3]))
+    assert inside == inward
+    if inward:  # the room's own floor becomes the mirror, and it is in view
+        assert scene.mirror == ("floor",) and "split out" in " ".join(scene.defaults)
+        gbuffer, truth = gt.render_views(scene, size=(48, 27))
+        assert gbuffer.reflective.mean() > 0.1 and truth.hit[gbuffer.reflective].all()
+    else:  # an object: a plane is added under it
+        assert any(d.startswith("floor: added") for d in scene.defaults)
