@@ -26,8 +26,8 @@ from .errors import CATEGORY_NAMES, CLASS_CODES, OUTCOME_NAMES, class_color
 from .images import tonemap
 
 __all__ = ["class_legend_entries", "class_map_image", "save_class_map", "shared_error_scale",
-           "save_error_heatmap", "save_panels", "class_bar_chart_png", "write_html", "variant_label",
-           "ERROR_LABEL", "NOT_REFLECTIVE_NAME", "MISSING"]
+           "save_error_heatmap", "save_panels", "class_bar_chart_png", "scene_summary", "write_html",
+           "variant_label", "ERROR_LABEL", "NOT_REFLECTIVE_NAME", "MISSING", "GLOSSY_TRUTH_NOTE"]
 
 #: Colour-bar label of every error heatmap.
 ERROR_LABEL = "mean |reflection \u2212 truth| (linear radiance)"
@@ -38,6 +38,13 @@ MISSING = "\u2013"
 #: Colour of non-reflective pixels in heatmaps (masked, neutral).
 _MASKED_COLOR = "#d9d9d9"
 _DEGREE = "\u00b0"
+#: What the truth is on glossy surfaces, said on every report page with reflective surfaces.
+GLOSSY_TRUTH_NOTE = ("The truth stays the exact mirror ray r = d \u2212 2 (n\u00b7d) n on every reflective "
+                     "pixel, glossy ones included: a glossy surface's roughness is recorded (the BSDF's alpha) "
+                     "but its blur is not integrated, neither in the truth nor in SSR, so both are compared "
+                     "as perfect mirrors there.")
+#: At most this many shapes are listed in the reflective-surfaces table.
+_SHAPES_LISTED = 12
 #: Fallback variants of the "recovered" table, in order.
 _FALLBACK_VARIANTS = ("ssr+cm", "ssr+pccm", "cm", "pccm")
 _VARIANT_LABELS = {"ssr": "SSR", "ssr+cm": "SSR + CM", "ssr+pccm": "SSR + PCCM", "cm": "CM", "pccm": "PCCM"}
@@ -405,6 +412,59 @@ def class_bar_chart_png(metrics_by_method: dict) -> bytes:
     return buffer.getvalue()
 
 
+# ---------------------------------------------------------------- scene
+
+def scene_summary(gbuffer, metadata: dict | None = None) -> dict:
+    """What a report says about the scene besides the metrics.
+
+    Parameters
+    ----------
+    gbuffer : GBuffer
+        Its ``reflective``, ``roughness``, ``shape_id`` and ``shape_names``.
+    metadata : dict, optional
+        The ground truth's metadata (:func:`ssrtruth.outputs.ground_truth_metadata`):
+        its ``defaults`` (what the loader chose because the file did not say)
+        and ``mirror`` are passed on.
+
+    Returns
+    -------
+    dict
+        ``defaults`` (list of str, when the metadata has them), ``mirror``
+        (list of str) and ``roughness``: ``reflective`` (pixels), ``mirror``
+        and ``glossy`` (pixels with roughness 0 and > 0), ``glossy_share``
+        (of reflective pixels, None without any), ``min`` / ``median`` /
+        ``max`` (alpha over glossy pixels, None without any) and ``shapes``
+        (the reflective shapes in view by pixels: ``shape``, ``pixels``,
+        ``roughness``; at most 12).
+    """
+    reflective = np.asarray(gbuffer.reflective, dtype=bool)
+    roughness = np.asarray(gbuffer.roughness, dtype=np.float64)
+    glossy = reflective & (roughness > 0)
+    values = roughness[glossy]
+    total = int(np.count_nonzero(reflective))
+    ids, counts = np.unique(np.asarray(gbuffer.shape_id)[reflective], return_counts=True)
+    names = list(gbuffer.shape_names or ())
+    shapes = []
+    for shape, count in sorted(zip(ids.tolist(), counts.tolist()), key=lambda item: -item[1])[:_SHAPES_LISTED]:
+        mask = reflective & (np.asarray(gbuffer.shape_id) == shape)
+        shapes.append({"shape": names[shape] if 0 <= shape < len(names) else str(shape), "pixels": int(count),
+                       "roughness": float(np.median(roughness[mask]))})
+    summary = {
+        "mirror": list((metadata or {}).get("mirror") or []),
+        "roughness": {
+            "reflective": total, "mirror": total - int(values.size), "glossy": int(values.size),
+            "glossy_share": values.size / total if total else None,
+            "min": float(values.min()) if values.size else None,
+            "median": float(np.median(values)) if values.size else None,
+            "max": float(values.max()) if values.size else None,
+            "shapes": shapes,
+        },
+    }
+    if metadata is not None and "defaults" in metadata:
+        summary["defaults"] = [str(line) for line in metadata.get("defaults") or []]
+    return summary
+
+
 # ---------------------------------------------------------------- HTML
 
 _MIME_SIGNATURES = ((b"\x89PNG\r\n\x1a\n", "image/png"), (b"\xff\xd8\xff", "image/jpeg"),
@@ -497,6 +557,54 @@ def _header_section(report: dict) -> str:
     body = "\n".join(f'<tr><th scope="row">{k}</th><td>{v}</td></tr>' for k, v in rows)
     return (f"<header><h1>ssrtruth report: {_text(report.get('scene'))}</h1>\n"
             f'<table class="meta"><tbody>\n{body}\n</tbody></table></header>')
+
+
+def _scene_section(report: dict) -> str:
+    """The loader's defaults and the reflective surfaces' roughness, where the report has them."""
+    has_defaults, roughness = "defaults" in report, report.get("roughness")
+    if not has_defaults and not isinstance(roughness, dict):
+        return ""
+    out = ['<section class="scene"><h2>Scene</h2>']
+    if has_defaults:
+        defaults = report.get("defaults") or []
+        out.append("<h3>Loader defaults</h3>")
+        if defaults:
+            out.append("<p>What the loader chose because the scene file does not say:</p>")
+            out.append("<ul class=\"defaults\">" + "".join(f"<li>{_text(line)}</li>" for line in defaults) + "</ul>")
+        else:
+            out.append("<p>None: the scene file states its camera, lights and materials.</p>")
+    mirror = report.get("mirror")
+    if isinstance(mirror, (list, tuple)) and mirror:
+        out.append(f"<p>Perfect mirrors by override: {', '.join(_text(m) for m in mirror)}.</p>")
+    if isinstance(roughness, dict):
+        total = roughness.get("reflective")
+        glossy, mirrors = roughness.get("glossy"), roughness.get("mirror")
+        share = roughness.get("glossy_share")
+        mirror_share = None if _missing(share) or not isinstance(share, Real) else 1.0 - float(share)
+        rows = [["reflective pixels", _text(total)],
+                ["mirror (roughness 0)", f'{_text(mirrors)} <span class="share">({_share(mirror_share)})</span>'],
+                ["glossy (roughness &gt; 0)", f'{_text(glossy)} <span class="share">({_share(share)})</span>'],
+                ["glossy roughness \u03b1 min / median / max",
+                 " / ".join(_number(roughness.get(k), ".3g") for k in ("min", "median", "max"))]]
+        out.append(_table(["reflective surfaces", "value"], rows, caption="Reflective surfaces and roughness",
+                          css="summary"))
+        shapes = roughness.get("shapes") or []
+        if shapes:
+            rows = []
+            for entry in shapes:
+                entry = entry if isinstance(entry, dict) else {}
+                alpha = entry.get("roughness")
+                kind = MISSING if not isinstance(alpha, Real) else ("glossy" if alpha > 0 else "mirror")
+                pixels = entry.get("pixels")
+                part = pixels / total if isinstance(pixels, Real) and isinstance(total, Real) and total else None
+                rows.append([_text(entry.get("shape")), f'{_text(pixels)} <span class="share">({_share(part)})</span>',
+                             _number(alpha, ".3g"), html.escape(kind)])
+            out.append(_table(["shape", "pixels (share of reflective)", "roughness \u03b1", "lobe"], rows,
+                              caption="Reflective shapes in view", css="numbers"))
+        emphasis = ' class="note glossy"' if isinstance(glossy, Real) and glossy > 0 else ' class="note"'
+        out.append(f"<p{emphasis}>{html.escape(GLOSSY_TRUTH_NOTE)}</p>")
+    out.append("</section>")
+    return "\n".join(out)
 
 
 def _variants(metrics: dict) -> list[str]:
@@ -644,6 +752,8 @@ table.meta td { text-align: left; white-space: normal; }
 .params { font-size: 0.8em; color: #555; }
 figure { margin: 1em 0; } figure img { max-width: 100%; height: auto; border: 1px solid #ddd; }
 figcaption { font-size: 0.9em; color: #444; margin-top: 0.3em; }
+h3 { font-size: 1em; } ul.defaults { font-size: 0.9em; } .note { font-size: 0.9em; }
+.note.glossy { border-left: 3px solid #c80; padding-left: 0.6em; }
 """
 
 
@@ -659,7 +769,9 @@ def write_html(path, report: dict, images: dict) -> None:
         ``fov_y`` in degrees, ``near``, ``far``), ``versions`` (dict),
         ``created`` (ISO date string) and ``methods`` (method -> metrics of
         :func:`ssrtruth.errors.compare`). Any value may be None and renders
-        as an en dash.
+        as an en dash. Optional: ``defaults``, ``mirror`` and ``roughness``
+        from :func:`scene_summary`, shown in a "Scene" section with
+        :data:`GLOSSY_TRUTH_NOTE`.
     images : dict
         Caption -> path of a PNG (or JPEG/GIF) file; each is embedded as a
         base64 data URI, in the given order.
@@ -676,7 +788,7 @@ def write_html(path, report: dict, images: dict) -> None:
     parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
              '<meta name="viewport" content="width=device-width, initial-scale=1">',
              f"<title>ssrtruth report: {_text(report.get('scene'))} / {_text(report.get('view'))}</title>",
-             f"<style>{_STYLE}</style></head><body>", _header_section(report)]
+             f"<style>{_STYLE}</style></head><body>", _header_section(report), _scene_section(report)]
     if not methods:
         parts.append(f"<p>No SSR method measured ({MISSING}).</p>")
     for method, metrics in methods.items():
