@@ -181,14 +181,25 @@ def _read_parts(path: Path) -> list[_Part]:
         return parts
     import trimesh
 
+    if suffix == ".ply":
+        _check_ply_header(path)
+    elif suffix == ".gltf":
+        _check_gltf_files(path)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             # process=False: the file's vertices as they are (merging would
             # average nothing away, but keeps stray data out of our checks).
             loaded = trimesh.load(str(path), force="scene", process=False)
+    except FileNotFoundError as exc:  # a file the glTF refers to
+        raise InputError(f"scene {path}: refers to {exc.args[0] if exc.args else 'a file'}, which is not "
+                         "found") from None
     except Exception as exc:  # trimesh raises many exception types for broken files
-        raise InputError(f"scene {path}: cannot be read as {suffix[1:].upper()} ({_one_line(exc)})") from None
+        detail = _one_line(exc)
+        if "unexpected length" in detail:  # trimesh's word for binary PLY data cut short (or padded)
+            raise InputError(f"scene {path}: truncated or corrupt PLY: its data is not as long as its header "
+                             "says") from None
+        raise InputError(f"scene {path}: cannot be read as {suffix[1:].upper()} ({detail})") from None
     gltf = suffix in (".gltf", ".glb")
     parts = []
     for name, mesh in loaded.geometry.items():
@@ -212,6 +223,40 @@ def _read_parts(path: Path) -> list[_Part]:
     if not parts:
         raise InputError(f"scene {path}: contains no triangles")
     return parts
+
+
+def _check_ply_header(path: Path) -> None:
+    """One-line errors for what trimesh reports obscurely: no PLY magic, a header cut short."""
+    with open(path, "rb") as handle:
+        head = handle.read(65536)
+    if not head.startswith(b"ply"):
+        raise InputError(f"scene {path}: not a PLY file (it does not start with 'ply')")
+    if b"end_header" not in head:
+        raise InputError(f"scene {path}: truncated or corrupt PLY: its header has no end_header line")
+
+
+def _check_gltf_files(path: Path) -> None:
+    """A .gltf's JSON and the files it refers to: a missing buffer is an error,
+    a missing image a warning (trimesh drops it; the base-colour factor is used)."""
+    import json
+    from urllib.parse import unquote
+
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"scene {path}: not a glTF file (invalid JSON: {_one_line(exc)})") from None
+    if not isinstance(document, dict):
+        raise InputError(f"scene {path}: not a glTF file (its JSON is not an object)")
+    for kind in ("buffers", "images"):
+        for entry in document.get(kind) or []:
+            uri = entry.get("uri") if isinstance(entry, dict) else None
+            if not isinstance(uri, str) or uri.startswith("data:"):
+                continue
+            if not (path.parent / unquote(uri)).is_file():
+                if kind == "buffers":
+                    raise InputError(f"scene {path}: buffer file {unquote(uri)} not found")
+                warnings.warn(f"scene {path}: texture {unquote(uri)} not found; using the base-colour factor",
+                              stacklevel=4)
 
 
 def _one_line(exc: Exception) -> str:
