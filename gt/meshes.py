@@ -188,8 +188,8 @@ def _read_parts(path: Path) -> list[_Part]:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            # process=False: the file's vertices as they are (merging would
-            # average nothing away, but keeps stray data out of our checks).
+            # process=False: the file's vertices and faces as they are; our own
+            # checks refuse NaN and drop degenerate faces, with a message.
             loaded = trimesh.load(str(path), force="scene", process=False)
     except FileNotFoundError as exc:  # a file the glTF refers to
         raise InputError(f"scene {path}: refers to {exc.args[0] if exc.args else 'a file'}, which is not "
@@ -313,7 +313,7 @@ class _Object:
     face_normals: np.ndarray   # (F, 3) unit, from the winding
     areas: np.ndarray          # (F,)
 
-    def subset(self, mask: np.ndarray, name: str) -> "_Object":
+    def subset(self, mask: np.ndarray, name: str) -> _Object:
         """The faces where ``mask`` holds, with only the vertices they use."""
         used, local = np.unique(self.faces[mask], return_inverse=True)
         return _Object(name, self.vertices[used], local.reshape(-1, 3), self.bsdf,

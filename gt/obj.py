@@ -110,8 +110,8 @@ def read_obj(path: Path) -> tuple[list[ObjObject], dict[str, ObjMaterial]]:
         elif key == "vn":
             normals.append(_floats(args, path, line_number, 3))
         elif key == "vt":
-            texcoords.append((_floats(args, path, line_number, 2) if len(args) >= 2
-                              else _floats(args, path, line_number, 1) + [0.0]))
+            texcoords.append(_floats(args, path, line_number, 2) if len(args) >= 2
+                              else _floats(args, path, line_number, 1) + [0.0])
         elif key in ("o", "g"):
             group = " ".join(args) or "default"
         elif key == "usemtl":

@@ -8,8 +8,8 @@ import json
 
 import numpy as np
 import pytest
-
 from mesh_builders import QUAD, ply_text, quadrant_texture, write_gltf
+
 from ssrtruth.cli import main
 from ssrtruth.exceptions import InputError
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import ASSETS
+
 from ssrtruth.exceptions import InputError
 
 CORNELL = ASSETS / "cornell-box"
@@ -162,20 +162,21 @@ def test_cornell_boxes_through_ssrtruth_run(tmp_path, box):
 @needs_assets
 def test_conference_room_ply_without_normals_loads(gt):
     conference = ASSETS / "conference" / "conference.ply"
-    scene = gt.load_scene(conference, mirror_floor=True)
+    with pytest.warns(UserWarning, match="dropped 53627 degenerate .zero-area. faces of 331179"):
+        scene = gt.load_scene(conference, mirror_floor=True)
     triangles = sum(int(s.face_count()) for s in scene.mitsuba.shapes())  # the floor is split out of the room
     # The file has 331,179 faces, 53,627 of them with zero area (counted with
     # trimesh's area_faces); those are dropped, every other one kept.
     assert triangles == 331_179 - 53_627
     assert scene.mirror
     # No normals in the file: flat shading (no vertex normals), not trimesh's computed ones.
-    assert not any(shape.has_vertex_normals() for shape, name in zip(scene.mitsuba.shapes(), scene.shape_names)
-                   if name != "floor")
+    assert not any(shape.has_vertex_normals() for shape in scene.mitsuba.shapes())
 
 
 def test_camera_options_for_mesh_files(gt, tmp_path, capsys):
-    from ssrtruth.cli import main
     from ssrtruth.gt.meshes import CameraChoice
+
+    from ssrtruth.cli import main
 
     (tmp_path / "tri.obj").write_text("v -1 0 -1\nv 1 0 -1\nv 0 0 1\nf 1 2 3\nv 0 0.2 0\nv 0.3 0.6 0\nv 0 0.6 0.3\n"
                                       "f 4 5 6\n")
@@ -259,7 +260,7 @@ def box_obj(size=(4.0, 2.0, 3.0), *, inward: bool) -> str:
 
 @pytest.mark.parametrize("inward", [False, True])
 def test_closed_box_is_a_room_only_when_its_faces_point_in(gt, tmp_path, inward):
-    from ssrtruth.gt.meshes import _Part, _checked_objects, _closed_room
+    from ssrtruth.gt.meshes import _checked_objects, _closed_room, _Part
     from ssrtruth.gt.obj import read_obj
 
     (tmp_path / "box.obj").write_text(box_obj(inward=inward))

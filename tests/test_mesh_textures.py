@@ -6,8 +6,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from mesh_builders import QUAD, ply_text, png_bytes, quadrant_texture, write_gltf, write_textured_obj
+from mesh_builders import (
+    QUAD,
+    ply_text,
+    png_bytes,
+    quadrant_texture,
+    write_gltf,
+    write_textured_obj,
+)
 
 SIZE = (32, 32)
 #: Pixels (row, col) at the centres of the quad's four quadrants seen from
@@ -91,9 +97,8 @@ def test_gltf_base_colour_texture_times_factor_in_gltf_orientation(gt, tmp_path,
 
 def test_glb_built_with_trimesh_keeps_its_texture(gt, tmp_path, front_camera):
     import trimesh
-    from PIL import Image
-
     from mesh_builders import QUAD_UV_OBJ
+    from PIL import Image
 
     material = trimesh.visual.material.PBRMaterial(baseColorTexture=Image.fromarray(quadrant_texture()),
                                                    metallicFactor=0.0, roughnessFactor=1.0)
@@ -140,8 +145,9 @@ def test_file_normals_shade_smooth_and_their_absence_flat(gt, tmp_path, front_ca
 
 
 def test_png_bytes_round_trip():
-    from PIL import Image
     import io
+
+    from PIL import Image
 
     image = quadrant_texture(4)
     assert np.array_equal(np.asarray(Image.open(io.BytesIO(png_bytes(image)))), image)

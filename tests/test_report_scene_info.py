@@ -8,8 +8,8 @@ import html
 
 import numpy as np
 import pytest
-
 from material_scene import BALL_ALPHA, FLOOR_ALPHA, write_material_scene
+
 from ssrtruth import report
 from ssrtruth.outputs import ground_truth_metadata
 

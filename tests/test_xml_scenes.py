@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from material_scene import BALL_ALPHA, FLOOR_ALPHA, write_material_scene
 
 SIZE = (64, 48)

@@ -610,7 +610,7 @@ def _scene_section(report: dict) -> str:
 def _variants(metrics: dict) -> list[str]:
     from .fallback import VARIANTS
 
-    present = set((metrics.get("reflection_error") or {})) | set((metrics.get("composite") or {}))
+    present = set(metrics.get("reflection_error") or {}) | set(metrics.get("composite") or {})
     return [v for v in VARIANTS if v in present] + sorted(present - set(VARIANTS))
 
 
