@@ -124,6 +124,9 @@ def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | Non
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "methods": {m: r[0] for m, r in results.items()},
     }
+    report.update(pictures.scene_summary(gbuffer, meta))
+    if "gbuffer_source" in meta:
+        report["gbuffer_source"] = meta["gbuffer_source"]
     reflective = gbuffer.reflective
     vmax = pictures.shared_error_scale({f"{m}/{v}": r[2]["error"][v] for m, r in results.items() for v in VARIANTS},
                                        reflective)

@@ -562,9 +562,13 @@ def _header_section(report: dict) -> str:
 def _scene_section(report: dict) -> str:
     """The loader's defaults and the reflective surfaces' roughness, where the report has them."""
     has_defaults, roughness = "defaults" in report, report.get("roughness")
-    if not has_defaults and not isinstance(roughness, dict):
+    if not has_defaults and not isinstance(roughness, dict) and "gbuffer_source" not in report:
         return ""
     out = ['<section class="scene"><h2>Scene</h2>']
+    source = report.get("gbuffer_source")
+    if isinstance(source, dict):
+        out.append(f"<p class=\"note\">G-buffer traced by SSR: the rasterizer's ({_text(source.get('renderer', ''))}, "
+                   f"{_text(source.get('depth_bits', ''))}-bit depth; {_text(source.get('note', ''))}).</p>")
     if has_defaults:
         defaults = report.get("defaults") or []
         out.append("<h3>Loader defaults</h3>")
