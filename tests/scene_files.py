@@ -33,3 +33,16 @@ def write_scene(folder: Path, name: str = "scene.xml", *, floor: str = FLOOR_MIR
     path = Path(folder) / name
     path.write_text(f'<scene version="3.0.0">{body}\n</scene>\n')
     return path
+
+
+def write_cylinder_scene(folder: Path) -> Path:
+    """A conductor cylinder (``pillar``): a shape Mitsuba intersects analytically
+    and the rasterizer does not draw."""
+    path = folder / "cylinder.xml"
+    path.write_text("""<scene version="3.0.0">
+      <sensor type="perspective" id="v"><transform name="to_world"><lookat origin="0,0,5" target="0,0,0" up="0,1,0"/></transform>
+        <film type="hdrfilm"><integer name="width" value="32"/><integer name="height" value="24"/></film></sensor>
+      <shape type="cylinder" id="pillar"><bsdf type="conductor"/></shape>
+      <emitter type="point"><point name="position" x="0" y="3" z="3"/></emitter>
+    </scene>""")
+    return path

@@ -7,6 +7,8 @@ import json
 import numpy as np
 import pytest
 
+from scene_files import write_cylinder_scene
+
 from ssrtruth.cli import main
 from test_cli_errors import assert_nothing_written, assert_one_line_error, run_cli
 
@@ -59,13 +61,7 @@ def test_raster_bad_frames(capsys, tmp_path):
 
 
 def test_raster_unsupported_shape_names_it(gl_context, capsys, tmp_path):
-    xml = tmp_path / "cylinder.xml"
-    xml.write_text("""<scene version="3.0.0">
-      <sensor type="perspective" id="v"><transform name="to_world"><lookat origin="0,0,5" target="0,0,0" up="0,1,0"/></transform>
-        <film type="hdrfilm"><integer name="width" value="32"/><integer name="height" value="24"/></film></sensor>
-      <shape type="cylinder" id="pillar"><bsdf type="conductor"/></shape>
-      <emitter type="point"><point name="position" x="0" y="3" z="3"/></emitter>
-    </scene>""")
+    xml = write_cylinder_scene(tmp_path)
     out = tmp_path / "out"
     code, _, err = run_cli(capsys, "raster", xml, "-o", out)
     assert_one_line_error(code, err, "pillar", "not supported by the rasterizer")

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from scene_files import write_cylinder_scene
+
 from conftest import save_failure_images
 
 
@@ -189,13 +191,7 @@ def test_unsupported_shape_is_named(gl_context, gt, tmp_path):
     from ssrtruth.raster import RasterError
     from ssrtruth.raster.scene import raster_scene
 
-    xml = tmp_path / "cylinder.xml"
-    xml.write_text("""<scene version="3.0.0">
-      <sensor type="perspective" id="v"><transform name="to_world"><lookat origin="0,0,5" target="0,0,0" up="0,1,0"/></transform>
-        <film type="hdrfilm"><integer name="width" value="32"/><integer name="height" value="24"/></film></sensor>
-      <shape type="cylinder" id="pillar"><bsdf type="conductor"/></shape>
-      <emitter type="point"><point name="position" x="0" y="3" z="3"/></emitter>
-    </scene>""")
+    xml = write_cylinder_scene(tmp_path)
     with pytest.raises(RasterError, match=r"shape 'pillar' \(Cylinder\): not supported by the rasterizer") as info:
         raster_scene(gt.load_scene(xml))
     assert "\n" not in str(info.value)
