@@ -11,7 +11,7 @@ from ssrtruth.buffers import Cubemap
 from ssrtruth.exceptions import InputError
 
 from .context import check_errors
-from .programs import fullscreen_pass, program
+from .programs import fullscreen_pass, program, set_uniforms
 from .textures import GBufferTextures, read_image, upload_image
 
 __all__ = ["CompositePass", "VARIANT_SETTINGS", "upload_cubemap", "upload_trace"]
@@ -68,7 +68,7 @@ class CompositePass:
         self.program = program(self.ctx, "fullscreen_vertex", "composite_fragment")
 
     def render(self, gbuffer: GBufferTextures, trace, cubemap_texture, cubemap: Cubemap, *, variant: str = "ssr+cm",
-               blend_mode: str = "fade", blur: float = 0.0, timer=None):
+               blend_mode: str = "fade", blur: float = 0.0, timer=None, timer_name: str = "composite"):
         """Composite ``variant``; returns the (composite, reflection) textures, reused by the next call.
 
         ``trace`` has ``result``, ``color`` and ``hit_position`` textures (an
@@ -91,20 +91,13 @@ class CompositePass:
             outputs = [ctx.texture(size, 4, dtype="f4"), ctx.texture(size, 4, dtype="f4")]
             self._targets[size] = (outputs, ctx.framebuffer(color_attachments=outputs))
         outputs, fbo = self._targets[size]
-        prog = self.program
-        values = {"gbuffer_color": 0, "gbuffer_position": 1, "gbuffer_normal": 2, "gbuffer_material": 3,
-                  "ssr_result": 4, "ssr_color": 5, "ssr_hit_position": 6, "cubemap": 7,
-                  "fallback": _FALLBACK_CODES[fallback], "blend_mode": _BLEND_CODES[blend_mode],
-                  "ssr_enabled": use_ssr, "blur_pixels_per_metre": float(blur), "height": camera.height}
-        for name, value in values.items():
-            if name in prog:
-                prog[name].value = value
-        for name, value in {"view_to_world": camera.camera_to_world[:3, :3].T, "view_origin_world": camera.eye,
-                            "probe": cubemap.probe, "proxy_min": cubemap.proxy_min,
-                            "proxy_max": cubemap.proxy_max}.items():
-            if name in prog:  # .T: GLSL matrices are column-major
-                prog[name].write(np.ascontiguousarray(value, dtype=np.float32).tobytes())
-        with timer.measure("composite") if timer else nullcontext():
+        set_uniforms(self.program, gbuffer_color=0, gbuffer_position=1, gbuffer_normal=2, gbuffer_material=3,
+                     ssr_result=4, ssr_color=5, ssr_hit_position=6, cubemap=7, fallback=_FALLBACK_CODES[fallback],
+                     blend_mode=_BLEND_CODES[blend_mode], ssr_enabled=use_ssr, blur_pixels_per_metre=float(blur),
+                     height=camera.height, view_to_world=camera.camera_to_world[:3, :3],
+                     view_origin_world=camera.eye, probe=cubemap.probe, proxy_min=cubemap.proxy_min,
+                     proxy_max=cubemap.proxy_max)
+        with timer.measure(timer_name) if timer else nullcontext():
             for unit, texture in enumerate((gbuffer.color, gbuffer.position, gbuffer.normal, gbuffer.material)):
                 texture.use(unit)
             if trace is not None:
@@ -113,7 +106,7 @@ class CompositePass:
                 trace.hit_position.use(6)
             cubemap_texture.use(7)
             ctx.viewport = (0, 0, *size)
-            fullscreen_pass(ctx, prog, fbo)
+            fullscreen_pass(ctx, self.program, fbo)
         check_errors(ctx, f"the composite pass ({variant})")
         return outputs[0], outputs[1]
 

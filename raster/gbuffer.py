@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -12,7 +13,7 @@ from ssrtruth.buffers import GBuffer
 from ssrtruth.camera import Camera
 
 from .context import RasterError, check_errors, release_framebuffers
-from .programs import fullscreen_pass, program
+from .programs import fullscreen_pass, program, set_uniforms
 from .scene import RasterScene, environment_faces
 from .textures import GBufferTextures, read_image
 
@@ -144,8 +145,6 @@ class GBufferPass:
         targets = self._framebuffers(camera.size)
         view = camera.view_matrix
         projection = camera.projection_matrix
-        from contextlib import nullcontext
-
         with timer.measure("gbuffer") if timer else nullcontext():
             fbo = targets["geometry"]
             fbo.use()
@@ -154,7 +153,7 @@ class GBufferPass:
             # The environment first, without touching depth; geometry covers it.
             ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
             fbo.depth_mask = False
-            self._set(self.background, size=camera.size, tan_half_fov_y=camera.tan_half_fov_y,
+            set_uniforms(self.background, size=camera.size, tan_half_fov_y=camera.tan_half_fov_y,
                       aspect=camera.aspect, view_to_world=camera.camera_to_world[:3, :3], environment=0)
             self.environment.use(0)
             fullscreen_pass(ctx, self.background, fbo)
@@ -162,10 +161,10 @@ class GBufferPass:
             ctx.enable(moderngl.DEPTH_TEST)
             ctx.depth_func = "<"
             self._set_lights(camera)
-            self._set(self.program, view_matrix=view, projection_matrix=projection)
+            set_uniforms(self.program, view_matrix=view, projection_matrix=projection)
             for geometry in self._geometry:
                 item = geometry.item
-                self._set(self.program, base_color=item.base_color, has_texture=geometry.texture is not None,
+                set_uniforms(self.program, base_color=item.base_color, has_texture=geometry.texture is not None,
                           emission=item.emission, twosided=item.twosided, reflective=item.reflective,
                           roughness=item.roughness, r0=item.r0, shape_id=item.shape_index, base_texture=1)
                 if geometry.texture is not None:
@@ -173,7 +172,7 @@ class GBufferPass:
                 geometry.vao.render(moderngl.TRIANGLES)
             ctx.disable(moderngl.DEPTH_TEST)
         with timer.measure("resolve") if timer else nullcontext():
-            self._set(self.resolve, depth_buffer=0, albedo=1, size=camera.size,
+            set_uniforms(self.resolve, depth_buffer=0, albedo=1, size=camera.size,
                       tan_half_fov_y=camera.tan_half_fov_y, aspect=camera.aspect, near=camera.near, far=camera.far)
             targets["depth"].use(0)
             targets["color"][3].use(1)
@@ -201,24 +200,8 @@ class GBufferPass:
             intensity[i, :3] = light.intensity
             intensity[i, 3] = light.cutoff
             beam[i] = light.beam
-        self._set(self.program, light_count=count, light_position=position, light_direction=direction,
+        set_uniforms(self.program, light_count=count, light_position=position, light_direction=direction,
                   light_intensity=intensity, light_beam=beam)
-
-    @staticmethod
-    def _set(prog, **values) -> None:
-        for name, value in values.items():
-            if name not in prog:
-                continue  # optimised away by the compiler
-            uniform = prog[name]
-            if isinstance(value, (bool, np.bool_)):
-                uniform.value = bool(value)
-            elif isinstance(value, (int, float, np.integer, np.floating)):
-                uniform.value = value
-            else:
-                array = np.asarray(value, dtype=np.float32)
-                if array.ndim == 2 and array.shape[0] == array.shape[1]:
-                    array = array.T  # GLSL matrices are column-major
-                uniform.write(np.ascontiguousarray(array).tobytes())
 
     def release(self) -> None:
         for geometry in self._geometry:

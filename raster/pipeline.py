@@ -96,7 +96,7 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
     from ssrtruth import gt
     from ssrtruth.ssr_params import METHODS, SSRParams
 
-    from .composite import VARIANT_SETTINGS, CompositePass, upload_cubemap
+    from .composite import VARIANT_SETTINGS, CompositePass, read_composite, upload_cubemap
     from .context import PassTimer, create_context, renderer
     from .gbuffer import GBufferPass, read_gbuffer
     from .scene import raster_scene
@@ -136,12 +136,9 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
                 else:
                     traced = ssr_pass(ctx, textures, method=method, params=params)
                 composite_textures = composite_pass.render(textures, traced, cube_texture, cubemap, variant=variant,
-                                                           blend_mode=blend_mode, blur=blur, timer=record)
-                if record and "composite" in timer.samples:
-                    timer.samples.setdefault(f"composite-{method}", []).append(timer.samples.pop("composite")[-1])
+                                                           blend_mode=blend_mode, blur=blur, timer=record,
+                                                           timer_name=f"composite-{method}")
                 if frame == frames:  # the last frame is read back
-                    from .composite import read_composite
-
                     outputs[method] = (read_trace(traced), *read_composite(composite_textures))
         result_gbuffer = read_gbuffer(textures, loaded.shape_names)
         return RasterResult(gbuffer=result_gbuffer, traces={m: o[0] for m, o in outputs.items()},

@@ -5,9 +5,11 @@ from __future__ import annotations
 from functools import lru_cache
 from importlib import resources
 
+import numpy as np
+
 from .context import RasterError
 
-__all__ = ["shader_source", "program", "fullscreen_pass"]
+__all__ = ["shader_source", "program", "set_uniforms", "fullscreen_pass"]
 
 
 @lru_cache(maxsize=None)
@@ -69,6 +71,25 @@ def program(ctx, vertex: str, fragment: str, *, defines: dict | None = None):
         raise RasterError(f"shader {vertex}+{fragment}: does not compile: {_first_error_line(exc)}") from None
     cache[key] = linked
     return linked
+
+
+def set_uniforms(prog, **values) -> None:
+    """Set uniforms by name: numbers and booleans as values, arrays as float32
+    bytes (square matrices transposed: GLSL is column-major). Names the
+    compiler optimised away are skipped."""
+    for name, value in values.items():
+        if name not in prog:
+            continue
+        uniform = prog[name]
+        if isinstance(value, (bool, np.bool_)):
+            uniform.value = bool(value)
+        elif isinstance(value, (int, float, np.integer, np.floating)):
+            uniform.value = value
+        else:
+            array = np.asarray(value, dtype=np.float32)
+            if array.ndim == 2 and array.shape[0] == array.shape[1]:
+                array = array.T
+            uniform.write(np.ascontiguousarray(array).tobytes())
 
 
 def fullscreen_pass(ctx, prog, framebuffer) -> None:

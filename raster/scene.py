@@ -155,9 +155,7 @@ def _sphere_corners(to_world: np.ndarray) -> np.ndarray:
     uvs = np.stack([uu.ravel(), vv.ravel()], axis=-1)
     world = _transform(to_world, points)
     normals = _transform_normals(to_world, points)
-    faces = faces[np.linalg.norm(np.cross(world[faces[:, 1]] - world[faces[:, 0]],
-                                           world[faces[:, 2]] - world[faces[:, 0]]), axis=-1) > 0]
-    return _soup(world, faces, normals, uvs)
+    return _soup(world, faces, normals, uvs)  # drops the zero-area triangles at the poles
 
 
 def _disk_corners(to_world: np.ndarray) -> np.ndarray:

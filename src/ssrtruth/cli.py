@@ -270,6 +270,17 @@ def _cmd_bench(args) -> int:
                            repeat=min(args.repeat, 3))
 
 
+def _scene_options(p) -> None:
+    """SCENE, view, size, methods, mirrors and the mesh-file options (run and raster)."""
+    p.add_argument("scene", nargs="?",
+                   help="bundled scene, Mitsuba XML or mesh file (default: the default bundled scene)")
+    p.add_argument("--view")
+    p.add_argument("--size", help="WIDTHxHEIGHT")
+    p.add_argument("--method", default="screen,view", help="comma-separated SSR methods (default screen,view)")
+    p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB")
+    _mesh_options(p)
+
+
 def _mesh_options(p) -> None:
     p.add_argument("--mirror-floor", action="store_true",
                    help="mesh files: the largest floor becomes a perfect mirror (one is added if there is none)")
@@ -353,12 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("run", help="render, trace, compare and report in one go")
-    p.add_argument("scene", nargs="?", help="bundled scene or Mitsuba XML (default: the default bundled scene)")
-    p.add_argument("--view")
-    p.add_argument("--size", help="WIDTHxHEIGHT")
-    p.add_argument("--method", default="screen,view", help="comma-separated SSR methods (default screen,view)")
-    p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB")
-    _mesh_options(p)
+    _scene_options(p)
     p.add_argument("-o", "--output", help="output directory (default ./ssrtruth-out)")
     p.add_argument("--fast", action="store_true", help="skip SSIM and FLIP, the slowest metrics")
     p.add_argument("--gbuffer", choices=("mitsuba", "raster"), default="mitsuba",
@@ -369,18 +375,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("raster", help="run the moderngl pipeline (G-buffer, GLSL SSR, composite) and time its passes")
-    p.add_argument("scene", nargs="?", help="bundled scene or Mitsuba XML/mesh file (default: the default bundled scene)")
-    p.add_argument("--view")
-    p.add_argument("--size", help="WIDTHxHEIGHT")
-    p.add_argument("--method", default="screen,view", help="comma-separated SSR methods (default screen,view)")
+    _scene_options(p)
     p.add_argument("--frames", type=int, default=10, help="frames rendered and timed (default 10)")
     p.add_argument("--depth-bits", type=int, choices=(16, 24, 32), default=24,
                    help="depth-buffer precision: 16, 24 or 32 (float) bits (default 24)")
     p.add_argument("--variant", default="ssr+pccm", choices=("ssr", "ssr+cm", "ssr+pccm", "cm", "pccm"),
                    help="what the composite shows (default ssr+pccm)")
     p.add_argument("--cubemap-size", type=int, default=128, help="fallback cubemap face size (default 128)")
-    p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB")
-    _mesh_options(p)
     p.add_argument("-o", "--output", required=True, help="output directory")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_raster)
