@@ -95,11 +95,14 @@ class _Shader:
         self.emitters = []
         for emitter in self.scene.emitters():
             flags = emitter.flags()
-            infinite = mi.has_flag(flags, mi.EmitterFlags.Infinite)
-            if infinite and not env_lighting:
-                continue
             delta = mi.has_flag(flags, mi.EmitterFlags.DeltaPosition) or \
                 mi.has_flag(flags, mi.EmitterFlags.DeltaDirection)
+            # Environments (envmap, constant) light surfaces only when asked. A
+            # directional light is flagged Infinite too, but it is a delta light
+            # (a sun): it always lights, exactly, with shadow rays.
+            environment = mi.has_flag(flags, mi.EmitterFlags.Infinite) and not delta
+            if environment and not env_lighting:
+                continue
             self.emitters.append((emitter, 1 if delta else int(options.samples), delta))
         self.stochastic = any(not delta for _, _, delta in self.emitters)
         self.options = options
