@@ -69,6 +69,7 @@ class _Geometry:
     vao: object
     texture: object | None
     item: object
+    depth_only: object
 
 
 @dataclass(eq=False)
@@ -81,11 +82,15 @@ class GBufferPass:
     scene : RasterScene
     depth_bits : {16, 24, 32}
         Precision of the depth buffer (32: float).
+    shadows : bool
+        Shade with shadow maps (:mod:`ssrtruth.raster.shadows`), rendered once
+        here; ``shadow_milliseconds`` says how long that took.
     """
 
     ctx: object
     scene: RasterScene
     depth_bits: int = 24
+    shadows: bool = True
     _geometry: list = field(default_factory=list, repr=False)
     _targets: dict = field(default_factory=dict, repr=False)
 
@@ -103,19 +108,28 @@ class GBufferPass:
         for item in self.scene.items:
             vbo = ctx.buffer(item.corners.tobytes())
             vao = ctx.vertex_array(self.program, [(vbo, "3f 3f 2f", "in_position", "in_normal", "in_uv")])
+            depth_only = ctx.vertex_array(program(ctx, "shadow_vertex", "shadow_fragment"),
+                                          [(vbo, "3f 20x", "in_position")])
             texture = None
             if item.texture is not None:
                 h, w = item.texture.shape[:2]
                 rgba = np.concatenate([item.texture, np.ones((h, w, 1), np.float32)], axis=-1)
                 texture = ctx.texture((w, h), 4, np.ascontiguousarray(rgba).tobytes(), dtype="f4")
                 texture.filter = (moderngl.LINEAR, moderngl.LINEAR)  # Mitsuba's bitmaps filter bilinearly
-            self._geometry.append(_Geometry(vbo, vao, texture, item))
+            self._geometry.append(_Geometry(vbo, vao, texture, item, depth_only))
         faces = environment_faces(self.scene.environment, ENVIRONMENT_SIZE)
         rgba = np.concatenate([faces, np.ones(faces.shape[:3] + (1,), np.float32)], axis=-1)
         self.environment = ctx.texture_cube((ENVIRONMENT_SIZE,) * 2, 4, np.ascontiguousarray(rgba).tobytes(),
                                             dtype="f4")
         self.environment.filter = (moderngl.LINEAR, moderngl.LINEAR)
         check_errors(ctx, "uploading the scene")
+        self.shadow_atlas = None
+        self.shadow_milliseconds = 0.0
+        if self.shadows and self.scene.lights:
+            from .shadows import ShadowAtlas
+
+            self.shadow_atlas = ShadowAtlas(ctx, self.scene, [g.depth_only for g in self._geometry])
+            self.shadow_milliseconds = self.shadow_atlas.milliseconds
 
     def _framebuffers(self, size):
         targets = self._targets.get(size)
@@ -161,6 +175,7 @@ class GBufferPass:
             ctx.enable(moderngl.DEPTH_TEST)
             ctx.depth_func = "<"
             self._set_lights(camera)
+            self._set_shadows(camera)
             set_uniforms(self.program, view_matrix=view, projection_matrix=projection)
             for geometry in self._geometry:
                 item = geometry.item
@@ -185,6 +200,28 @@ class GBufferPass:
         textures.shape_id = shape
         return textures
 
+    def _set_shadows(self, camera: Camera) -> None:
+        atlas = self.shadow_atlas
+        set_uniforms(self.program, shadows=atlas is not None, view_to_world=camera.camera_to_world[:3, :3],
+                     shadow_atlas=2)
+        if atlas is None:
+            return
+        from .shadows import TILE_SIZE
+
+        count = len(self.scene.lights)
+        first = np.zeros(MAX_LIGHTS, np.int32)
+        first[:count] = atlas.first_tile
+        texel = np.zeros(MAX_LIGHTS)
+        texel[:count] = atlas.texel
+        world = np.zeros((MAX_LIGHTS, 3))
+        world[:count] = [light.position for light in self.scene.lights]
+        set_uniforms(self.program, shadow_columns=atlas.columns, shadow_tile_size=float(TILE_SIZE),
+                     light_texel=texel, light_world_position=world)
+        if "light_first_tile" in self.program:
+            self.program["light_first_tile"].write(first.tobytes())
+        atlas.texture.use(2)
+        atlas.tiles.bind_to_storage_buffer(0)
+
     def _set_lights(self, camera: Camera) -> None:
         kinds = {"point": 0.0, "spot": 1.0, "directional": 2.0}
         count = len(self.scene.lights)
@@ -204,7 +241,10 @@ class GBufferPass:
                   light_intensity=intensity, light_beam=beam)
 
     def release(self) -> None:
+        if self.shadow_atlas is not None:
+            self.shadow_atlas.release()
         for geometry in self._geometry:
+            geometry.depth_only.release()
             geometry.vao.release()
             geometry.vbo.release()
             if geometry.texture is not None:

@@ -45,10 +45,14 @@ class RasterResult:
     frames: int
     variant: str
     warnings: list = field(default_factory=list)
+    shadows: bool = True
+    shadow_map_ms: float = 0.0  #: rendering the shadow atlas, once per scene (static lights)
 
     def summary(self) -> dict:
         """Median and p90 per pass, and frame time and frames per second per method."""
-        return summarize_timings(self.timings, [*self.traces])
+        summary = summarize_timings(self.timings, [*self.traces])
+        summary["shadow_maps"] = {"enabled": self.shadows, "once_ms": self.shadow_map_ms}
+        return summary
 
 
 def summarize_timings(timings: dict, methods: Sequence[str]) -> dict:
@@ -66,7 +70,7 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
              methods: Sequence[str] = ("screen", "view"), params=None, depth_bits: int = 24, frames: int = 1,
              cubemap: Cubemap | None = None, cubemap_size: int = 128, variant: str = "ssr+pccm",
              blend_mode: str = "fade", blur: float = 0.0, mirror: Sequence[str] | None = None,
-             ctx=None) -> RasterResult:
+             shadows: bool = True, ctx=None) -> RasterResult:
     """Render a view as a game would: G-buffer, SSR for each method, composite.
 
     Parameters
@@ -85,6 +89,8 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
         The fallback (default: the ground truth's, rendered by Mitsuba at ``cubemap_size``).
     variant : str
         Which of :data:`ssrtruth.fallback.VARIANTS` the composite shows.
+    shadows : bool
+        Shade the G-buffer with shadow maps (rendered once; ``shadow_map_ms``).
     ctx : moderngl.Context, optional
         Default: a new headless context.
 
@@ -119,7 +125,7 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
     drawn = raster_scene(loaded, mirror=mirror)
     if cubemap is None:
         cubemap = gt.render_cubemap(loaded, resolution=cubemap_size, mirror=mirror)
-    gbuffer_pass = GBufferPass(ctx, drawn, depth_bits=depth_bits)
+    gbuffer_pass = GBufferPass(ctx, drawn, depth_bits=depth_bits, shadows=shadows)
     composite_pass = CompositePass(ctx)
     cube_texture = upload_cubemap(ctx, cubemap)
     timer = PassTimer(ctx)
@@ -145,7 +151,8 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
                             composites={m: o[1] for m, o in outputs.items()},
                             reflections={m: o[2] for m, o in outputs.items()}, timings=dict(timer.samples),
                             renderer=renderer(ctx), clock=timer.clock, depth_bits=depth_bits, frames=frames,
-                            variant=variant, warnings=list(drawn.warnings))
+                            variant=variant, warnings=list(drawn.warnings), shadows=shadows,
+                            shadow_map_ms=gbuffer_pass.shadow_milliseconds)
     finally:
         cube_texture.release()
         gbuffer_pass.release()

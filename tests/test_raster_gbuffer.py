@@ -36,6 +36,8 @@ class RasterTolerances:
     # (nave altar, 16 bits: z-fighting of coplanar floor decals), >= 0.9999
     # with 24 bits.
     shape_agreement: float = 0.99
+    # Colour of non-reflective pixels within 1 % of Mitsuba's, share (see the test).
+    colour_agreement: float = 0.9
     # Composite pass vs resolve_variants on the same inputs: float32 rounding
     # (measured max 1.2e-6 on atrium with blur 20).
     composite_abs: float = 1e-5
@@ -147,16 +149,41 @@ def test_background_and_positions_follow_gbuffer_conventions(gl_context, render_
     np.testing.assert_allclose(projected[:, 1], rows + 0.5, atol=1e-3)
 
 
-def test_unshadowed_lighting_matches_the_ground_truth_colour(gl_context, render_cache, raster_scenes):
+def _colour_agreement(ours, mitsuba) -> float:
+    """Share of non-reflective, non-silhouette pixels whose colour is within 1 % of Mitsuba's."""
+    inner = mitsuba.valid & ours.valid & ~mitsuba.reflective & ~_silhouettes(mitsuba.shape_id)
+    relative = np.abs(ours.color - mitsuba.color).max(axis=-1) / (mitsuba.color.max(axis=-1) + 1e-3)
+    return float((relative[inner] <= 0.01).mean())
+
+
+@pytest.mark.parametrize("scene_name, view", VIEWS)
+def test_lighting_with_shadow_maps_matches_the_ground_truth_colour(gl_context, render_cache, raster_scenes,
+                                                                   scene_name, view):
     # The G-buffer pass shades like the truth's colour layer (emission + Lambert
-    # from delta lights). cornell-mirror is nearly shadow-free from its point
-    # light: measured 98.1 % of non-reflective pixels within 1 %.
-    loaded, raster = raster_scenes("cornell-mirror")
-    _, mitsuba, _, _ = render_cache("cornell-mirror", "front")
+    # from delta lights), shadows from a 1024^2-per-tile depth atlas where the
+    # truth traces shadow rays. Measured share within 1 % at 320x180: 0.924
+    # (atrium aisle: blurred sun-shadow edges) to 0.9995 (cornell-mirror corner).
+    loaded, raster = raster_scenes(scene_name)
+    _, mitsuba, _, _ = render_cache(scene_name, view)
     ours = _rasterize(gl_context, raster, mitsuba.camera, loaded.shape_names, 24)
-    inner = mitsuba.valid & ~mitsuba.reflective & ~_silhouettes(mitsuba.shape_id)
-    relative = np.abs(ours.color - mitsuba.color).max(axis=-1) / (mitsuba.color.max(axis=-1) + 1e-4)
-    assert (relative[inner] <= 0.01).mean() >= 0.97
+    agreement = _colour_agreement(ours, mitsuba)
+    if agreement < TOL.colour_agreement:
+        save_failure_images(f"raster-colour-{scene_name}-{view}", raster=ours.color, mitsuba=mitsuba.color)
+    assert agreement >= TOL.colour_agreement
+
+
+def test_shadow_maps_are_what_makes_the_colours_agree(gl_context, render_cache, raster_scenes):
+    from ssrtruth.raster.gbuffer import GBufferPass, read_gbuffer
+
+    # Without them the sunlit hall is lit everywhere: measured 0.157 (atrium nave) against 0.952 with them.
+    loaded, raster = raster_scenes("atrium")
+    _, mitsuba, _, _ = render_cache("atrium", "nave")
+    unshadowed = GBufferPass(gl_context, raster, shadows=False)
+    try:
+        ours = read_gbuffer(unshadowed.render(mitsuba.camera), loaded.shape_names)
+    finally:
+        unshadowed.release()
+    assert _colour_agreement(ours, mitsuba) < 0.5
 
 
 @pytest.mark.parametrize("blur", [0.0, 20.0])

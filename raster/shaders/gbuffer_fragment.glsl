@@ -2,7 +2,8 @@
 // The G-buffer pass: the thesis's deferred-renderer targets, with the same
 // direct lighting as the ground truth's colour layer (emission plus Lambert
 // through the BSDF's diffuse base from point, spot and directional lights),
-// but without shadows, as a G-buffer pass without shadow maps shows it.
+// with shadow maps (one depth atlas, see ssrtruth.raster.shadows) where the
+// truth traces shadow rays.
 #define MAX_LIGHTS 32
 #define KIND_POINT 0.0
 #define KIND_SPOT 1.0
@@ -12,6 +13,7 @@ const float INV_PI = 0.31830988618379067;
 in vec3 view_position;
 in vec3 view_normal;
 in vec2 uv;
+in vec3 world_position;
 
 uniform vec3 base_color;
 uniform bool has_texture;
@@ -28,6 +30,36 @@ uniform vec4 light_position[MAX_LIGHTS];   // view space; w: kind
 uniform vec4 light_direction[MAX_LIGHTS];  // view space, where the light shines; w: cos(cutoff)
 uniform vec4 light_intensity[MAX_LIGHTS];  // rgb; w: cutoff angle (radians)
 uniform float light_beam[MAX_LIGHTS];      // beam width (radians)
+
+uniform bool shadows;
+uniform sampler2DShadow shadow_atlas;      // depth, compare mode, 2x2 PCF
+uniform int shadow_columns;                // tiles per atlas row
+uniform float shadow_tile_size;            // texels
+uniform int light_first_tile[MAX_LIGHTS];
+uniform float light_texel[MAX_LIGHTS];     // world size of a texel (directional) or per unit distance
+uniform vec3 light_world_position[MAX_LIGHTS];
+uniform mat3 view_to_world;
+layout(std430, binding = 0) readonly buffer ShadowTiles { mat4 tile_matrix[]; };
+
+float visibility(int i, vec3 n_world) {
+    vec3 offset = world_position - light_world_position[i];
+    int tile = light_first_tile[i];
+    float texel = light_texel[i];
+    if (light_position[i].w != KIND_DIRECTIONAL) {
+        vec3 a = abs(offset);  // cube face by the major axis: +X -X +Y -Y +Z -Z
+        int face = (a.x >= a.y && a.x >= a.z) ? (offset.x > 0.0 ? 0 : 1)
+                 : (a.y >= a.z ? (offset.y > 0.0 ? 2 : 3) : (offset.z > 0.0 ? 4 : 5));
+        tile += face;
+        texel *= length(offset);
+    }
+    // Normal offset against acne on surfaces grazed by the light.
+    vec4 clip = tile_matrix[tile] * vec4(world_position + n_world * (1.5 * texel), 1.0);
+    vec3 ndc = clip.xyz / clip.w;
+    vec2 inside = clamp(ndc.xy * 0.5 + 0.5, vec2(0.5 / shadow_tile_size), vec2(1.0 - 0.5 / shadow_tile_size));
+    vec2 origin = vec2(tile % shadow_columns, tile / shadow_columns) * shadow_tile_size;
+    vec2 atlas = (origin + inside * shadow_tile_size) / vec2(textureSize(shadow_atlas, 0));
+    return texture(shadow_atlas, vec3(atlas, ndc.z * 0.5 + 0.5));
+}
 
 layout(location = 0) out vec4 out_color;
 layout(location = 1) out vec4 out_normal;    // xyz: view normal towards the camera; w: reflective
@@ -61,7 +93,9 @@ void main() {
                     incoming *= cos_theta > light_direction[i].w ? falloff : 0.0;
                 }
             }
-            color += albedo * INV_PI * max(dot(n, to_light), 0.0) * incoming;
+            float cosine = max(dot(n, to_light), 0.0);
+            if (cosine > 0.0 && shadows) incoming *= visibility(i, view_to_world * n);
+            color += albedo * INV_PI * cosine * incoming;
         }
     }
     out_color = vec4(color, 1.0);

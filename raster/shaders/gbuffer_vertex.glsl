@@ -10,11 +10,13 @@ layout(location = 2) in vec2 in_uv;
 out vec3 view_position;
 out vec3 view_normal;
 out vec2 uv;
+out vec3 world_position;
 
 void main() {
     vec4 p = view_matrix * vec4(in_position, 1.0);
     view_position = p.xyz;
     view_normal = mat3(view_matrix) * in_normal;  // a rotation: normals need no inverse transpose
     uv = in_uv;
+    world_position = in_position;
     gl_Position = projection_matrix * p;
 }

@@ -257,6 +257,7 @@ def bench_raster(*, scenes=("atrium", "table-room"), size=(1920, 1080), frames: 
             print(f"  {pass_name:<18}{figures['median_ms']:>11.1f}{figures['p90_ms']:>10.1f}")
         for method, figures in summary["frames"].items():
             print(f"  frame ({method}): {figures['frame_ms']:.1f} ms, {figures['fps']:.2f} fps")
+        print(f"  shadow maps: {result.shadow_map_ms:.1f} ms, once per scene (static lights; not in the frame time)")
         passes = summary["passes"]
         screen, view = passes["ssr-screen"]["median_ms"], passes["ssr-view"]["median_ms"]
         print(f"  SSR pass view / screen: {view / screen:.2f}x (the thesis measured screen 2.1-2.5x faster)")

@@ -216,6 +216,8 @@ def _print_raster_timings(result) -> None:
         print(f"{name:<20}{figures['median_ms']:>12.2f}{figures['p90_ms']:>12.2f}")
     for method, figures in summary["frames"].items():
         print(f"frame ({method}): {figures['frame_ms']:.2f} ms, {figures['fps']:.2f} frames per second")
+    if result.shadows:
+        print(f"shadow maps: {result.shadow_map_ms:.2f} ms, once per scene (static lights; not in the frame time)")
 
 
 def _cmd_raster(args) -> int:
@@ -239,7 +241,8 @@ def _cmd_raster(args) -> int:
     scene.sensor(view)
     progress(f"rasterizing view {view!r}: {args.frames} frames, methods {', '.join(methods)}")
     result = pipeline(scene, view, size, methods=methods, params=SSRParams(), depth_bits=args.depth_bits,
-                      frames=args.frames, variant=args.variant, mirror=args.mirror, cubemap_size=args.cubemap_size)
+                      frames=args.frames, variant=args.variant, mirror=args.mirror, cubemap_size=args.cubemap_size,
+                      shadows=args.shadows)
     for line in result.warnings:
         progress(line)
     _announce_replacements(progress, args.output, raster_files(methods))
@@ -382,6 +385,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variant", default="ssr+pccm", choices=("ssr", "ssr+cm", "ssr+pccm", "cm", "pccm"),
                    help="what the composite shows (default ssr+pccm)")
     p.add_argument("--cubemap-size", type=int, default=128, help="fallback cubemap face size (default 128)")
+    p.add_argument("--no-shadows", dest="shadows", action="store_false",
+                   help="shade the G-buffer without shadow maps")
     p.add_argument("-o", "--output", required=True, help="output directory")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_raster)

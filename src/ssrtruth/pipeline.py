@@ -185,7 +185,7 @@ def _raster_gbuffer(loaded, view, size, exact, cubemap, *, mirror, depth_bits, s
     raster.reflective = raster.reflective & exact.reflective
     source = {"kind": "raster", "renderer": result.renderer, "depth_bits": depth_bits,
               "reflective_pixels_dropped": dropped,
-              "note": "rasterized without shadows; SSR traces it, the truth is Mitsuba's exact mirror ray"}
+              "note": "rasterized with shadow maps; SSR traces it, the truth is Mitsuba's exact mirror ray"}
     say(f"raster G-buffer: {result.renderer}; {dropped} reflective pixels not reflective in the truth dropped")
     return raster, source
 

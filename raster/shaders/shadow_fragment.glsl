@@ -1,0 +1,3 @@
+#version 430
+// Depth only: the rasterizer writes gl_FragCoord.z.
+void main() {}

@@ -1,0 +1,159 @@
+"""Shadow maps for the G-buffer pass: one depth atlas for every light.
+
+Point and spot lights get six 90-degree tiles (a cube map laid out in 2D, the
+face chosen in the shader by the major axis, in +X -X +Y -Y +Z -Z order);
+directional lights one orthographic tile fitted to the scene's bounds. The
+scene and its lights are static, so the atlas is rendered once per scene and
+reused by every frame, as engines cache static shadow maps.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .context import RasterError, check_errors, release_framebuffers
+
+__all__ = ["ShadowAtlas", "TILE_SIZE", "tile_matrices"]
+
+#: Texels per tile side. 1024 keeps nave's 49 tiles in a 8192 x 7168 atlas.
+TILE_SIZE = 1024
+COLUMNS = 8
+#: Depth-slope bias of the shadow render (glPolygonOffset factor, units).
+POLYGON_OFFSET = (2.0, 4.0)
+_FACE_AXES = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
+
+
+def _look_at(eye, forward, up) -> np.ndarray:
+    f = np.asarray(forward, np.float64) / np.linalg.norm(forward)
+    s = np.cross(f, up)
+    s /= np.linalg.norm(s)
+    u = np.cross(s, f)
+    m = np.eye(4)
+    m[0, :3], m[1, :3], m[2, :3] = s, u, -f
+    m[:3, 3] = -m[:3, :3] @ np.asarray(eye, np.float64)
+    return m
+
+
+def _perspective_90(near: float, far: float) -> np.ndarray:
+    return np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0],
+                     [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)], [0, 0, -1.0, 0]])
+
+
+def _orthographic(half: float, near: float, far: float) -> np.ndarray:
+    return np.array([[1.0 / half, 0, 0, 0], [0, 1.0 / half, 0, 0],
+                     [0, 0, -2.0 / (far - near), -(far + near) / (far - near)], [0, 0, 0, 1.0]])
+
+
+def tile_matrices(lights, bounds_min, bounds_max) -> tuple[list, list, list]:
+    """World -> clip matrices of every tile, each light's first tile and its texel size.
+
+    Returns
+    -------
+    matrices : list of (4, 4) float64
+    first_tile : list of int, one per light
+    texel : list of float, per light: world size of a texel (directional) or of a
+        texel at unit distance (point, spot)
+    """
+    lo, hi = np.asarray(bounds_min, np.float64), np.asarray(bounds_max, np.float64)
+    centre, radius = (lo + hi) / 2, max(float(np.linalg.norm(hi - lo)) / 2, 1e-3)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    matrices, first_tile, texel = [], [], []
+    for light in lights:
+        first_tile.append(len(matrices))
+        if light.kind == "directional":
+            direction = np.asarray(light.direction, np.float64)
+            up = (0, 1, 0) if abs(direction[1]) < 0.9 else (1, 0, 0)
+            view = _look_at(centre - direction * radius * 1.01, direction, up)
+            matrices.append(_orthographic(radius * 1.01, 0.0, radius * 2.02) @ view)
+            texel.append(2.02 * radius / TILE_SIZE)
+        else:
+            position = np.asarray(light.position, np.float64)
+            far = max(float(np.max(np.linalg.norm(corners - position, axis=1))) * 1.01, 1e-2)
+            near = max(far * 1e-4, 1e-4)
+            projection = _perspective_90(near, far)
+            for axis in _FACE_AXES:
+                up = (0, 0, 1) if axis[1] != 0 else (0, 1, 0)
+                matrices.append(projection @ _look_at(position, axis, up))
+            texel.append(2.0 / TILE_SIZE)
+    return matrices, first_tile, texel
+
+
+@dataclass(eq=False)
+class ShadowAtlas:
+    """The depth atlas of a scene's lights (rendered on creation).
+
+    Attributes
+    ----------
+    texture : moderngl.Texture
+        Depth, compare mode on (``sampler2DShadow``), linear filtering (2x2 PCF).
+    tiles : moderngl.Buffer
+        The tiles' world -> clip matrices (std430 ``mat4[]``).
+    first_tile, texel : lists, one entry per light
+    milliseconds : float
+        Time taken to render the atlas.
+    """
+
+    ctx: object
+    scene: object
+    vertex_arrays: list
+    texture: object = None
+    tiles: object = None
+    first_tile: list = field(default_factory=list)
+    texel: list = field(default_factory=list)
+    columns: int = 1
+    milliseconds: float = 0.0
+
+    def __post_init__(self):
+        import moderngl
+
+        from .gbuffer import _depth_texture
+        from .programs import program, set_uniforms
+
+        ctx = self.ctx
+        corners = np.concatenate([item.corners[:, :3] for item in self.scene.items]) if self.scene.items \
+            else np.zeros((1, 3), np.float32)
+        matrices, self.first_tile, self.texel = tile_matrices(self.scene.lights, corners.min(0), corners.max(0))
+        count = max(len(matrices), 1)
+        self.columns = min(count, COLUMNS)
+        rows = math.ceil(count / self.columns)
+        size = (self.columns * TILE_SIZE, rows * TILE_SIZE)
+        if max(size) > ctx.info["GL_MAX_TEXTURE_SIZE"]:
+            raise RasterError(f"scene: {len(self.scene.lights)} lights need a {size[0]}x{size[1]} shadow atlas, "
+                              f"above this GL's {ctx.info['GL_MAX_TEXTURE_SIZE']}")
+        try:
+            self.texture = _depth_texture(ctx, size, 32)
+        except RasterError:  # no libOpenGL: moderngl's 24-bit depth
+            self.texture = _depth_texture(ctx, size, 24)
+        packed = np.stack([m.T for m in matrices]) if matrices else np.eye(4)[None]
+        self.tiles = ctx.buffer(np.ascontiguousarray(packed, dtype=np.float32).tobytes())
+        framebuffer = ctx.framebuffer(depth_attachment=self.texture)
+        prog = program(ctx, "shadow_vertex", "shadow_fragment")
+        start = time.perf_counter()
+        framebuffer.use()
+        framebuffer.clear(depth=1.0)
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.disable(moderngl.CULL_FACE)
+        ctx.depth_func = "<"
+        ctx.polygon_offset = POLYGON_OFFSET
+        for tile, matrix in enumerate(matrices):
+            ctx.viewport = ((tile % self.columns) * TILE_SIZE, (tile // self.columns) * TILE_SIZE,
+                            TILE_SIZE, TILE_SIZE)
+            set_uniforms(prog, tile_matrix=matrix)
+            for vao in self.vertex_arrays:
+                vao.render(moderngl.TRIANGLES)
+        ctx.polygon_offset = (0.0, 0.0)
+        ctx.disable(moderngl.DEPTH_TEST)
+        ctx.finish()
+        self.milliseconds = (time.perf_counter() - start) * 1e3
+        release_framebuffers(ctx, framebuffer)
+        self.texture.compare_func = "<="
+        self.texture.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        check_errors(ctx, "rendering the shadow maps")
+
+    def release(self) -> None:
+        self.texture.release()
+        self.tiles.release()
