@@ -9,10 +9,11 @@ trace and shade in world space.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -25,11 +26,10 @@ from ssrtruth.optics import composite, schlick_fresnel
 from .materials import Material, shape_materials
 from .scene import Scene, load_scene
 
+_log = logging.getLogger("ssrtruth")
+
 __all__ = ["ShadingOptions", "RenderStats", "render", "render_views", "render_cubemap",
            "default_probe", "camera_for"]
-
-Progress = Callable[[str], None]
-
 
 @dataclass(frozen=True)
 class ShadingOptions:
@@ -398,8 +398,7 @@ def render_cubemap(scene: Scene | str, *, probe=None, proxy=None, resolution: in
 
 def render(scene: Scene | str, *, view: str | None = None, size: tuple[int, int] | None = None,
            mirror: Sequence[str] | None = None, probe=None, proxy=None, cubemap_size: int = 256,
-           shading: ShadingOptions | None = None, progress: Progress | None = None,
-           stats: RenderStats | None = None) -> tuple[GBuffer, Truth, Cubemap]:
+           shading: ShadingOptions | None = None, stats: RenderStats | None = None) -> tuple[GBuffer, Truth, Cubemap]:
     """Render the ground truth of one view.
 
     Parameters
@@ -416,8 +415,8 @@ def render(scene: Scene | str, *, view: str | None = None, size: tuple[int, int]
     probe, proxy, cubemap_size
         See :func:`render_cubemap`.
     shading : ShadingOptions, optional
-    progress : callable(str), optional
-        Called with a short message before each long step.
+
+    Progress is logged (``logging``, logger ``ssrtruth``) before each long step.
 
     Returns
     -------
@@ -431,12 +430,11 @@ def render(scene: Scene | str, *, view: str | None = None, size: tuple[int, int]
         Unknown view, bad size, a mirror glob matching nothing, no reflective
         surface in view.
     """
-    say = progress or (lambda message: None)
     scene = _as_scene(scene)
     camera = camera_for(scene, view, size)
-    say(f"tracing G-buffer and mirror rays ({camera.width}x{camera.height})")
+    _log.info(f"tracing G-buffer and mirror rays ({camera.width}x{camera.height})")
     gbuffer, truth = render_views(scene, view=view, size=size, mirror=mirror, shading=shading, stats=stats)
-    say(f"rendering cubemap ({cubemap_size}x{cubemap_size} x 6)")
+    _log.info(f"rendering cubemap ({cubemap_size}x{cubemap_size} x 6)")
     cubemap = render_cubemap(scene, probe=probe, proxy=proxy, resolution=cubemap_size, mirror=mirror,
                              shading=shading, stats=stats)
     return gbuffer, truth, cubemap

@@ -9,19 +9,13 @@ import numpy as np
 
 from ssrtruth.buffers import Cubemap
 from ssrtruth.exceptions import InputError
+from ssrtruth.vocabulary import FALLBACKS, check_blend, check_variant
 
 from .context import check_errors
 from .programs import fullscreen_pass, program, set_uniforms
 from .textures import GBufferTextures, read_image, upload_image
 
-__all__ = ["CompositePass", "VARIANT_SETTINGS", "upload_cubemap", "upload_trace"]
-
-#: What each reflection variant of :data:`ssrtruth.fallback.VARIANTS` runs:
-#: (SSR used, fallback).
-VARIANT_SETTINGS = {"ssr": (True, "none"), "ssr+cm": (True, "cm"), "ssr+pccm": (True, "pccm"),
-                    "cm": (False, "cm"), "pccm": (False, "pccm")}
-_FALLBACK_CODES = {"none": 0, "cm": 1, "pccm": 2}
-_BLEND_CODES = {"add": 0, "binary": 1, "fade": 2}
+__all__ = ["CompositePass", "upload_cubemap", "upload_trace"]
 
 
 def upload_cubemap(ctx, cubemap: Cubemap):
@@ -49,7 +43,7 @@ class TraceTextures:
 
 
 def upload_trace(ctx, trace) -> TraceTextures:
-    """Upload a :class:`ssrtruth.ssr.Trace` (e.g. from the Dr.Jit kernel) for the composite."""
+    """Upload a :class:`ssrtruth.buffers.Trace` (e.g. from the Dr.Jit kernel) for the composite."""
     hit = trace.hit.astype(np.float32)
     pixel = np.where(trace.hit[..., None], trace.hit_pixel, 0.0)
     result = np.concatenate([pixel, hit[..., None], trace.confidence[..., None]], axis=-1)
@@ -75,13 +69,11 @@ class CompositePass:
         :class:`~ssrtruth.raster.ssr.SSRTextures` or :class:`TraceTextures`);
         it may be ``None`` for the fallback-only variants.
         """
-        if variant not in VARIANT_SETTINGS:
-            raise InputError(f"--variant {variant!r}: unknown (choose {', '.join(VARIANT_SETTINGS)})")
-        if blend_mode not in _BLEND_CODES:
-            raise InputError(f"--blend {blend_mode!r}: unknown blend mode (choose {', '.join(_BLEND_CODES)})")
+        chosen = check_variant(variant)
+        blend = check_blend(blend_mode)
         if not (np.isfinite(blur) and blur >= 0):
-            raise InputError(f"--blur {blur}: must be a finite number >= 0")
-        use_ssr, fallback = VARIANT_SETTINGS[variant]
+            raise InputError.for_parameter("blur", blur, "must be a finite number >= 0")
+        use_ssr = chosen.uses_ssr
         if use_ssr and trace is None:
             raise InputError(f"variant {variant!r}: needs an SSR result")
         ctx = self.ctx
@@ -92,8 +84,8 @@ class CompositePass:
             self._targets[size] = (outputs, ctx.framebuffer(color_attachments=outputs))
         outputs, fbo = self._targets[size]
         set_uniforms(self.program, gbuffer_color=0, gbuffer_position=1, gbuffer_normal=2, gbuffer_material=3,
-                     ssr_result=4, ssr_color=5, ssr_hit_position=6, cubemap=7, fallback=_FALLBACK_CODES[fallback],
-                     blend_mode=_BLEND_CODES[blend_mode], ssr_enabled=use_ssr, blur_pixels_per_metre=float(blur),
+                     ssr_result=4, ssr_color=5, ssr_hit_position=6, cubemap=7, fallback=FALLBACKS[chosen.fallback].code,
+                     blend_mode=blend.code, ssr_enabled=use_ssr, blur_pixels_per_metre=float(blur),
                      height=camera.height, view_to_world=camera.camera_to_world[:3, :3],
                      view_origin_world=camera.eye, probe=cubemap.probe, proxy_min=cubemap.proxy_min,
                      proxy_max=cubemap.proxy_max)

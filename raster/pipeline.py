@@ -21,7 +21,7 @@ class RasterResult:
     ----------
     gbuffer : GBuffer
         The rasterized G-buffer, read back (rows top to bottom).
-    traces : dict of str -> ssrtruth.ssr.Trace
+    traces : dict of str -> ssrtruth.buffers.Trace
         The GLSL SSR result of each method.
     composites, reflections : dict of str -> (H, W, 3) float32
         The composite and reflection layer of ``variant`` for each method.
@@ -79,7 +79,8 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
         A loaded scene, a bundled name or a path.
     view, size
         As for :func:`ssrtruth.gt.render`.
-    methods : sequence of {"screen", "view"}
+    methods : sequence of str
+        Names of :data:`ssrtruth.vocabulary.METHODS` with a GLSL pass.
     params : SSRParams, optional
         Shared by both methods (defaults as the Dr.Jit kernels).
     depth_bits : {16, 24, 32}
@@ -88,7 +89,7 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
     cubemap : Cubemap, optional
         The fallback (default: the ground truth's, rendered by Mitsuba at ``cubemap_size``).
     variant : str
-        Which of :data:`ssrtruth.fallback.VARIANTS` the composite shows.
+        Which of :data:`ssrtruth.vocabulary.VARIANTS` the composite shows.
     shadows : bool
         Shade the G-buffer with shadow maps (rendered once; ``shadow_map_ms``).
     ctx : moderngl.Context, optional
@@ -100,24 +101,19 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
         Bad parameters; :class:`~ssrtruth.raster.RasterError` for GL problems.
     """
     from ssrtruth import gt
-    from ssrtruth.ssr_params import METHODS, SSRParams
+    from ssrtruth.ssr_params import SSRParams
+    from ssrtruth.vocabulary import check_methods, check_variant
 
-    from .composite import VARIANT_SETTINGS, CompositePass, read_composite, upload_cubemap
+    from .composite import CompositePass, read_composite, upload_cubemap
     from .context import PassTimer, create_context, renderer
     from .gbuffer import GBufferPass, read_gbuffer
     from .scene import raster_scene
     from .ssr import read_trace, ssr_pass
 
     if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or not 1 <= frames <= 10000:
-        raise InputError(f"--frames {frames!r}: must be an integer between 1 and 10000")
-    methods = list(methods)
-    for method in methods:
-        if method not in METHODS:
-            raise InputError(f"--method {method!r}: unknown SSR method (choose {', '.join(METHODS)})")
-    if not methods:
-        raise InputError("--method: give at least one method")
-    if variant not in VARIANT_SETTINGS:
-        raise InputError(f"--variant {variant!r}: unknown (choose {', '.join(VARIANT_SETTINGS)})")
+        raise InputError.for_parameter("frames", frames, "must be an integer between 1 and 10000")
+    methods = check_methods(methods)
+    check_variant(variant)
     ctx = ctx or create_context()  # before the long work: no GL, no point
     loaded = scene if isinstance(scene, gt.Scene) else gt.load_scene(scene)
     camera = gt.camera_for(loaded, view, size)

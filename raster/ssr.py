@@ -15,10 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ssrtruth.buffers import Trace
 from ssrtruth.camera import Camera
 from ssrtruth.exceptions import InputError
-from ssrtruth.ssr import Trace
-from ssrtruth.ssr_params import METHODS, NEAR_CLIP_MARGIN, SCREEN_PHASE, SSRParams
+from ssrtruth.ssr_params import NEAR_CLIP_MARGIN, SCREEN_PHASE, SSRParams
+from ssrtruth.vocabulary import Method, check_method
 
 from .context import check_errors, release_framebuffers
 from .programs import fullscreen_pass, program
@@ -27,7 +28,6 @@ from .textures import GBufferTextures, read_image
 __all__ = ["SSRTextures", "fused_fma", "read_trace", "ssr_pass", "trace"]
 
 VERTEX_SHADER = "fullscreen_vertex"
-FRAGMENT_SHADER = "ssr_fragment"
 _TARGETS_KEY = "ssrtruth.ssr.targets"
 _FUSED_FMA_KEY = "ssrtruth.ssr.fused_fma"
 
@@ -39,7 +39,8 @@ class SSRTextures:
     Attributes
     ----------
     camera : Camera
-    method : {"screen", "view"}
+    method : str
+        A name of :data:`ssrtruth.vocabulary.METHODS`.
     params : SSRParams
         Resolved for the camera.
     result : RGBA32F texture
@@ -83,9 +84,12 @@ class SSRTextures:
         self._cache = None
 
 
-def _check_method(method: str) -> None:
-    if method not in METHODS:
-        raise InputError(f"--method {method!r}: unknown SSR method (choose {', '.join(METHODS)})")
+def _glsl_method(name: str) -> Method:
+    """The method's registry entry; :class:`InputError` where it has no GLSL pass."""
+    method = check_method(name)
+    if method.glsl_shader is None:
+        raise InputError.for_parameter("method", name, "has no GLSL pass in the raster pipeline")
+    return method
 
 
 def fused_fma(ctx) -> bool:
@@ -97,7 +101,7 @@ def fused_fma(ctx) -> bool:
     """
     extra = ctx.extra
     if _FUSED_FMA_KEY not in extra:
-        probe = program(ctx, VERTEX_SHADER, FRAGMENT_SHADER, defines={"SSR_FMA_PROBE": 1})
+        probe = program(ctx, VERTEX_SHADER, "ssr_fragment", defines={"SSR_FMA_PROBE": 1})
         target = ctx.texture((1, 1), 4, dtype="f4")
         framebuffer = ctx.framebuffer(color_attachments=[target])
         try:
@@ -114,8 +118,8 @@ def fused_fma(ctx) -> bool:
     return extra[_FUSED_FMA_KEY]
 
 
-def _defines(ctx, method: str, params: SSRParams) -> dict:
-    defines = {"SSR_METHOD_SCREEN" if method == "screen" else "SSR_METHOD_VIEW": 1}
+def _defines(ctx, method: Method, params: SSRParams) -> dict:
+    defines = dict(method.glsl_defines)
     if params.depth == "ndc":
         defines["SSR_DEPTH_NDC"] = 1
     if not fused_fma(ctx):
@@ -186,7 +190,8 @@ def ssr_pass(ctx, textures: GBufferTextures, *, method: str = "screen", params: 
         From :func:`ssrtruth.raster.create_context`.
     textures : GBufferTextures
         The G-buffer (position, normal, colour and the depth the mode compares).
-    method : {"screen", "view"}
+    method : str
+        A name of :data:`ssrtruth.vocabulary.METHODS` with a GLSL pass.
     params : SSRParams, optional
         Resolved for ``textures.camera``; default :class:`SSRParams()`.
     reuse : bool
@@ -206,10 +211,10 @@ def ssr_pass(ctx, textures: GBufferTextures, *, method: str = "screen", params: 
     RasterError
         If the shader does not compile or GL records an error.
     """
-    _check_method(method)
+    entry = _glsl_method(method)
     camera = textures.camera
     params = (params or SSRParams()).resolved(camera)
-    prog = program(ctx, VERTEX_SHADER, FRAGMENT_SHADER, defines=_defines(ctx, method, params))
+    prog = program(ctx, VERTEX_SHADER, entry.glsl_shader, defines=_defines(ctx, entry, params))
     uniforms = {**_camera_uniforms(camera), **_parameter_uniforms(params, camera)}
     for name, value in uniforms.items():
         if name in prog:  # unused uniforms are optimised away by the compiler
@@ -237,7 +242,7 @@ def ssr_pass(ctx, textures: GBufferTextures, *, method: str = "screen", params: 
 
 
 def read_trace(ssr: SSRTextures, *, seconds: float = 0.0) -> Trace:
-    """Read an SSR pass back as the :class:`~ssrtruth.ssr.Trace` the Dr.Jit kernel returns.
+    """Read an SSR pass back as the :class:`~ssrtruth.buffers.Trace` the Dr.Jit kernel returns.
 
     Parameters
     ----------
@@ -273,9 +278,9 @@ def trace(ctx, textures: GBufferTextures, *, method: str = "screen", params: SSR
     ``Trace.seconds`` is the wall time of the pass alone (``ctx.finish()``
     before and after), without compiling the program or reading back.
     """
-    _check_method(method)
+    entry = _glsl_method(method)
     resolved = (params or SSRParams()).resolved(textures.camera)
-    program(ctx, VERTEX_SHADER, FRAGMENT_SHADER, defines=_defines(ctx, method, resolved))  # compiled untimed
+    program(ctx, VERTEX_SHADER, entry.glsl_shader, defines=_defines(ctx, entry, resolved))  # compiled untimed
     ctx.finish()
     start = time.perf_counter()
     ssr = ssr_pass(ctx, textures, method=method, params=params)

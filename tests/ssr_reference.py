@@ -12,7 +12,10 @@ import math
 
 import numpy as np
 
-from ssrtruth.ssr_params import METHODS, NEAR_CLIP_MARGIN, SCREEN_PHASE
+from ssrtruth.ssr_params import NEAR_CLIP_MARGIN, SCREEN_PHASE
+
+#: The methods this reference implements (the thesis's two marches).
+METHODS = ("screen", "view")
 
 __all__ = ["reference_trace", "reference_pccm_direction"]
 

@@ -95,7 +95,7 @@ def run_dir(tmp_path_factory):
 
 
 def test_run_writes_the_whole_report(run_dir):
-    from ssrtruth.pipeline import report_files
+    from ssrtruth.outputs import report_files
 
     for name in report_files(["screen", "view"]):
         assert (run_dir / name).is_file(), name

@@ -9,6 +9,7 @@ from ssr_reference import reference_pccm_direction
 from ssrtruth import fallback
 from ssrtruth.exceptions import InputError
 from ssrtruth.ssr import trace
+from ssrtruth.vocabulary import VARIANTS
 
 
 def test_pccm_directions_match_the_reference():
@@ -71,7 +72,7 @@ def test_variants_share_the_truths_fresnel_and_keep_non_reflective_pixels(mirror
     gbuffer, truth, cubemap = mirror_sphere
     result = trace(gbuffer, method="screen")
     resolved = fallback.resolve_variants(gbuffer, result, cubemap)
-    assert set(resolved.reflection) == set(fallback.VARIANTS)
+    assert set(resolved.reflection) == set(VARIANTS)
     np.testing.assert_allclose(resolved.fresnel, truth.fresnel, atol=1e-6)
     for composite in resolved.composite.values():
         np.testing.assert_array_equal(composite[~gbuffer.reflective], gbuffer.color[~gbuffer.reflective])
@@ -88,7 +89,7 @@ def test_blend_modes():
     np.testing.assert_allclose(fallback.blend(ssr, hit, confidence, fb, "add")[0, :, 0], [3.0, 3.0, 1.0])
     np.testing.assert_allclose(fallback.blend(ssr, hit, confidence, fb, "binary")[0, :, 0], [2.0, 2.0, 1.0])
     np.testing.assert_allclose(fallback.blend(ssr, hit, confidence, fb, "fade")[0, :, 0], [2.0, 1.25, 1.0])
-    with pytest.raises(InputError, match="--blend 'mix'"):
+    with pytest.raises(InputError, match="^blend 'mix': unknown blend mode"):
         fallback.blend(ssr, hit, confidence, fb, "mix")
 
 

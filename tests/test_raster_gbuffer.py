@@ -189,7 +189,8 @@ def test_shadow_maps_are_what_makes_the_colours_agree(gl_context, render_cache, 
 @pytest.mark.parametrize("blur", [0.0, 20.0])
 @pytest.mark.parametrize("blend_mode", ["add", "binary", "fade"])
 def test_composite_pass_matches_resolve_variants(gl_context, render_cache, blend_mode, blur):
-    from ssrtruth.fallback import VARIANTS, resolve_variants
+    from ssrtruth.fallback import resolve_variants
+    from ssrtruth.vocabulary import VARIANTS
     from ssrtruth.raster.composite import CompositePass, read_composite, upload_cubemap, upload_trace
     from ssrtruth.raster.textures import upload_gbuffer
     from ssrtruth.ssr import trace

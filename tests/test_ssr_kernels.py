@@ -103,22 +103,24 @@ def test_new_parameter_values_reuse_the_compiled_kernel(small_gbuffers, method):
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    (dict(thickness=-1.0), "--thickness -1.0: must be a finite number >= 0"),
-    (dict(max_steps=0), "--max-steps 0: must be an integer between 1"),
-    (dict(binary_steps=-2), "--binary-steps -2"),
-    (dict(depth="log"), "--depth 'log'"),
-    (dict(view_step=0.0), "--view-step 0.0"),
+    (dict(thickness=-1.0), "thickness -1.0: must be a finite number >= 0"),
+    (dict(max_steps=0), "max_steps 0: must be an integer between 1"),
+    (dict(binary_steps=-2), "binary_steps -2"),
+    (dict(depth="log"), "depth 'log'"),
+    (dict(view_step=0.0), "view_step 0.0"),
 ])
 def test_bad_parameters(kwargs, message):
-    with pytest.raises(InputError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    # The library names the parameter; the CLI renames it to its flag (test_cli_errors).
+    with pytest.raises(InputError, match="^" + message.replace("(", r"\(").replace(")", r"\)")) as caught:
         SSRParams(**kwargs)
+    assert caught.value.parameter == next(iter(kwargs))
 
 
 def test_unknown_method_and_non_finite_depth(small_gbuffers):
     import dataclasses
 
     gbuffer = small_gbuffers["mirror-sphere"]
-    with pytest.raises(InputError, match="--method 'dda'"):
+    with pytest.raises(InputError, match="^method 'dda': unknown SSR method"):
         trace(gbuffer, method="dda")
     broken = dataclasses.replace(gbuffer, normal=gbuffer.normal.copy())
     broken.normal[3, 5, 0] = np.nan

@@ -16,8 +16,7 @@ __all__ = ["Camera", "GBuffer", "Truth", "Cubemap", "CUBE_FACES", "NO_SHAPE", "I
            "render_to", "__version__"]
 
 
-def render_to(output, scene, *, view=None, size=None, mirror=None, cubemap_size=256, probe=None,
-              progress=None):
+def render_to(output, scene, *, view=None, size=None, mirror=None, cubemap_size=256, probe=None):
     """Render a view's ground truth and write it to ``output`` (``ssrtruth render``).
 
     Returns ``(gbuffer, truth, cubemap, written_paths)``; see
@@ -29,7 +28,7 @@ def render_to(output, scene, *, view=None, size=None, mirror=None, cubemap_size=
     loaded = scene if not isinstance(scene, str) else load_scene(scene)
     view = view or loaded.default_view
     gbuffer, truth, cubemap = render(loaded, view=view, size=size, mirror=mirror, probe=probe,
-                                     cubemap_size=cubemap_size, progress=progress)
+                                     cubemap_size=cubemap_size)
     written = write_ground_truth(output, gbuffer, truth, cubemap,
                                  metadata=ground_truth_metadata(loaded, view, mirror=mirror, truth=truth))
     return gbuffer, truth, cubemap, written

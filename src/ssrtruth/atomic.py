@@ -12,24 +12,31 @@ from .exceptions import InputError
 __all__ = ["OutputSet", "prepare_output_dir"]
 
 
-def prepare_output_dir(path: str | os.PathLike, *, name: str = "-o", create: bool = True) -> Path:
-    """Check the output directory (refusing a path that is a file); create it if asked."""
+def prepare_output_dir(path: str | os.PathLike, *, name: str = "output", create: bool = True) -> Path:
+    """Check the output directory (refusing a path that is a file); create it if asked.
+
+    Errors name the parameter ``name`` (:meth:`InputError.for_parameter`).
+    """
     out = Path(path)
+
+    def refuse(problem: str) -> InputError:
+        return InputError.for_parameter(name, out, problem)  # a Path: shown unquoted
+
     if out.exists() and not out.is_dir():
-        raise InputError(f"{name} {out}: exists and is not a directory")
+        raise refuse("exists and is not a directory")
     parent = next((p for p in [out, *out.parents] if p.exists()), Path("."))
     if not parent.is_dir():
-        raise InputError(f"{name} {out}: {parent} is not a directory")
+        raise refuse(f"{parent} is not a directory")
     if not create:
         if not os.access(parent, os.W_OK):
-            raise InputError(f"{name} {out}: {parent} is not writable")
+            raise refuse(f"{parent} is not writable")
         return out
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise InputError(f"{name} {out}: cannot create directory ({exc.strerror})") from None
+        raise refuse(f"cannot create directory ({exc.strerror})") from None
     if not os.access(out, os.W_OK):
-        raise InputError(f"{name} {out}: directory is not writable")
+        raise refuse("directory is not writable")
     return out
 
 

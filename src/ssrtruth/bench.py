@@ -110,7 +110,7 @@ def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> i
     from . import backend
     from .gt import load_scene, render_views
     from .ssr import trace
-    from .ssr_params import METHODS
+    from .vocabulary import METHODS
 
     loaded = load_scene(scene)
     width, height = size
@@ -163,7 +163,7 @@ def bench_run(*, scene: str | None = None, size=(1280, 720), repeat: int = 2) ->
     import sys
     import tempfile
 
-    from .pipeline import compare_directory, run
+    from .jobs import compare_directory, run
 
     width, height = size
     with tempfile.TemporaryDirectory() as folder:
@@ -202,7 +202,7 @@ def bench_scenes(*, path: str | None = None, size=(1920, 1080)) -> int:
     import drjit as dr
 
     from .gt import load_scene, render_views
-    from .pipeline import run
+    from .jobs import run
 
     path = path or str(Path(__file__).resolve().parents[2].parent / "shared" / "assets" / "conference" /
                        "conference.ply")

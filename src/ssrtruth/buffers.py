@@ -1,4 +1,4 @@
-"""The data that flows through ssrtruth: G-buffer, ground truth, cubemap.
+"""The data that flows through ssrtruth: G-buffer, ground truth, SSR trace, cubemap.
 
 All images are numpy arrays ``(H, W, C)`` float32 (masks bool, ids int32),
 row 0 at the top, one sample at each pixel centre. Positions and normals are in
@@ -9,14 +9,17 @@ it is stored as (:data:`GBuffer.LAYERS` ...); :mod:`ssrtruth.exr` writes them.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
 from .camera import Camera
 from .exceptions import InputError
 
-__all__ = ["GBuffer", "Truth", "Cubemap", "CUBE_FACES", "NO_SHAPE", "Layer"]
+if TYPE_CHECKING:  # the parameters of a trace; no import at run time
+    from .ssr_params import SSRParams
+
+__all__ = ["GBuffer", "Truth", "Trace", "Cubemap", "CUBE_FACES", "NO_SHAPE", "Layer"]
 
 #: Shape id of pixels whose ray hit nothing.
 NO_SHAPE = -1
@@ -224,6 +227,59 @@ class Truth(_Layered):
     def escaped(self, gbuffer: GBuffer) -> np.ndarray:
         """(H, W) bool: reflective pixels whose mirror ray left the scene."""
         return gbuffer.reflective & ~self.hit
+
+
+@dataclass(eq=False)
+class Trace(_Layered):
+    """What an SSR method found for every pixel (the Dr.Jit kernels, the GLSL pass, or an import).
+
+    Attributes
+    ----------
+    method : str
+    params : ssrtruth.ssr_params.SSRParams
+        With ``None`` defaults resolved for the camera.
+    hit : (H, W) bool
+    hit_pixel : (H, W, 2) float32
+        Screen coordinates (pixels, x then y) of the hit; NaN without a hit.
+    hit_position : (H, W, 3) float32
+        View-space point of the ray at the hit; 0 without one.
+    march_steps, refine_steps : (H, W) int32
+        Steps taken (the step that stopped the march included).
+    color : (H, W, 3) float32
+        G-buffer colour at the hit pixel (the reflection SSR sees); 0 without a hit.
+    confidence : (H, W) float32
+        Screen-edge fade in [0, 1]; 0 without a hit.
+    """
+
+    method: str
+    params: SSRParams
+    hit: np.ndarray
+    hit_pixel: np.ndarray
+    hit_position: np.ndarray
+    march_steps: np.ndarray
+    refine_steps: np.ndarray
+    color: np.ndarray
+    confidence: np.ndarray
+    seconds: float = field(default=0.0)
+
+    KIND: ClassVar[str] = "ssr"
+    LAYERS: ClassVar[tuple[Layer, ...]] = (
+        Layer("color", "ssr", "RGB"),
+        Layer("hit", "hit", "A", "mask"),
+        Layer("hit_pixel", "hit_pixel", "XY"),
+        Layer("hit_position", "hit_position", "XYZ"),
+        Layer("march_steps", "steps", "I", "id"),
+        Layer("refine_steps", "refine_steps", "I", "id"),
+        Layer("confidence", "confidence", "Y"),
+    )
+
+    def __post_init__(self):
+        self._check_shapes(*self.hit.shape)
+
+    @property
+    def steps(self) -> np.ndarray:
+        """March plus refinement steps per pixel."""
+        return self.march_steps + self.refine_steps
 
 
 @dataclass(eq=False)

@@ -33,15 +33,22 @@ def check_size(width: int, height: int, *, name: str = "size") -> tuple[int, int
     InputError
         If a side is not an integer in ``[1, MAX_IMAGE_SIDE]``.
     """
+    shown = _Size(f"{width}x{height}")
     try:
         w, h = int(width), int(height)
     except (TypeError, ValueError):
-        raise InputError(f"{name} {width}x{height}: width and height must be integers") from None
+        raise InputError.for_parameter(name, shown, "width and height must be integers") from None
     if w != width or h != height or not (1 <= w <= MAX_IMAGE_SIDE and 1 <= h <= MAX_IMAGE_SIDE):
-        raise InputError(
-            f"{name} {width}x{height}: width and height must be integers between 1 and {MAX_IMAGE_SIDE}"
-        )
+        raise InputError.for_parameter(name, shown,
+                                       f"width and height must be integers between 1 and {MAX_IMAGE_SIDE}")
     return w, h
+
+
+class _Size(str):
+    """``WxH`` as error messages show it (unquoted)."""
+
+    def __repr__(self) -> str:
+        return str(self)
 
 
 def _as_matrix(value) -> np.ndarray:

@@ -7,7 +7,7 @@ status 2; nothing is half-written.
 from __future__ import annotations
 
 import argparse
-import math
+import logging
 import sys
 import time
 
@@ -24,6 +24,10 @@ def parse_size(text: str) -> tuple[int, int]:
     if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
         raise InputError(f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x720")
     return check_size(int(parts[0]), int(parts[1]), name="--size")
+
+
+def _size(args):
+    return parse_size(args.size) if args.size else None
 
 
 def parse_vector(text: str, *, name: str) -> tuple[float, float, float]:
@@ -46,26 +50,26 @@ def _max_steps(text: str):
         raise argparse.ArgumentTypeError(f"expected an integer or 'auto', got {text!r}") from None
 
 
-def _announce_replacements(progress, directory, names) -> None:
-    """Outputs replace earlier ones of the same name: say so, never silently."""
-    from .outputs import existing_outputs
+class _ElapsedFormatter(logging.Formatter):
+    """Progress lines with the seconds since the command started."""
 
-    existing = existing_outputs(directory, names)
-    if existing:
-        progress(f"replacing {len(existing)} earlier output(s) in {directory}: {', '.join(existing[:4])}"
-                 + (" ..." if len(existing) > 4 else ""))
-
-
-class _Progress:
-    """Progress lines on stderr with the elapsed time."""
-
-    def __init__(self, quiet: bool = False):
+    def __init__(self):
+        super().__init__()
         self.start = time.perf_counter()
-        self.quiet = quiet
 
-    def __call__(self, message: str) -> None:
-        if not self.quiet:
-            print(f"[{time.perf_counter() - self.start:6.1f} s] {message}", file=sys.stderr, flush=True)
+    def format(self, record) -> str:
+        return f"[{time.perf_counter() - self.start:6.1f} s] {record.getMessage()}"
+
+
+def _log_progress(quiet: bool) -> logging.Handler:
+    """Send the ``ssrtruth`` logger's progress lines to stderr (none with ``-q``)."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_ElapsedFormatter())
+    logger = logging.getLogger("ssrtruth")
+    logger.addHandler(handler)
+    logger.setLevel(logging.WARNING if quiet else logging.INFO)
+    logger.propagate = False
+    return handler
 
 
 def _cmd_scenes(args) -> int:
@@ -81,111 +85,43 @@ def _cmd_scenes(args) -> int:
     return 0
 
 
-def _cmd_render(args) -> int:
-    from . import backend
-    from .gt import ShadingOptions, camera_for, load_scene, render
-    from .outputs import GROUND_TRUTH_FILES, ground_truth_metadata, write_ground_truth
-
-    progress = _Progress(args.quiet)
-    size = parse_size(args.size) if args.size else None
-    probe = parse_vector(args.probe, name="--probe") if args.probe else None
-    from .atomic import prepare_output_dir
-
-    prepare_output_dir(args.output, create=False)  # fail before the long work, not after
-    if not 1 <= args.cubemap_size <= 4096:
-        raise InputError(f"--cubemap-size {args.cubemap_size}: must be an integer between 1 and 4096")
-    if args.scene is None:
-        from .gt import default_scene_name
-
-        args.scene = default_scene_name()
-    progress(f"loading scene {args.scene}")
-    scene = load_scene(args.scene, camera=_camera_choice(args), mirror_floor=args.mirror_floor)
-    for line in scene.defaults:
-        progress(f"default {line}")
-    view = args.view or scene.default_view
-    scene.sensor(view)
-    camera = camera_for(scene, view, size)
-    progress(f"variant {backend.variant()}, view {view!r}, {camera.width}x{camera.height}")
-    shading = ShadingOptions(samples=args.samples)
-    gbuffer, truth, cubemap = render(scene, view=view, size=size, mirror=args.mirror, probe=probe,
-                                     cubemap_size=args.cubemap_size, shading=shading, progress=progress)
-    progress(f"writing {args.output}")
-    metadata = ground_truth_metadata(scene, view, mirror=args.mirror, truth=truth,
-                                     shading={"samples": args.samples,
-                                              "environment_lighting": scene.environment_lighting})
-    _announce_replacements(progress, args.output, GROUND_TRUTH_FILES)
-    written = write_ground_truth(args.output, gbuffer, truth, cubemap, metadata=metadata)
-    reflective = int(gbuffer.reflective.sum())
-    escaped = int((gbuffer.reflective & ~truth.hit).sum())
-    progress(f"done: {reflective} reflective pixels, {escaped} escaped; wrote {len(written)} files")
-    for path in written:
+def _print_paths(paths) -> int:
+    for path in paths:
         print(path)
     return 0
+
+
+def _cmd_render(args) -> int:
+    from .jobs import render_directory
+
+    rendered = render_directory(args.output, args.scene, view=args.view, size=_size(args), mirror=args.mirror,
+                                probe=parse_vector(args.probe, name="--probe") if args.probe else None,
+                                cubemap_size=args.cubemap_size, samples=args.samples, camera=_camera_choice(args),
+                                mirror_floor=args.mirror_floor)
+    return _print_paths(rendered.written)
 
 
 def _cmd_trace(args) -> int:
-    from pathlib import Path
-
-    from . import exr
-    from .fallback import resolve_variants
-    from .outputs import trace_files, write_trace
-    from .ssr import trace
+    from .jobs import trace_directory
     from .ssr_params import SSRParams
 
-    progress = _Progress(args.quiet)
-    directory = Path(args.directory)
-    if not directory.is_dir():
-        raise InputError(f"DIR {directory}: not a directory (expected the output of `ssrtruth render`)")
     params = SSRParams(max_steps=args.max_steps, binary_steps=args.binary_steps, thickness=args.thickness,
                        view_step=args.view_step, max_distance=args.max_distance, depth=args.depth,
                        edge_fade=args.edge_fade)
-    if not (math.isfinite(args.blur) and args.blur >= 0):
-        raise InputError(f"--blur {args.blur}: must be a finite number >= 0")
-    progress(f"reading {directory}")
-    gbuffer, meta = exr.load_gbuffer(directory / "gbuffer.exr")
-    cubemap, cube_meta = exr.load_cubemap(directory / "cubemap.exr")
-    for key in ("scene", "view"):
-        if meta.get(key) != cube_meta.get(key):
-            raise InputError(f"{directory / 'cubemap.exr'}: {key} {cube_meta.get(key)!r} differs from "
-                             f"gbuffer.exr's {meta.get(key)!r}")
-    progress(f"tracing {int(gbuffer.reflective.sum())} reflective pixels with method {args.method!r}")
-    result = trace(gbuffer, method=args.method, params=params)
-    progress(f"{int(result.hit.sum())} hits, {result.steps[gbuffer.reflective].mean():.1f} steps per ray, "
-             f"{result.seconds:.2f} s")
-    resolved = resolve_variants(gbuffer, result, cubemap, blend_mode=args.blend, blur=args.blur)
-    metadata = {key: meta[key] for key in ("scene", "scene_file", "view", "mirror", "preview_exposure") if key in meta}
-    metadata.update(blend=args.blend, blur=args.blur)
-    _announce_replacements(progress, directory, trace_files(args.method))
-    written = write_trace(directory, gbuffer, result, resolved, fallback=args.fallback, metadata=metadata)
-    for path in written:
-        print(path)
-    return 0
-
-
-def _methods(text: str) -> list[str]:
-    from .ssr_params import METHODS
-
-    methods = [m.strip() for m in text.split(",") if m.strip()]
-    for method in methods:
-        if method not in METHODS:
-            raise InputError(f"--method {method!r}: unknown SSR method (choose {', '.join(METHODS)})")
-    if not methods:
-        raise InputError(f"--method {text!r}: give at least one method")
-    return methods
+    return _print_paths(trace_directory(args.directory, method=args.method, params=params, fallback=args.fallback,
+                                        blend=args.blend, blur=args.blur))
 
 
 def _cmd_compare(args) -> int:
-    from .pipeline import compare_directory
+    from .jobs import compare_directory
 
-    progress = _Progress(args.quiet)
-    methods = _methods(args.method) if args.method else None
-    html, report = compare_directory(args.directory, methods, progress=progress, perceptual=not args.fast)
+    html, report = compare_directory(args.directory, args.method, perceptual=not args.fast)
     _print_summary(report)
     print(html)
     return 0
 
 
-def _print_summary(report: dict) -> None:
+def _print_summary(report) -> None:
     for method, metrics in report["methods"].items():
         correct = metrics["correct_share_of_visible"]
         print(f"{method}: correct on {correct:.1%} of visible pixels, wrong hits on {metrics['wrong_share']:.1%} "
@@ -194,14 +130,11 @@ def _print_summary(report: dict) -> None:
 
 
 def _cmd_run(args) -> int:
-    from .pipeline import DEFAULT_OUTPUT, run
+    from .jobs import DEFAULT_OUTPUT, run
 
-    progress = _Progress(args.quiet)
-    size = parse_size(args.size) if args.size else None
-    html, report = run(args.scene, view=args.view, size=size, methods=_methods(args.method), mirror=args.mirror,
-                       output=args.output or DEFAULT_OUTPUT, progress=progress, perceptual=not args.fast,
-                       camera=_camera_choice(args), mirror_floor=args.mirror_floor, gbuffer_source=args.gbuffer,
-                       depth_bits=args.depth_bits)
+    html, report = run(args.scene, view=args.view, size=_size(args), methods=args.method, mirror=args.mirror,
+                       output=args.output or DEFAULT_OUTPUT, perceptual=not args.fast, camera=_camera_choice(args),
+                       mirror_floor=args.mirror_floor, gbuffer_source=args.gbuffer, depth_bits=args.depth_bits)
     _print_summary(report)
     print(f"report: {html}")
     return 0
@@ -221,36 +154,14 @@ def _print_raster_timings(result) -> None:
 
 
 def _cmd_raster(args) -> int:
-    from .atomic import prepare_output_dir
-    from .gt import load_scene
-    from .outputs import ground_truth_metadata, raster_files, write_raster
-    from .raster.pipeline import pipeline
-    from .ssr_params import SSRParams
+    from .jobs import raster
 
-    progress = _Progress(args.quiet)
-    size = parse_size(args.size) if args.size else None
-    methods = _methods(args.method)
-    prepare_output_dir(args.output, create=False)
-    if args.scene is None:
-        from .gt import default_scene_name
-
-        args.scene = default_scene_name()
-    progress(f"loading scene {args.scene}")
-    scene = load_scene(args.scene, camera=_camera_choice(args), mirror_floor=args.mirror_floor)
-    view = args.view or scene.default_view
-    scene.sensor(view)
-    progress(f"rasterizing view {view!r}: {args.frames} frames, methods {', '.join(methods)}")
-    result = pipeline(scene, view, size, methods=methods, params=SSRParams(), depth_bits=args.depth_bits,
-                      frames=args.frames, variant=args.variant, mirror=args.mirror, cubemap_size=args.cubemap_size,
-                      shadows=args.shadows)
-    for line in result.warnings:
-        progress(line)
-    _announce_replacements(progress, args.output, raster_files(methods))
-    written = write_raster(args.output, result, metadata=ground_truth_metadata(scene, view, mirror=args.mirror))
+    result, written = raster(args.output, args.scene, view=args.view, size=_size(args), methods=args.method,
+                             depth_bits=args.depth_bits, frames=args.frames, variant=args.variant,
+                             mirror=args.mirror, cubemap_size=args.cubemap_size, shadows=args.shadows,
+                             camera=_camera_choice(args), mirror_floor=args.mirror_floor)
     _print_raster_timings(result)
-    for path in written:
-        print(path)
-    return 0
+    return _print_paths(written)
 
 
 def _cmd_bench(args) -> int:
@@ -275,11 +186,14 @@ def _cmd_bench(args) -> int:
 
 def _scene_options(p) -> None:
     """SCENE, view, size, methods, mirrors and the mesh-file options (run and raster)."""
+    from .vocabulary import METHOD_NAMES
+
     p.add_argument("scene", nargs="?",
                    help="bundled scene, Mitsuba XML or mesh file (default: the default bundled scene)")
     p.add_argument("--view")
     p.add_argument("--size", help="WIDTHxHEIGHT")
-    p.add_argument("--method", default="screen,view", help="comma-separated SSR methods (default screen,view)")
+    p.add_argument("--method", default="screen,view",
+                   help=f"comma-separated SSR methods of {', '.join(METHOD_NAMES)} (default screen,view)")
     p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB")
     _mesh_options(p)
 
@@ -336,12 +250,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_cmd_render)
 
-    from .ssr_params import SSRParams, METHODS, DEPTH_MODES
+    from .ssr_params import DEPTH_MODES, SSRParams
+    from .vocabulary import BLEND_NAMES, FALLBACK_NAMES, METHOD_NAMES, VARIANT_NAMES
 
     defaults = SSRParams()
     p = sub.add_parser("trace", help="trace a render's G-buffer with an SSR method")
     p.add_argument("directory", help="output directory of `ssrtruth render`")
-    p.add_argument("--method", choices=METHODS, default="screen")
+    p.add_argument("--method", choices=METHOD_NAMES, default="screen")
     p.add_argument("--max-steps", type=_max_steps, default=defaults.max_steps,
                    help=f"march steps per ray (default {defaults.max_steps}; 'auto': max(W, H), the thesis's budget)")
     p.add_argument("--binary-steps", type=int, default=defaults.binary_steps, help="refinement steps")
@@ -352,16 +267,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth", choices=DEPTH_MODES, default=defaults.depth, help="depth comparison")
     p.add_argument("--edge-fade", type=float, default=defaults.edge_fade,
                    help="screen-edge fade width, fraction of min(W, H)")
-    p.add_argument("--fallback", choices=("none", "cm", "pccm"), default="pccm",
+    p.add_argument("--fallback", choices=FALLBACK_NAMES, default="pccm",
                    help="what the reflection layer falls back to (composites of every variant are written)")
-    p.add_argument("--blend", choices=("add", "binary", "fade"), default="fade")
+    p.add_argument("--blend", choices=BLEND_NAMES, default="fade")
     p.add_argument("--blur", type=float, default=0.0, help="distance blur, pixels per metre of ray (0: off)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_trace)
 
     p = sub.add_parser("compare", help="classify SSR's failures against the truth and write the report")
     p.add_argument("directory", help="output directory of `ssrtruth render` and `ssrtruth trace`")
-    p.add_argument("--method", help="comma-separated methods (default: every ssr-<method>.exr found)")
+    p.add_argument("--method", help=f"comma-separated methods of {', '.join(METHOD_NAMES)} "
+                                    "(default: every ssr-<method>.exr found)")
     p.add_argument("--fast", action="store_true", help="skip SSIM and FLIP, the slowest metrics")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_compare)
@@ -382,7 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=10, help="frames rendered and timed (default 10)")
     p.add_argument("--depth-bits", type=int, choices=(16, 24, 32), default=24,
                    help="depth-buffer precision: 16, 24 or 32 (float) bits (default 24)")
-    p.add_argument("--variant", default="ssr+pccm", choices=("ssr", "ssr+cm", "ssr+pccm", "cm", "pccm"),
+    p.add_argument("--variant", default="ssr+pccm", choices=VARIANT_NAMES,
                    help="what the composite shows (default ssr+pccm)")
     p.add_argument("--cubemap-size", type=int, default=128, help="fallback cubemap face size (default 128)")
     p.add_argument("--no-shadows", dest="shadows", action="store_false",
@@ -408,6 +324,23 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
     print(f"ssrtruth: warning: {message}", file=file or sys.stderr)
 
 
+#: Library parameter names whose CLI spelling is not ``--`` + the name with dashes.
+_FLAG_NAMES = {"output": "-o", "directory": "DIR", "gbuffer_source": "--gbuffer", "methods": "--method",
+               "blend_mode": "--blend", "pixels_per_metre": "--blur", "scene": "SCENE"}
+
+
+def flag_name(parameter: str) -> str:
+    """The command-line spelling of a library parameter (``"max_steps"`` -> ``"--max-steps"``)."""
+    return _FLAG_NAMES.get(parameter, "--" + parameter.replace("_", "-"))
+
+
+def error_line(exc: Exception) -> str:
+    """The one line the CLI prints for an input or backend error, naming the flag."""
+    if isinstance(exc, InputError) and exc.parameter and not exc.parameter.startswith("-"):
+        return exc.named(flag_name(exc.parameter))
+    return str(exc)
+
+
 def main(argv: list[str] | None = None) -> int:
     import warnings
 
@@ -418,10 +351,11 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warning
+    handler = _log_progress(getattr(args, "quiet", False))
     try:
         return int(args.func(args) or 0)
     except (InputError, BackendError) as exc:
-        print(f"ssrtruth: error: {exc}", file=sys.stderr)
+        print(f"ssrtruth: error: {error_line(exc)}", file=sys.stderr)
         return 2
     except OSError as exc:  # disk full, permissions: still one line
         where = f"{exc.filename}: " if exc.filename else ""
@@ -432,6 +366,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         warnings.showwarning = shown
+        logging.getLogger("ssrtruth").removeHandler(handler)
 
 
 if __name__ == "__main__":

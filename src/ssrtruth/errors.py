@@ -3,7 +3,7 @@
 Every reflective pixel gets the truth's category (:mod:`ssrtruth.categories`:
 escaped, offscreen, backface, occluded, visible) and SSR's outcome (correct,
 wrong, none); the class is the pair. :func:`compare` measures, per class and
-per reflection variant (SSR alone, SSR + CM, SSR + PCCM, CM, PCCM), how wrong
+per reflection variant (:data:`ssrtruth.vocabulary.VARIANTS`), how wrong
 the reflection is and how much of SSR's error each fallback recovers.
 """
 
@@ -14,10 +14,10 @@ from enum import IntEnum
 
 import numpy as np
 
-from .buffers import Cubemap, GBuffer, Truth
+from .buffers import Cubemap, GBuffer, Trace, Truth
 from .categories import CATEGORY_COLORS, Category, CategoryTolerance, truth_categories
 from .exceptions import InputError
-from .ssr import Trace
+from .vocabulary import FALLBACK_VARIANTS, VARIANTS
 
 __all__ = ["Outcome", "ErrorTolerance", "ClassMap", "classify", "compare", "class_code", "CLASS_CODES",
            "class_color", "OUTCOME_NAMES", "CATEGORY_NAMES", "pixel_error"]
@@ -239,7 +239,7 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         ``reflection`` and ``composite`` per variant and ``error`` per variant
         ((H, W) mean absolute reflection error), for pictures and EXR layers.
     """
-    from .fallback import VARIANTS, fallback_layers, resolve_variants
+    from .fallback import fallback_layers, resolve_variants
 
     tolerance = tolerance or ErrorTolerance()
     classes = classes or classify(gbuffer, truth, trace, tolerance=tolerance)
@@ -289,7 +289,7 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         reflection_error[variant] = {"all": stats(every), "category": by_category, "cells": cells}
 
     recovered = {}
-    for variant in ("ssr+cm", "ssr+pccm", "cm", "pccm"):
+    for variant in FALLBACK_VARIANTS:
         per_category = {}
         for c, cname in CATEGORY_NAMES.items():
             cell = [10 * c + o for o in Outcome]

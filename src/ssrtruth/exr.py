@@ -201,8 +201,9 @@ def save_trace(path, trace, camera: Camera, *, extra_layers: dict | None = None,
 
 def load_trace(path):
     """Read an SSR trace EXR; returns ``(trace, metadata, channels)``."""
-    from .ssr import Trace
+    from .buffers import Trace
     from .ssr_params import SSRParams
+    from .vocabulary import METHODS
 
     channels, attributes = read_exr(path)
     _check_kind(attributes, Trace.KIND, path)
@@ -212,8 +213,6 @@ def load_trace(path):
         method = meta["method"]
     except (KeyError, TypeError, InputError) as exc:
         raise InputError(f"{path}: SSR metadata lacks or mangles {exc}") from None
-    from .ssr_params import METHODS
-
     if method not in METHODS:
         raise InputError(f"{path}: unknown SSR method {method!r} in its metadata")
     fields = Trace.decode_channels(channels, source=str(path))

@@ -11,19 +11,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .buffers import Cubemap, GBuffer
+from .buffers import Cubemap, GBuffer, Trace
 from .cube import direction_to_texel
 from .exceptions import InputError
 from .optics import composite, reflect, schlick_fresnel
-from .ssr import Trace
+from .vocabulary import VARIANTS, check_blend
 
-__all__ = ["BLENDS", "FALLBACKS", "VARIANTS", "Resolved", "cubemap_lookup", "pccm_directions", "fallback_layers",
-           "reflection_world", "blur_along_screen_y", "blend", "fresnel", "resolve_variants"]
-
-BLENDS = ("add", "binary", "fade")
-FALLBACKS = ("none", "cm", "pccm")
-#: The reflection variants every report compares, in order.
-VARIANTS = ("ssr", "ssr+cm", "ssr+pccm", "cm", "pccm")
+__all__ = ["Resolved", "cubemap_lookup", "pccm_directions", "fallback_layers", "reflection_world",
+           "blur_along_screen_y", "blend", "fresnel", "resolve_variants"]
 
 
 def cubemap_lookup(cubemap: Cubemap, directions: np.ndarray) -> np.ndarray:
@@ -99,7 +94,7 @@ def blur_along_screen_y(gbuffer: GBuffer, trace: Trace, *, pixels_per_metre: flo
     (H, W, 3) float32: the blurred SSR colour (0 without a hit).
     """
     if not (np.isfinite(pixels_per_metre) and pixels_per_metre >= 0):
-        raise InputError(f"--blur {pixels_per_metre}: must be a finite number >= 0")
+        raise InputError.for_parameter("blur", pixels_per_metre, "must be a finite number >= 0")
     out = trace.color.copy()
     if pixels_per_metre == 0 or not trace.hit.any():
         return out
@@ -121,21 +116,21 @@ def blur_along_screen_y(gbuffer: GBuffer, trace: Trace, *, pixels_per_metre: flo
 
 def blend(ssr_color: np.ndarray, hit: np.ndarray, confidence: np.ndarray, fallback: np.ndarray,
           mode: str) -> np.ndarray:
-    """Combine SSR with a fallback, as the thesis discusses.
+    """Combine SSR with a fallback, as the thesis discusses (``mode``: a name of
+    :data:`ssrtruth.vocabulary.BLENDS`).
 
     ``add``: SSR plus fallback (too bright where both contribute); ``binary``:
     SSR where it hit, the fallback elsewhere; ``fade``: ``c SSR + (1 - c)
     fallback`` with the screen-edge confidence ``c`` (0 without a hit).
     """
+    check_blend(mode)
     hit3 = hit[..., None]
     if mode == "add":
         return np.where(hit3, ssr_color, 0.0) + fallback
     if mode == "binary":
         return np.where(hit3, ssr_color, fallback)
-    if mode == "fade":
-        c = np.where(hit, confidence, 0.0)[..., None]
-        return c * ssr_color + (1.0 - c) * fallback
-    raise InputError(f"--blend {mode!r}: unknown blend mode (choose {', '.join(BLENDS)})")
+    c = np.where(hit, confidence, 0.0)[..., None]
+    return c * ssr_color + (1.0 - c) * fallback
 
 
 @dataclass(eq=False)
@@ -166,7 +161,7 @@ def fallback_layers(gbuffer: GBuffer, cubemap: Cubemap) -> tuple[np.ndarray, np.
 
 def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_mode: str = "fade",
                      blur: float = 0.0, fallbacks: tuple[np.ndarray, np.ndarray] | None = None) -> Resolved:
-    """Reflection layers and composites for :data:`VARIANTS`.
+    """Reflection layers and composites of every variant of :data:`ssrtruth.vocabulary.VARIANTS`.
 
     ``ssr`` is SSR alone (black without a hit); ``ssr+cm`` and ``ssr+pccm``
     blend SSR with the cubemap or the parallax-corrected cubemap by
@@ -175,18 +170,20 @@ def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_
     reflection term alone. ``fallbacks`` may pass :func:`fallback_layers`
     computed once for several methods.
     """
-    if blend_mode not in BLENDS:
-        raise InputError(f"--blend {blend_mode!r}: unknown blend mode (choose {', '.join(BLENDS)})")
+    check_blend(blend_mode)
     reflective = gbuffer.reflective
     cm, pccm = fallbacks if fallbacks is not None else fallback_layers(gbuffer, cubemap)
     ssr_color = blur_along_screen_y(gbuffer, trace, pixels_per_metre=blur) if blur else trace.color
-    layers = {
-        "ssr": np.where(trace.hit[..., None], ssr_color, 0.0),
-        "ssr+cm": blend(ssr_color, trace.hit, trace.confidence, cm, blend_mode),
-        "ssr+pccm": blend(ssr_color, trace.hit, trace.confidence, pccm, blend_mode),
-        "cm": cm,
-        "pccm": pccm,
-    }
+    fallback_color = {"none": np.zeros_like(gbuffer.color), "cm": cm, "pccm": pccm}
+    layers = {}
+    for name, variant in VARIANTS.items():
+        behind = fallback_color[variant.fallback]
+        if not variant.uses_ssr:
+            layers[name] = behind
+        elif variant.fallback == "none":
+            layers[name] = np.where(trace.hit[..., None], ssr_color, 0.0)
+        else:
+            layers[name] = blend(ssr_color, trace.hit, trace.confidence, behind, blend_mode)
     layers = {k: np.where(reflective[..., None], v, 0.0).astype(np.float32) for k, v in layers.items()}
     f = fresnel(gbuffer)
     composites = {k: composite(gbuffer.color, v, f, reflective).astype(np.float32) for k, v in layers.items()}

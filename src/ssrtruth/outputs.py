@@ -11,9 +11,10 @@ from . import images
 from .atomic import OutputSet, prepare_output_dir
 from .buffers import Cubemap, GBuffer, Truth
 from .exr import save_cubemap, save_gbuffer, save_truth
+from .vocabulary import VARIANTS, variant_with_fallback
 
-__all__ = ["write_ground_truth", "write_trace", "ground_truth_metadata", "existing_outputs", "versions",
-           "GROUND_TRUTH_FILES", "trace_files"]
+__all__ = ["write_ground_truth", "write_trace", "write_raster", "write_report", "ground_truth_metadata",
+           "existing_outputs", "versions", "GROUND_TRUTH_FILES", "trace_files", "raster_files", "report_files"]
 
 #: What ``ssrtruth render`` writes, file -> what it holds.
 GROUND_TRUTH_FILES = {
@@ -100,7 +101,7 @@ def write_ground_truth(directory: str | os.PathLike, gbuffer: GBuffer, truth: Tr
 
 
 def _variant_layer_name(variant: str) -> str:
-    return "composite-" + variant.replace("+", "-")
+    return "composite-" + VARIANTS[variant].file_suffix
 
 
 def trace_files(method: str) -> dict:
@@ -108,7 +109,8 @@ def trace_files(method: str) -> dict:
     return {
         f"ssr-{method}.exr": "layers ssr (colour SSR fetched), hit, hit_pixel (x, y), hit_position, steps, "
                              "refine_steps, confidence, reflection (SSR with the chosen fallback and blend) and "
-                             "one composite-<variant> per variant (ssr, ssr-cm, ssr-pccm, cm, pccm)",
+                             "one composite-<variant> per variant ("
+                             + ", ".join(v.file_suffix for v in VARIANTS.values()) + ")",
         f"ssr-{method}-reflection.png": "the reflection layer, tone-mapped like the render previews",
         f"ssr-{method}-composite.png": "the composite with the chosen fallback",
         f"ssr-{method}-steps.png": "march + refinement steps per pixel, black 0 to white at the most",
@@ -121,7 +123,7 @@ def write_trace(directory: str | os.PathLike, gbuffer: GBuffer, trace, resolved,
     from .exr import save_trace
 
     out_dir = prepare_output_dir(directory)
-    variant = {"none": "ssr", "cm": "ssr+cm", "pccm": "ssr+pccm"}[fallback]
+    variant = variant_with_fallback(fallback).name
     meta = dict(metadata or {})
     meta.setdefault("versions", versions())
     meta["fallback"] = fallback
@@ -187,3 +189,79 @@ def write_raster(directory: str | os.PathLike, result, *, metadata: dict | None 
                             images.tonemap(result.composites[method], exposure=exposure))
         out.path("raster-timings.json").write_text(json.dumps(timings, indent=2) + "\n")
     return out.written
+
+
+def report_files(methods) -> dict:
+    """What ``ssrtruth compare`` writes, file -> what it holds."""
+    ssr_variants = [v for v in VARIANTS.values() if v.uses_ssr]
+    files = {"report.json": "every metric, machine-readable, with scene, view, camera, methods, parameters "
+                            "and versions",
+             "report.html": "one self-contained page: tables, class bar chart and every picture"}
+    for method in methods:
+        files[f"classes-{method}.png"] = f"class map (truth category x SSR outcome) of {method}, with legend"
+        files[f"panels-{method}.png"] = " | ".join(["truth", *(v.label for v in ssr_variants), "error"])
+        files[f"errors-{method}.exr"] = "layers class.I, category.I, outcome.I and error-<variant>.Y"
+        for variant in VARIANTS.values():
+            files[f"error-{method}-{variant.file_suffix}.png"] = (
+                f"reflection error of {variant.name}, colour bar, one scale for the whole report")
+    return files
+
+
+def write_report(directory: str | os.PathLike, scored) -> Path:
+    """Write the report of :func:`ssrtruth.report.build_report` into ``directory``, all or nothing:
+    ``report.json``, ``report.html`` and the pictures and EXRs of :func:`report_files`.
+
+    Returns
+    -------
+    Path of ``report.html``.
+    """
+    import json
+
+    from . import report as pictures
+    from .errors import CLASS_CODES
+    from .exr import write_exr
+
+    report, truth, gbuffer = scored.report, scored.truth, scored.gbuffer
+    reflective, vmax, camera = gbuffer.reflective, report["error_scale"], gbuffer.camera
+    methods = scored.methods
+    ssr_variants = [name for name, v in VARIANTS.items() if v.uses_ssr]
+    existing = existing_outputs(directory, report_files(methods))
+    if existing:
+        import logging
+
+        logging.getLogger("ssrtruth").info(f"replacing {len(existing)} earlier files in {directory}")
+    with OutputSet(prepare_output_dir(directory, name="directory")) as out:
+        pictures_written = {}
+        for method, (_, classes, layers) in scored.results.items():
+            path = out.path(f"classes-{method}.png")
+            pictures.save_class_map(path, classes, title=f"{report['scene']} / {report['view']}: {method}")
+            pictures_written[f"classes ({method})"] = path
+            path = out.path(f"panels-{method}.png")
+            pictures.save_panels(path, truth=truth.composite,
+                                 variants={v: layers["composite"][v] for v in ssr_variants},
+                                 error=layers["error"]["ssr"], reflective=reflective, exposure=scored.exposure,
+                                 vmax=vmax)
+            pictures_written[f"panels ({method})"] = path
+            for name, variant in VARIANTS.items():
+                path = out.path(f"error-{method}-{variant.file_suffix}.png")
+                pictures.save_error_heatmap(path, layers["error"][name], reflective, vmax=vmax,
+                                            title=f"{method}: {name}")
+                pictures_written[f"error of {name} ({method})"] = path
+            channels = {"class.I": classes.code.astype(np.uint32), "category.I": classes.category.astype(np.uint32),
+                        "outcome.I": classes.outcome.astype(np.uint32)}
+            channels.update({f"error-{v.file_suffix}.Y": layers["error"][name] for name, v in VARIANTS.items()})
+            write_exr(out.path(f"errors-{method}.exr"), channels,
+                      {"kind": "errors", "scene": str(report["scene"]), "view": str(report["view"]),
+                       "method": method, "camera": camera.to_json(),
+                       "class_codes": json.dumps({str(k): list(v) for k, v in CLASS_CODES.items()})})
+        report["files"] = sorted(report_files(methods))
+        with open(out.path("report.json"), "w") as f:
+            json.dump(report, f, indent=1, allow_nan=False, default=_json_default)
+        pictures.write_html(out.path("report.html"), report, pictures_written)
+    return Path(directory) / "report.html"
+
+
+def _json_default(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

@@ -24,8 +24,9 @@ import numpy as np
 
 from .errors import CATEGORY_NAMES, CLASS_CODES, OUTCOME_NAMES, class_color
 from .images import tonemap
+from .vocabulary import FALLBACK_VARIANTS, VARIANTS, variant_label
 
-__all__ = ["class_legend_entries", "class_map_image", "save_class_map", "shared_error_scale",
+__all__ = ["ScoredView", "build_report", "class_legend_entries", "class_map_image", "save_class_map", "shared_error_scale",
            "save_error_heatmap", "save_panels", "class_bar_chart_png", "scene_summary", "write_html",
            "variant_label", "ERROR_LABEL", "NOT_REFLECTIVE_NAME", "MISSING", "GLOSSY_TRUTH_NOTE"]
 
@@ -45,9 +46,6 @@ GLOSSY_TRUTH_NOTE = ("The truth stays the exact mirror ray r = d \u2212 2 (n\u00
                      "as perfect mirrors there.")
 #: At most this many shapes are listed in the reflective-surfaces table.
 _SHAPES_LISTED = 12
-#: Fallback variants of the "recovered" table, in order.
-_FALLBACK_VARIANTS = ("ssr+cm", "ssr+pccm", "cm", "pccm")
-_VARIANT_LABELS = {"ssr": "SSR", "ssr+cm": "SSR + CM", "ssr+pccm": "SSR + PCCM", "cm": "CM", "pccm": "PCCM"}
 
 
 def _pyplot():
@@ -57,11 +55,6 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def variant_label(name: str) -> str:
-    """Display name of a reflection variant (``"ssr+pccm"`` -> ``"SSR + PCCM"``); others unchanged."""
-    return _VARIANT_LABELS.get(name, name)
 
 
 def _codes(classes) -> np.ndarray:
@@ -612,8 +605,6 @@ def _scene_section(report: dict) -> str:
 
 
 def _variants(metrics: dict) -> list[str]:
-    from .fallback import VARIANTS
-
     present = set(metrics.get("reflection_error") or {}) | set(metrics.get("composite") or {})
     return [v for v in VARIANTS if v in present] + sorted(present - set(VARIANTS))
 
@@ -693,7 +684,7 @@ def _method_section(method: str, metrics: dict | None) -> str:
 
     recovered = metrics.get("recovered") or {}
     rows = [[html.escape(variant_label(v))] + [_share(_get(recovered, v, c)) for c in categories]
-            for v in list(_FALLBACK_VARIANTS) + sorted(set(recovered) - set(_FALLBACK_VARIANTS)) if v in recovered]
+            for v in list(FALLBACK_VARIANTS) + sorted(set(recovered) - set(FALLBACK_VARIANTS)) if v in recovered]
     out.append(_table(["fallback"] + [html.escape(c) for c in categories], rows,
                       caption="Recovered: share of SSR-alone's absolute reflection error each fallback removes "
                               "(negative: it adds error)", css="numbers"))
@@ -816,3 +807,62 @@ def write_html(path, report: dict, images: dict) -> None:
     parts.append("</body></html>\n")
     with open(path, "w", encoding="utf-8") as handle:
         handle.write("\n".join(parts))
+
+
+class ScoredView:
+    """What :func:`build_report` computed for a render directory: the report and,
+    per method, the class map and the image layers its pictures and EXRs need."""
+
+    def __init__(self, report: dict, results: dict, gbuffer, truth, exposure: float):
+        self.report = report
+        self.results = results  #: method -> (metrics, ClassMap, layers of :func:`ssrtruth.errors.compare`)
+        self.gbuffer = gbuffer
+        self.truth = truth
+        self.exposure = exposure
+
+    @property
+    def methods(self) -> list:
+        return list(self.results)
+
+
+def build_report(inputs, *, tolerance=None, perceptual: bool = True) -> ScoredView:
+    """Score every trace of a read-back render directory against its truth.
+
+    Parameters
+    ----------
+    inputs : ssrtruth.jobs.RenderDirectory
+    tolerance : ErrorTolerance, optional
+    perceptual : bool
+        Compute SSIM and FLIP (the slowest metrics).
+    """
+    import datetime
+
+    from .errors import ErrorTolerance, compare
+    from .outputs import versions
+
+    tolerance = tolerance or ErrorTolerance()
+    gbuffer, meta, truth, cubemap = inputs.gbuffer, inputs.metadata, inputs.truth, inputs.cubemap
+    exposure = float(meta.get("preview_exposure") or 1.0)
+    camera = gbuffer.camera
+    results, shared = {}, {}
+    for method, (trace, trace_meta) in inputs.traces.items():
+        results[method] = compare(gbuffer, truth, trace, cubemap, tolerance=tolerance,
+                                  blend_mode=trace_meta.get("blend", "fade"),
+                                  blur=float(trace_meta.get("blur", 0.0)), exposure=exposure,
+                                  shared=shared, perceptual=perceptual)
+    report = {
+        "scene": meta.get("scene"), "view": meta.get("view"), "scene_file": meta.get("scene_file"),
+        "size": [camera.width, camera.height],
+        "camera": {"fov_y": camera.fov_y, "near": camera.near, "far": camera.far,
+                   "view_matrix": camera.view_matrix.tolist(), "projection_matrix": camera.projection_matrix.tolist()},
+        "mirror": meta.get("mirror", []),
+        "versions": versions(),
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "methods": {m: r[0] for m, r in results.items()},
+    }
+    report.update(scene_summary(gbuffer, meta))
+    if "gbuffer_source" in meta:
+        report["gbuffer_source"] = meta["gbuffer_source"]
+    report["error_scale"] = shared_error_scale(
+        {f"{m}/{v}": r[2]["error"][v] for m, r in results.items() for v in VARIANTS}, gbuffer.reflective)
+    return ScoredView(report, results, gbuffer, truth, exposure)

@@ -1,8 +1,10 @@
 """SSR methods, their parameters, and the exact algorithm each one runs.
 
-This text is the specification that both the Dr.Jit kernels
-(:mod:`ssrtruth.ssr`) and the plain numpy references used by the tests
-implement; they must agree step for step.
+This text is the specification that the Dr.Jit kernels
+(:mod:`ssrtruth.kernels`), the GLSL pass (``raster/shaders/ssr_fragment.glsl``)
+and the plain numpy references used by the tests implement; they must agree
+step for step. The methods themselves are registered in
+:data:`ssrtruth.vocabulary.METHODS`.
 
 Common set-up, for every reflective pixel ``(i, j)`` of the G-buffer
 --------------------------------------------------------------------
@@ -89,9 +91,8 @@ from dataclasses import asdict, dataclass, replace
 
 from .exceptions import InputError
 
-__all__ = ["SSRParams", "METHODS", "DEPTH_MODES", "NEAR_CLIP_MARGIN", "SCREEN_PHASE"]
+__all__ = ["SSRParams", "DEPTH_MODES", "NEAR_CLIP_MARGIN", "SCREEN_PHASE"]
 
-METHODS = ("screen", "view")
 DEPTH_MODES = ("linear", "ndc")
 NEAR_CLIP_MARGIN = 1.01
 SCREEN_PHASE = 1.0 / 3.0
@@ -143,7 +144,7 @@ class SSRParams:
 
     def __post_init__(self):
         def bad(name, value, rule):
-            raise InputError(f"--{name.replace('_', '-')} {value!r}: {rule}")
+            raise InputError.for_parameter(name, value, rule)
 
         for name, low, high in (("max_steps", 1, 1 << 20), ("binary_steps", 0, 64)):
             value = getattr(self, name)

@@ -1,0 +1,356 @@
+"""The jobs the CLI runs, as plain functions: render a directory, trace it,
+compare it, rasterize a view, and all of it in one ``run``.
+
+Each job validates its inputs before the long work, logs progress through
+:mod:`logging` (logger ``"ssrtruth"``), and publishes its files all or nothing
+(:mod:`ssrtruth.outputs`). The math lives in the modules these functions call;
+the command line (:mod:`ssrtruth.cli`) only parses arguments, calls one job
+and prints what it returns.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+from .exceptions import InputError
+
+__all__ = ["DEFAULT_OUTPUT", "LoadedView", "RenderedView", "load_view", "render_directory", "trace_directory",
+           "load_render_directory", "compare_directory", "raster", "run"]
+
+log = logging.getLogger("ssrtruth")
+
+DEFAULT_OUTPUT = "ssrtruth-out"
+#: G-buffer sources ``run`` can trace: Mitsuba's exact G-buffer or the rasterizer's.
+GBUFFER_SOURCES = ("mitsuba", "raster")
+
+
+@dataclass(eq=False)
+class LoadedView:
+    """A loaded scene, the view chosen in it and that view's camera."""
+
+    scene: object  # ssrtruth.gt.Scene
+    view: str
+    camera: object  # ssrtruth.camera.Camera
+
+
+@dataclass(eq=False)
+class RenderedView:
+    """What :func:`render_directory` rendered and wrote."""
+
+    gbuffer: object
+    truth: object
+    cubemap: object
+    written: list
+
+
+def load_view(scene: str | os.PathLike | None = None, *, view: str | None = None, size=None, camera=None,
+              mirror_floor: bool = False) -> LoadedView:
+    """Load a scene (default: the default bundled one) and pick a view (default: the scene's).
+
+    ``camera`` and ``mirror_floor`` apply to mesh files
+    (:class:`ssrtruth.gt.meshes.CameraChoice`). The loader's defaults are logged.
+    """
+    from .gt import camera_for, default_scene_name, load_scene
+
+    name = scene or default_scene_name()
+    log.info(f"loading scene {name}")
+    loaded = load_scene(name, camera=camera, mirror_floor=mirror_floor)
+    for line in loaded.defaults:
+        log.info(f"default {line}")
+    view = view or loaded.default_view
+    loaded.sensor(view)  # an unknown view fails here, before any work
+    return LoadedView(scene=loaded, view=view, camera=camera_for(loaded, view, size))
+
+
+def _check_cubemap_size(cubemap_size: int) -> None:
+    if isinstance(cubemap_size, bool) or not isinstance(cubemap_size, int) or not 1 <= cubemap_size <= 4096:
+        raise InputError.for_parameter("cubemap_size", cubemap_size, "must be an integer between 1 and 4096")
+
+
+def _announce_replacements(directory, names) -> None:
+    """Outputs replace earlier ones of the same name: say so, never silently."""
+    from .outputs import existing_outputs
+
+    existing = existing_outputs(directory, names)
+    if existing:
+        log.info(f"replacing {len(existing)} earlier output(s) in {directory}: {', '.join(existing[:4])}"
+                 + (" ..." if len(existing) > 4 else ""))
+
+
+def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None = None, *,
+                     view: str | None = None, size=None, mirror: Sequence[str] | None = None, probe=None,
+                     cubemap_size: int = 256, samples: int = 16, camera=None,
+                     mirror_floor: bool = False) -> RenderedView:
+    """Render a view's G-buffer, mirror truth and cubemap into ``output`` (``ssrtruth render``).
+
+    Parameters are those of :func:`load_view` and :func:`ssrtruth.gt.render`;
+    ``samples`` is the Monte Carlo sample count of area lights and lighting
+    environments.
+
+    Returns
+    -------
+    RenderedView
+        The buffers and the files written (``GROUND_TRUTH_FILES``).
+    """
+    from . import backend
+    from .atomic import prepare_output_dir
+    from .gt import ShadingOptions, render
+    from .outputs import GROUND_TRUTH_FILES, ground_truth_metadata, write_ground_truth
+
+    prepare_output_dir(output, create=False)  # fail before the long work, not after
+    _check_cubemap_size(cubemap_size)
+    chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
+    log.info(f"variant {backend.variant()}, view {chosen.view!r}, {chosen.camera.width}x{chosen.camera.height}")
+    gbuffer, truth, cubemap = render(chosen.scene, view=chosen.view, size=size, mirror=mirror, probe=probe,
+                                     cubemap_size=cubemap_size, shading=ShadingOptions(samples=samples))
+    log.info(f"writing {output}")
+    metadata = ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror, truth=truth,
+                                     shading={"samples": samples,
+                                              "environment_lighting": chosen.scene.environment_lighting})
+    _announce_replacements(output, GROUND_TRUTH_FILES)
+    written = write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata)
+    reflective = int(gbuffer.reflective.sum())
+    escaped = int((gbuffer.reflective & ~truth.hit).sum())
+    log.info(f"done: {reflective} reflective pixels, {escaped} escaped; wrote {len(written)} files")
+    return RenderedView(gbuffer=gbuffer, truth=truth, cubemap=cubemap, written=written)
+
+
+def _check_directory(directory: str | os.PathLike) -> Path:
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise InputError.for_parameter("directory", directory,
+                                       "not a directory (expected the output of `ssrtruth render`)")
+    return directory
+
+
+def _check_same_render(directory: Path, reference: dict, others: dict) -> None:
+    """Every file of a directory must come from the same scene, view and camera as gbuffer.exr."""
+    for name, other in others.items():
+        for key in ("scene", "view"):
+            if other.get(key) != reference.get(key):
+                raise InputError(f"{directory / name}: {key} {other.get(key)!r} differs from gbuffer.exr's "
+                                 f"{reference.get(key)!r}")
+        if "camera" in other and other["camera"] != reference.get("camera"):
+            raise InputError(f"{directory / name}: camera (size, fov, near/far or pose) differs from gbuffer.exr's")
+
+
+def _trace_and_write(directory, gbuffer, cubemap, metadata: dict, *, method: str, params, fallback: str,
+                     blend: str, blur: float, fallbacks=None) -> list[Path]:
+    """Trace one method, resolve every variant and write ``ssr-<method>.exr`` with its previews."""
+    from .fallback import resolve_variants
+    from .outputs import trace_files, write_trace
+    from .ssr import trace
+
+    log.info(f"tracing {int(gbuffer.reflective.sum())} reflective pixels with method {method!r}")
+    result = trace(gbuffer, method=method, params=params)
+    log.info(f"{int(result.hit.sum())} hits, {result.steps[gbuffer.reflective].mean():.1f} steps per ray, "
+             f"{result.seconds:.2f} s")
+    resolved = resolve_variants(gbuffer, result, cubemap, blend_mode=blend, blur=blur, fallbacks=fallbacks)
+    _announce_replacements(directory, trace_files(method))
+    return write_trace(directory, gbuffer, result, resolved, fallback=fallback,
+                       metadata=dict(metadata, blend=blend, blur=blur))
+
+
+def trace_directory(directory: str | os.PathLike, *, method: str = "screen", params=None, fallback: str = "pccm",
+                    blend: str = "fade", blur: float = 0.0) -> list[Path]:
+    """Trace a render directory's G-buffer with one SSR method (``ssrtruth trace``).
+
+    Parameters
+    ----------
+    directory : path
+        Output of :func:`render_directory`.
+    method : str
+        A name of :data:`ssrtruth.vocabulary.METHODS`.
+    params : SSRParams, optional
+    fallback, blend : str
+        Names of :data:`ssrtruth.vocabulary.FALLBACKS` and ``BLENDS``: what the
+        written reflection layer falls back to, and how (composites of every
+        variant are written too).
+    blur : float
+        The thesis's distance blur, pixels per metre of ray (0: off).
+
+    Returns
+    -------
+    list of Path
+        The files written (``trace_files(method)``).
+    """
+    from . import exr
+    from .ssr_params import SSRParams
+    from .vocabulary import check_blend, check_fallback, check_method
+
+    check_method(method)
+    check_fallback(fallback)
+    check_blend(blend)
+    if not (math.isfinite(blur) and blur >= 0):
+        raise InputError.for_parameter("blur", blur, "must be a finite number >= 0")
+    params = params or SSRParams()
+    directory = _check_directory(directory)
+    log.info(f"reading {directory}")
+    gbuffer, meta = exr.load_gbuffer(directory / "gbuffer.exr")
+    cubemap, cube_meta = exr.load_cubemap(directory / "cubemap.exr")
+    _check_same_render(directory, {k: meta.get(k) for k in ("scene", "view")}, {"cubemap.exr": cube_meta})
+    metadata = {key: meta[key] for key in ("scene", "scene_file", "view", "mirror", "preview_exposure") if key in meta}
+    return _trace_and_write(directory, gbuffer, cubemap, metadata, method=method, params=params, fallback=fallback,
+                            blend=blend, blur=blur)
+
+
+@dataclass(eq=False)
+class RenderDirectory:
+    """A render directory read back: G-buffer, truth, cubemap and the traces to score."""
+
+    directory: Path
+    gbuffer: object
+    metadata: dict
+    truth: object
+    cubemap: object
+    traces: dict  #: method -> (Trace, its EXR metadata)
+
+
+def load_render_directory(directory: str | os.PathLike, methods: Sequence[str] | None = None) -> RenderDirectory:
+    """Read ``gbuffer.exr``, ``truth.exr``, ``cubemap.exr`` and the ``ssr-<method>.exr`` of ``methods``
+    (default: every method traced there), checking that they belong together."""
+    from . import exr
+    from .vocabulary import METHODS, check_methods
+
+    directory = _check_directory(directory)
+    if methods is not None:
+        methods = check_methods(methods)
+    gbuffer, meta = exr.load_gbuffer(directory / "gbuffer.exr")
+    truth, truth_meta = exr.load_truth(directory / "truth.exr")
+    cubemap, cube_meta = exr.load_cubemap(directory / "cubemap.exr")
+    if methods is None:
+        methods = [m for m in METHODS if (directory / f"ssr-{m}.exr").is_file()]
+        if not methods:
+            raise InputError.for_parameter("directory", directory,
+                                           f"no ssr-<method>.exr (run `ssrtruth trace {directory}` first)")
+    traces = {}
+    for method in methods:
+        path = directory / f"ssr-{method}.exr"
+        if not path.is_file():
+            raise InputError(f"{path}: file not found (run `ssrtruth trace {directory} --method {method}`)")
+        trace, trace_meta, _ = exr.load_trace(path)
+        if trace.method != method:
+            raise InputError(f"{path}: holds a trace of method {trace.method!r}, not {method!r}")
+        traces[method] = (trace, trace_meta)
+    _check_same_render(directory, meta, {"truth.exr": truth_meta, "cubemap.exr": cube_meta,
+                                         **{f"ssr-{m}.exr": t[1] for m, t in traces.items()}})
+    if truth.hit.shape != gbuffer.reflective.shape:
+        raise InputError(f"{directory / 'truth.exr'}: size differs from gbuffer.exr's")
+    return RenderDirectory(directory=directory, gbuffer=gbuffer, metadata=meta, truth=truth, cubemap=cubemap,
+                           traces=traces)
+
+
+def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | None = None, *, tolerance=None,
+                      perceptual: bool = True):
+    """Score every traced method of a render directory against the truth and write the report
+    (``ssrtruth compare``): load, compute, write.
+
+    Returns
+    -------
+    (Path of report.html, Report)
+    """
+    from .outputs import write_report
+    from .report import build_report
+
+    inputs = load_render_directory(directory, methods)
+    for method in inputs.traces:
+        log.info(f"comparing {method} with the truth")
+    scored = build_report(inputs, tolerance=tolerance, perceptual=perceptual)
+    log.info(f"writing the report into {inputs.directory}")
+    return write_report(inputs.directory, scored), scored.report
+
+
+def raster(output: str | os.PathLike, scene: str | os.PathLike | None = None, *, view: str | None = None,
+           size=None, methods: Sequence[str] = ("screen",), params=None, depth_bits: int = 24, frames: int = 10,
+           variant: str = "ssr+pccm", mirror: Sequence[str] | None = None, cubemap_size: int = 128,
+           shadows: bool = True, camera=None, mirror_floor: bool = False):
+    """Run the moderngl pipeline on a view and write its buffers and timings (``ssrtruth raster``).
+
+    Returns
+    -------
+    (RasterResult, list of Path written)
+    """
+    from .atomic import prepare_output_dir
+    from .outputs import ground_truth_metadata, raster_files, write_raster
+    from .raster.pipeline import pipeline
+    from .vocabulary import check_methods, check_variant
+
+    methods = check_methods(methods)
+    check_variant(variant)
+    prepare_output_dir(output, create=False)
+    chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
+    log.info(f"rasterizing view {chosen.view!r}: {frames} frames, methods {', '.join(methods)}")
+    result = pipeline(chosen.scene, chosen.view, size, methods=methods, params=params, depth_bits=depth_bits,
+                      frames=frames, variant=variant, mirror=mirror, cubemap_size=cubemap_size, shadows=shadows)
+    for line in result.warnings:
+        log.info(line)
+    _announce_replacements(output, raster_files(methods))
+    written = write_raster(output, result, metadata=ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror))
+    return result, written
+
+
+def _raster_gbuffer(loaded: LoadedView, size, exact, cubemap, *, mirror, depth_bits):
+    """The rasterizer's G-buffer of the view, restricted to pixels Mitsuba also calls reflective."""
+    import numpy as np
+
+    from .raster.pipeline import pipeline
+
+    log.info(f"rasterizing the G-buffer ({depth_bits}-bit depth)")
+    result = pipeline(loaded.scene, loaded.view, size, methods=["screen"], depth_bits=depth_bits, frames=1,
+                      cubemap=cubemap, mirror=mirror)
+    for line in result.warnings:
+        log.info(line)
+    raster_gbuffer = result.gbuffer
+    dropped = int(np.count_nonzero(raster_gbuffer.reflective & ~exact.reflective))
+    raster_gbuffer.reflective = raster_gbuffer.reflective & exact.reflective
+    source = {"kind": "raster", "renderer": result.renderer, "depth_bits": depth_bits,
+              "reflective_pixels_dropped": dropped,
+              "note": "rasterized with shadow maps; SSR traces it, the truth is Mitsuba's exact mirror ray"}
+    log.info(f"raster G-buffer: {result.renderer}; {dropped} reflective pixels not reflective in the truth dropped")
+    return raster_gbuffer, source
+
+
+def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size=None,
+        methods: Sequence[str] = ("screen", "view"), mirror: Sequence[str] | None = None,
+        output: str | os.PathLike = DEFAULT_OUTPUT, params=None, perceptual: bool = True, camera=None,
+        mirror_floor: bool = False, gbuffer_source: str = "mitsuba", depth_bits: int = 24):
+    """Render, trace every method, compare and write the report (``ssrtruth run``).
+
+    ``gbuffer_source="raster"`` traces the moderngl rasterizer's G-buffer
+    (quantized to ``depth_bits``, positions reconstructed from depth) instead
+    of Mitsuba's exact one; the truth stays Mitsuba's. The comparison covers
+    the pixels both call reflective (silhouette pixels may differ).
+
+    Returns
+    -------
+    (Path of report.html, Report)
+    """
+    from .atomic import prepare_output_dir
+    from .fallback import fallback_layers
+    from .gt import render
+    from .outputs import ground_truth_metadata, write_ground_truth
+    from .ssr_params import SSRParams
+    from .vocabulary import check_methods
+
+    methods = check_methods(methods)
+    if gbuffer_source not in GBUFFER_SOURCES:
+        raise InputError.for_parameter("gbuffer_source", gbuffer_source, f"must be {' or '.join(GBUFFER_SOURCES)}")
+    prepare_output_dir(output, create=False)
+    chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
+    log.info(f"rendering the ground truth of view {chosen.view!r} ({chosen.camera.width}x{chosen.camera.height})")
+    gbuffer, truth, cubemap = render(chosen.scene, view=chosen.view, size=size, mirror=mirror)
+    metadata = ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror, truth=truth)
+    if gbuffer_source == "raster":
+        gbuffer, source = _raster_gbuffer(chosen, size, gbuffer, cubemap, mirror=mirror, depth_bits=depth_bits)
+        metadata["gbuffer_source"] = source
+    write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata)
+    fallbacks = fallback_layers(gbuffer, cubemap)
+    for method in methods:
+        _trace_and_write(output, gbuffer, cubemap, metadata, method=method, params=params or SSRParams(),
+                         fallback="pccm", blend="fade", blur=0.0, fallbacks=fallbacks)
+    return compare_directory(output, methods, perceptual=perceptual)

@@ -1,0 +1,168 @@
+"""The thesis's two marches in Dr.Jit: ``screen`` (screen-space sampling, one
+pixel a step) and ``view`` (view-space sampling, a fixed metric step).
+
+Both run one state machine, specified step by step in
+:mod:`ssrtruth.ssr_params`; they differ only in how a march parameter ``s``
+maps to a screen point and a ray depth. Each call is one symbolic
+``dr.while_loop`` over the reflective pixels; parameters that change between
+calls enter through ``dr.opaque``, so the kernel is compiled once per camera
+and re-used for other parameter values.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ssrtruth.buffers import GBuffer
+from ssrtruth.optics import reflect
+from ssrtruth.ssr_params import NEAR_CLIP_MARGIN, SCREEN_PHASE, SSRParams
+
+from . import edge_confidence, empty_outputs, scatter_outputs
+
+__all__ = ["march"]
+
+
+def march(gbuffer: GBuffer, params: SSRParams, *, method: str) -> dict:
+    """Trace the reflective pixels with ``method`` (``"screen"`` or ``"view"``).
+
+    Set-up (view direction, mirror direction), the march, the colour fetch and
+    the confidence all run in one Dr.Jit kernel; the per-ray results are
+    scattered into full-size outputs (see :func:`ssrtruth.kernels.scatter_outputs`).
+
+    Parameters
+    ----------
+    gbuffer : GBuffer
+    params : SSRParams
+        Resolved for the G-buffer's camera.
+    method : {"screen", "view"}
+
+    Returns
+    -------
+    dict
+        Flat numpy arrays of :data:`ssrtruth.kernels.OUTPUTS`.
+    """
+    import drjit as dr
+
+    from ssrtruth import backend
+
+    xp = backend.array_module()
+    Float, Int32, UInt32, Bool, Array3f = xp.Float, xp.Int32, xp.UInt32, xp.Bool, xp.Array3f
+    camera = gbuffer.camera
+    w, h = camera.width, camera.height
+    pixels = w * h
+    scene_depth = gbuffer.linear_depth if params.depth == "linear" else gbuffer.depth
+    # Background never occludes and is never hit.
+    scene_depth = np.where(gbuffer.valid, scene_depth, np.inf).astype(np.float32)
+    depth_tex = Float(scene_depth.ravel())
+    reflective = np.flatnonzero(gbuffer.reflective).astype(np.uint32)
+    if reflective.size == 0:
+        return empty_outputs(pixels)
+    index_of_ray = UInt32(reflective)
+    p = dr.gather(Array3f, Float(gbuffer.position.ravel()), index_of_ray)
+    normal = dr.gather(Array3f, Float(gbuffer.normal.ravel()), index_of_ray)
+    r = dr.normalize(reflect(dr.normalize(p), normal))
+    ndc = params.depth == "ndc"
+    max_steps = dr.opaque(UInt32, params.max_steps)
+    binary_steps = dr.opaque(UInt32, params.binary_steps)
+    thickness = dr.opaque(Float, params.thickness)
+    max_distance = dr.opaque(Float, params.max_distance)
+
+    # Ray length, shortened so that the end stays in front of the near plane.
+    towards_camera = r.z > 0
+    length = dr.select(towards_camera,
+                       dr.minimum(max_distance, (-NEAR_CLIP_MARGIN * camera.near - p.z) / r.z), max_distance)
+    usable = length > 0
+    end = p + r * length
+
+    if method == "screen":
+        x0, y0, _ = camera.project(p.x, p.y, p.z)
+        x1, y1, _ = camera.project(end.x, end.y, end.z)
+        k0, k1 = 1.0 / -p.z, 1.0 / -end.z
+        span = dr.maximum(dr.maximum(dr.abs(x1 - x0), dr.abs(y1 - y0)), 1e-6)
+        ds = 1.0 / span
+        s_end = Float(1.0)
+        phase = SCREEN_PHASE
+
+        dx, dy, dk = x1 - x0, y1 - y0, k1 - k0
+        dr.eval(x0, y0, k0, dx, dy, dk, ds)  # loop inputs, not recomputed per step
+
+        def point(s):
+            k = dr.fma(s, dk, k0)
+            ray_depth = camera.window_depth(-1.0 / k) if ndc else 1.0 / k
+            return dr.fma(s, dx, x0), dr.fma(s, dy, y0), ray_depth
+
+        def position(s):
+            k = k0 + s * (k1 - k0)
+            return (p * k0 + s * (end * k1 - p * k0)) / k
+    else:
+        ds = dr.opaque(Float, params.view_step) + Float(0.0) * p.x
+        s_end = length
+        phase = 0.0
+
+        def point(s):
+            q = p + r * s
+            x, y, depth = camera.project(q.x, q.y, q.z)
+            return x, y, (depth if ndc else -q.z)
+
+        def position(s):
+            return p + r * s
+
+    origin_x, origin_y, _ = camera.project(p.x, p.y, p.z)
+    min_distance2 = dr.opaque(Float, params.min_hit_distance ** 2)
+
+    def sample(s, active):
+        x, y, ray_depth = point(s)
+        off = (x < 0) | (x >= w) | (y < 0) | (y >= h)
+        index = UInt32(y) * w + UInt32(x)  # truncation is floor for on-screen (non-negative) points
+        scene = dr.gather(Float, depth_tex, index, active & ~off)
+        delta = dr.select(off, dr.inf, ray_depth - scene)
+        near_origin = dr.square(x - origin_x) + dr.square(y - origin_y) < min_distance2
+        return off, delta, near_origin
+
+    n = dr.width(p.x)
+    zero = dr.zeros(Float, n)
+
+    def refine(enter, s, delta, b):
+        """Bisection between the last sample in front and the first behind (lanes in ``enter``)."""
+        def cond(lo, hi, delta_hi, rounds, b):
+            return enter & (rounds < binary_steps)
+
+        def body(lo, hi, delta_hi, rounds, b):
+            mid = (lo + hi) * 0.5
+            off, delta_mid, _ = sample(mid, enter)
+            towards = off | (delta_mid >= 0)  # off-screen counts as behind, delta = +inf
+            return (dr.select(towards, lo, mid), dr.select(towards, mid, hi),
+                    dr.select(towards, delta_mid, delta_hi), rounds + 1, b + 1)
+
+        lo, hi, delta_hi, _, b = dr.while_loop((s - ds, s, delta, dr.zeros(UInt32, n), b), cond, body)
+        return hi, delta_hi, b
+
+    def cond(k, b, front, hit, s_hit, done):
+        return ~done
+
+    def body(k, b, front, hit, s_hit, done):
+        k = k + 1
+        s = (Float(k) + phase) * ds
+        exhausted = (k > max_steps) | (s > s_end)
+        off, delta, near_origin = sample(s, ~exhausted)
+        on_screen = ~exhausted & ~off
+        # Refine only where the ray goes from in front of the depth buffer to behind it.
+        crossing = (delta >= 0) & ~near_origin
+        enter = on_screen & crossing & front
+        front = dr.select(on_screen, ~crossing, front)
+        hi, delta_hi, b = refine(enter, s, delta, b)
+        accept = enter & (delta_hi <= thickness)
+        return k, b, front, hit | accept, dr.select(accept, hi, s_hit), exhausted | off | accept
+
+    state = (dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(Bool, True, n), dr.zeros(Bool, n), zero, ~usable)
+    k, b, front, hit, s_hit, done = dr.while_loop(state, cond, body)
+    x, y, _ = point(s_hit)
+    q = position(s_hit)
+    fetch = UInt32(dr.floor(y)) * w + UInt32(dr.floor(x))
+    color = dr.gather(Array3f, Float(gbuffer.color.ravel()), fetch, hit)
+    fade_scale = dr.opaque(Float, 1.0 / (params.edge_fade * min(w, h))) if params.edge_fade > 0 else None
+    confidence = dr.select(hit, edge_confidence(x, y, w, h, params.edge_fade, scale=fade_scale), 0.0)
+    # The loop runs in one kernel; the scatters below only copy its results.
+    dr.eval(hit, k, b, x, y, q, color, confidence)
+    return scatter_outputs(xp, dr, index_of_ray, pixels, hit=hit, x=x, y=y, position=q, march_steps=k,
+                           refine_steps=b, color=color, confidence=confidence)
