@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from ssrtruth import errors, gt, ssr
+from ssrtruth.vocabulary import METHOD_NAMES
 
 SIZE = (320, 180)
 CUBEMAP = 32
@@ -31,7 +32,7 @@ def measure() -> dict:
         for view in scene.views:
             gbuffer, truth, cubemap = gt.render(scene, view=view, size=SIZE, cubemap_size=CUBEMAP)
             shared = {}
-            for method in ("screen", "view"):
+            for method in METHOD_NAMES:
                 result = ssr.trace(gbuffer, method=method)
                 metrics, _, _ = errors.compare(gbuffer, truth, result, cubemap, shared=shared)
                 values = {key: metric_value(metrics, key) for key in KEYS}

@@ -135,8 +135,9 @@ def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> i
               f"(march {result.march_steps[gbuffer.reflective].mean():.1f} + "
               f"refine {result.refine_steps[gbuffer.reflective].mean():.1f})")
         print(f"        {steps.sum() / warm / 1e9:.3f} G steps/s")
-    ratio = warm_times["view"] / warm_times["screen"]
-    print(f"view/screen time   {ratio:.2f}x (the thesis measured screen-space sampling 2.1-2.5x faster)")
+    if {"screen", "view"} <= set(warm_times):
+        ratio = warm_times["view"] / warm_times["screen"]
+        print(f"view/screen time   {ratio:.2f}x (the thesis measured screen-space sampling 2.1-2.5x faster)")
     print("screen scaling     time per pixel relative to 1280x720, with the default budget of 512 steps "
           "and the thesis's max(W, H)")
     from .ssr_params import SSRParams
@@ -242,14 +243,16 @@ def bench_raster(*, scenes=("atrium", "table-room"), size=(1920, 1080), frames: 
     from .raster import create_context
     from .raster.pipeline import pipeline
     from .ssr import trace
+    from .vocabulary import METHODS
 
+    methods = [name for name, method in METHODS.items() if method.glsl_shader]
     backend.init()
     ctx = create_context()
     print(f"machine: {_machine()}; Dr.Jit variant {backend.variant()}")
     for name in scenes:
         loaded = load_scene(name)
         cubemap = render_cubemap(loaded, resolution=128)
-        result = pipeline(loaded, None, size, methods=("screen", "view"), frames=frames, cubemap=cubemap, ctx=ctx)
+        result = pipeline(loaded, None, size, methods=methods, frames=frames, cubemap=cubemap, ctx=ctx)
         summary = result.summary()
         print(f"\n{name} {size[0]}x{size[1]}, {frames} frames; renderer: {result.renderer}; timed with {result.clock}")
         print(f"  {'pass':<18}{'median ms':>11}{'p90 ms':>10}")
@@ -259,10 +262,11 @@ def bench_raster(*, scenes=("atrium", "table-room"), size=(1920, 1080), frames: 
             print(f"  frame ({method}): {figures['frame_ms']:.1f} ms, {figures['fps']:.2f} fps")
         print(f"  shadow maps: {result.shadow_map_ms:.1f} ms, once per scene (static lights; not in the frame time)")
         passes = summary["passes"]
-        screen, view = passes["ssr-screen"]["median_ms"], passes["ssr-view"]["median_ms"]
-        print(f"  SSR pass view / screen: {view / screen:.2f}x (the thesis measured screen 2.1-2.5x faster)")
+        if {"screen", "view"} <= set(methods):
+            screen, view = passes["ssr-screen"]["median_ms"], passes["ssr-view"]["median_ms"]
+            print(f"  SSR pass view / screen: {view / screen:.2f}x (the thesis measured screen 2.1-2.5x faster)")
         gbuffer = result.gbuffer
-        for method in ("screen", "view"):
+        for method in methods:
             trace(gbuffer, method=method)  # compile
             seconds = statistics.median(trace(gbuffer, method=method).seconds for _ in range(3))
             glsl = passes[f"ssr-{method}"]["median_ms"]

@@ -1,7 +1,7 @@
 """Where each exact mirror ray lands, relative to what the camera sees.
 
-Every reflective pixel gets exactly one ground-truth category (DESIGN.md,
-"Failure classes"); it depends on the truth and the G-buffer only, not on any
+Every reflective pixel gets exactly one ground-truth category
+(``docs/ARCHITECTURE.md``, "Failure classes"); it depends on the truth and the G-buffer only, not on any
 SSR method, so it is defined here once and the error module pairs it with SSR's
 outcome.
 """

@@ -1,7 +1,8 @@
 """Reflection optics shared by the ground truth and every SSR variant.
 
-The thesis prints the reflection vector and Schlick's R0 wrongly (see
-``shared/notes/thesis.md``); these are the correct forms, in one place.
+The thesis this project grew from prints the reflection vector and Schlick's
+R0 wrongly (``docs/ARCHITECTURE.md``, "What ground truth means"); these are
+the correct forms, in one place.
 """
 
 from __future__ import annotations
