@@ -8,7 +8,38 @@ import statistics
 import time
 from pathlib import Path
 
-__all__ = ["bench_gt", "bench_raster", "rss_bytes", "reset_peak_rss", "peak_rss_bytes"]
+__all__ = ["BENCHES", "bench", "bench_gt", "bench_ssr", "bench_run", "bench_scenes", "bench_raster", "rss_bytes",
+           "reset_peak_rss", "peak_rss_bytes"]
+
+#: What ``ssrtruth bench WHAT`` measures.
+BENCHES = {
+    "gt": "G-buffer + truth + cubemap",
+    "ssr": "the SSR kernels",
+    "run": "the whole `ssrtruth run`",
+    "scenes": "a large mesh file (default the conference room of the shared assets)",
+    "raster": "the moderngl pipeline's passes",
+}
+
+
+def bench(what: str, *, scene: str | None = None, size=None, cubemap_size: int = 256, repeat: int = 5) -> int:
+    """Run one benchmark of :data:`BENCHES` with its defaults where ``scene``/``size`` are None.
+
+    Defaults: atrium at 1920x1080; ``raster`` times atrium and table-room;
+    ``run`` the default bundled scene at 1280x720; ``scenes`` the shared
+    assets' conference room.
+    """
+    if what not in BENCHES:
+        raise ValueError(f"bench {what!r}: unknown (choose {', '.join(BENCHES)})")
+    if what == "run":
+        return bench_run(scene=scene, size=size or (1280, 720), repeat=min(repeat, 3))
+    size = size or (1920, 1080)
+    if what == "scenes":
+        return bench_scenes(path=scene, size=size)
+    if what == "raster":
+        return bench_raster(scenes=(scene,) if scene else ("atrium", "table-room"), size=size, frames=repeat)
+    if what == "ssr":
+        return bench_ssr(scene=scene or "atrium", size=size, repeat=repeat)
+    return bench_gt(scene=scene or "atrium", size=size, cubemap_size=cubemap_size, repeat=repeat)
 
 
 def _status_kib(field: str) -> int:

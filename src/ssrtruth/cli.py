@@ -165,23 +165,9 @@ def _cmd_raster(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from . import bench
+    from .bench import bench
 
-    args.size_default = args.size is None
-    args.size = args.size or "1920x1080"
-    if args.what == "gt":
-        return bench.bench_gt(scene=args.scene, size=parse_size(args.size), cubemap_size=args.cubemap_size,
-                              repeat=args.repeat)
-    if args.what == "ssr":
-        return bench.bench_ssr(scene=args.scene, size=parse_size(args.size), repeat=args.repeat)
-    if args.what == "raster":
-        scenes = ("atrium", "table-room") if args.scene == "atrium" else (args.scene,)
-        return bench.bench_raster(scenes=scenes, size=parse_size(args.size), frames=args.repeat)
-    if args.what == "scenes":
-        return bench.bench_scenes(path=None if args.scene == "atrium" else args.scene, size=parse_size(args.size))
-    return bench.bench_run(scene=None if args.scene == "atrium" and args.size_default else args.scene,
-                           size=parse_size(args.size if not args.size_default else "1280x720"),
-                           repeat=min(args.repeat, 3))
+    return bench(args.what, scene=args.scene, size=_size(args), cubemap_size=args.cubemap_size, repeat=args.repeat)
 
 
 def _scene_options(p) -> None:
@@ -307,11 +293,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_raster)
 
+    from .bench import BENCHES
+
     p = sub.add_parser("bench", help="print benchmark figures")
-    p.add_argument("what", choices=["gt", "ssr", "run", "scenes", "raster"],
-                   help="gt: G-buffer + truth + cubemap; ssr: the SSR kernels; run: the whole `ssrtruth run`; "
-                        "scenes: a large mesh file (default the conference room of ../shared/assets)")
-    p.add_argument("--scene", default="atrium", help="default atrium (run: the default bundled scene)")
+    p.add_argument("what", choices=list(BENCHES), help="; ".join(f"{k}: {v}" for k, v in BENCHES.items()))
+    p.add_argument("--scene", help="default atrium (raster: atrium and table-room; run: the default bundled scene; "
+                                   "scenes: the conference room of ../shared/assets)")
     p.add_argument("--size", help="default 1920x1080 (run: 1280x720)")
     p.add_argument("--cubemap-size", type=int, default=256)
     p.add_argument("--repeat", type=int, default=5, help="warm runs (median reported)")
