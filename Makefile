@@ -1,13 +1,18 @@
 # Two commands do all the set-up on a fresh machine:
 #   make run    install everything, then run the main job (render, trace, compare, report) on the default scene
-#   make test   install everything, then run the test suite
+#   make test   install everything, then run the test suite (pytest-xdist, one worker per core)
+# and `make test-fast` runs the numpy-only tests (no Mitsuba, no GL, no assets, nothing slow; < 30 s).
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 OUT    ?= ssrtruth-out
 STAMP  := $(VENV)/.ssrtruth-installed
+# xdist workers for `make test` (auto: one per CPU core). loadgroup keeps the tests that
+# share an expensive module fixture on one worker (xdist_group marks, tests/conftest.py).
+TEST_WORKERS ?= auto
+FAST_MARKERS := not slow and not gl and not mitsuba and not assets
 
-.PHONY: setup run test bench clean docs-images
+.PHONY: setup run test test-fast bench clean docs-images accuracy-references
 
 setup: $(STAMP)
 
@@ -22,7 +27,10 @@ run: setup
 	$(VENV)/bin/ssrtruth run -o $(OUT)
 
 test: setup
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup
+
+test-fast: setup
+	$(PY) -m pytest -p no:xdist -m "$(FAST_MARKERS)"
 
 bench: setup
 	$(VENV)/bin/ssrtruth bench gt

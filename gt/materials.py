@@ -108,6 +108,6 @@ def shape_materials(shapes, names, mirror=None) -> list[Material]:
         matches = [i for i, n in enumerate(names) if fnmatch.fnmatchcase(n, pattern)]
         if not matches:
             shown = ", ".join(names[:12]) + (" ..." if len(names) > 12 else "")
-            raise InputError(f"--mirror {pattern!r}: matches no shape (shapes: {shown})")
+            raise InputError.for_parameter("mirror", pattern, f"matches no shape (shapes: {shown})")
         overridden.update(matches)
     return [MIRROR if i in overridden else classify_bsdf(shape.bsdf()) for i, shape in enumerate(shapes)]

@@ -13,19 +13,27 @@ says which were.
 
 from __future__ import annotations
 
-import math
+import json
 import re
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from urllib.parse import unquote
 
 import numpy as np
 
+from ssrtruth.camera import camera_to_world_matrix, framing_distance, pixel_centres, pixel_ray_directions
 from ssrtruth.exceptions import InputError
+from ssrtruth.images import srgb_decode
+
+from .obj import read_obj
+from .sensor import sensor_to_world
 
 __all__ = ["MESH_SUFFIXES", "load_mesh_file", "place_room_camera", "CameraChoice", "MeshScene"]
 
 MESH_SUFFIXES = (".obj", ".ply", ".gltf", ".glb")
+#: Film of the camera added to mesh files, (width, height) pixels.
+FILM_SIZE = (1280, 720)
 
 
 @dataclass(frozen=True)
@@ -71,17 +79,12 @@ class _Part:
 _GREY = {"type": "rgb", "value": [0.8, 0.8, 0.8]}
 
 
-def _srgb_to_linear(encoded: np.ndarray) -> np.ndarray:
-    """The sRGB transfer function's inverse (IEC 61966-2-1), for 8-bit colour textures."""
-    return np.where(encoded <= 0.04045, encoded / 12.92, ((encoded + 0.055) / 1.055) ** 2.4)
-
-
 def _image_texture(image, factor) -> dict:
     """A Mitsuba ``bitmap`` texture from an in-memory image (PIL) times a linear RGB factor (glTF)."""
     import mitsuba as mi
 
     pixels = np.asarray(image.convert("RGB"), dtype=np.float64) / 255.0
-    linear = _srgb_to_linear(pixels) * np.asarray(factor, dtype=np.float64)[:3]
+    linear = srgb_decode(pixels) * np.asarray(factor, dtype=np.float64)[:3]
     # A float bitmap is taken as linear (no sRGB flag): the decoding is ours.
     return {"type": "bitmap", "bitmap": mi.Bitmap(np.ascontiguousarray(linear, dtype=np.float32))}
 
@@ -168,8 +171,6 @@ def _read_parts(path: Path) -> list[_Part]:
     """The objects of a mesh file, with the file's normals, texture coordinates and materials."""
     suffix = path.suffix.lower()
     if suffix == ".obj":
-        from .obj import read_obj
-
         objects, materials = read_obj(path)
         parts, textures = [], {}
         for o in objects:
@@ -238,9 +239,6 @@ def _check_ply_header(path: Path) -> None:
 def _check_gltf_files(path: Path) -> None:
     """A .gltf's JSON and the files it refers to: a missing buffer is an error,
     a missing image a warning (trimesh drops it; the base-colour factor is used)."""
-    import json
-    from urllib.parse import unquote
-
     try:
         document = json.loads(path.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -525,18 +523,19 @@ def load_mesh_file(path: Path, *, camera: CameraChoice | None = None, mirror_flo
             eye = np.asarray(camera.look_from, float)
         else:
             # From the front (+Z, glTF's and most models' front), a little above:
-            # far enough back that the bounds' front face fills the 16:9 frame.
-            tan_half = math.tan(math.radians(fov) / 2)
-            distance = 1.05 * max(extent[1] / 2 / tan_half, extent[0] / 2 / (tan_half * 16 / 9)) + extent[2] / 2
+            # far enough back that the bounds' front face fills the frame.
+            distance = 1.05 * framing_distance(half_width=extent[0] / 2, half_height=extent[1] / 2, fov_y=fov,
+                                               aspect=FILM_SIZE[0] / FILM_SIZE[1]) + extent[2] / 2
             eye = target + np.array([0.05 * extent[0], 0.2 * extent[1], distance])
             defaults.append(f"camera: framing the bounds from {np.round(eye, 3).tolist()} "
                             "(--look-from/--look-at/--fov)")
     if np.linalg.norm(eye - target) <= 1e-9 * radius:
-        raise InputError(f"--look-from {eye.tolist()}: equals --look-at; the camera needs a direction")
+        raise InputError.for_parameter("look_from", eye.tolist(),
+                                       "equals the point looked at; the camera needs a direction")
     far = float(np.linalg.norm(eye - centre)) + 4.0 * radius  # the whole bounds and an added floor
     scene["auto"] = {"type": "perspective", "fov": fov, "fov_axis": "y", "near_clip": radius * 1e-3,
-                     "far_clip": far, "to_world": _look_at(eye, target),
-                     "film": {"type": "hdrfilm", "width": 1280, "height": 720}}
+                     "far_clip": far, "to_world": sensor_to_world(_camera_to_world(eye, target)),
+                     "film": {"type": "hdrfilm", "width": FILM_SIZE[0], "height": FILM_SIZE[1]}}
     # Lights that work for an object on a floor and inside a closed room alike:
     # a headlight above the camera (under the ceiling in a room), one under the
     # top of the bounds, a fill.
@@ -557,18 +556,19 @@ def load_mesh_file(path: Path, *, camera: CameraChoice | None = None, mirror_flo
                      room_views=room_views, room_lights=(lo[1] + 0.9 * extent[1], 0.15 * radius))
 
 
+def _camera_to_world(eye, target) -> np.ndarray:
+    """The added camera's (4, 4) camera-to-world matrix: world +Y up, +Z where the view is near vertical."""
+    forward = np.subtract(target, eye)
+    up = [0.0, 1.0, 0.0] if abs(forward[1]) < 0.99 * np.linalg.norm(forward) else [0.0, 0.0, 1.0]
+    return camera_to_world_matrix(eye=eye, target=target, up=up)
+
+
 def _view_directions(eye, target, fov: float, columns: int = 32, rows: int = 18) -> np.ndarray:
-    """(rows * columns, 3) unit directions through a 16:9 grid of a view (vertical ``fov``)."""
-    forward = np.subtract(target, eye) / np.linalg.norm(np.subtract(target, eye))
-    right = np.cross(forward, [0.0, 1.0, 0.0])
-    right /= max(np.linalg.norm(right), 1e-12)
-    up = np.cross(right, forward)
-    tan_half = math.tan(math.radians(fov) / 2)
-    x = ((np.arange(columns) + 0.5) / columns * 2 - 1) * tan_half * 16 / 9
-    y = ((np.arange(rows) + 0.5) / rows * 2 - 1) * tan_half
-    xx, yy = np.meshgrid(x, y)
-    directions = forward + xx.reshape(-1, 1) * right + yy.reshape(-1, 1) * up
-    return directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    """(rows * columns, 3) unit world directions through the pixel centres of a coarse image of the
+    added camera's view (vertical ``fov`` in degrees; 32 x 18 has the film's 16:9 aspect)."""
+    px, py = pixel_centres(columns, rows)
+    view = np.stack(pixel_ray_directions(px.ravel(), py.ravel(), width=columns, height=rows, fov_y=fov), axis=-1)
+    return view @ _camera_to_world(eye, target)[:3, :3].T
 
 
 def front_face_shares(mitsuba_scene, views: list, fov: float) -> list[tuple[float, float]]:
@@ -609,26 +609,19 @@ def place_room_camera(mitsuba_scene, loaded: MeshScene) -> None:
     best = max(range(len(scores)), key=lambda k: scores[k])
     eye, target = loaded.room_views[best]
     sensor_key = next(k for k in params.keys() if k.endswith("to_world") and k.startswith(f"{sensor.id()}."))
-    params[sensor_key] = _look_at(eye, target)
+    to_world = sensor_to_world(_camera_to_world(eye, target))
+    params[sensor_key] = to_world
     ceiling, lift = loaded.room_lights
     key = [float(eye[0]), float(min(eye[1] + lift, ceiling)), float(eye[2])]
     if "key-light.position" in params:
         params["key-light.position"] = mi.Point3f(*key)
     params.update()
-    loaded.scene_dict["auto"]["to_world"] = _look_at(eye, target)
+    loaded.scene_dict["auto"]["to_world"] = to_world
     loaded.scene_dict["key-light"]["position"] = key
     line = next(k for k, text in enumerate(loaded.defaults) if text.startswith("camera: inside"))
     loaded.defaults[line] = loaded.defaults[line].replace(
         "; (", f"; from {np.round(eye, 3).tolist()} towards {np.round(target, 3).tolist()}, the best of "
                f"{len(scores)} candidate views ({100 * scores[best][0]:.0f} % of its rays on front faces) (")
-
-
-def _look_at(eye, target):
-    import mitsuba as mi
-
-    up = [0.0, 1.0, 0.0] if abs(np.dot(np.subtract(target, eye), [0, 1, 0])) < 0.99 * np.linalg.norm(
-        np.subtract(target, eye)) else [0.0, 0.0, 1.0]
-    return mi.ScalarTransform4f().look_at(origin=[float(v) for v in eye], target=[float(v) for v in target], up=up)
 
 
 def _floor_transform(centre, height, size):

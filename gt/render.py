@@ -18,13 +18,14 @@ from typing import Sequence
 import numpy as np
 
 from ssrtruth.buffers import NO_SHAPE, Cubemap, GBuffer, Truth
-from ssrtruth.camera import Camera, check_size
+from ssrtruth.camera import Camera, check_size, farthest_corner_distance
 from ssrtruth.cube import texel_directions
 from ssrtruth.exceptions import InputError
 from ssrtruth.optics import composite, schlick_fresnel
 
 from .materials import Material, shape_materials
 from .scene import Scene, load_scene
+from .sensor import camera_from_sensor
 
 _log = logging.getLogger("ssrtruth")
 
@@ -181,16 +182,22 @@ def camera_for(scene: Scene, view: str | None = None, size: tuple[int, int] | No
     sensor = scene.sensor(view)
     if size is not None:
         size = check_size(*size, name="size")
-    camera = Camera.from_sensor(sensor, size=size)
+    camera = camera_from_sensor(sensor, size=size)
     bbox = scene.mitsuba.bbox()
     lo, hi = np.array(bbox.min, dtype=np.float64), np.array(bbox.max, dtype=np.float64)
     if np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi >= lo):
-        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-        extent = float(np.max(np.linalg.norm(corners - camera.eye, axis=1))) * 1.001
+        extent = farthest_corner_distance(camera.eye, bounds_min=lo, bounds_max=hi) * 1.001
         if camera.near < extent < camera.far:
             camera = Camera(camera.width, camera.height, camera.fov_y, camera.near, extent,
                             camera.camera_to_world)
     return camera
+
+
+class _Globs(tuple):
+    """Shape ids or globs, shown space-separated and unquoted, as a command line lists them."""
+
+    def __str__(self) -> str:
+        return " ".join(self)
 
 
 def _as_scene(scene) -> Scene:
@@ -287,11 +294,11 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
                   fresnel=out["fresnel"], composite=out["composite"])
     reflective_count = int(np.count_nonzero(gbuffer.reflective))
     if reflective_count == 0 and not mirror:
-        raise InputError(f"scene {scene.name!r} view {view_name!r}: no reflective surface in view "
-                         "(make one a mirror with --mirror SHAPE_ID_OR_GLOB)")
+        raise InputError.for_parameter("mirror", None, f"scene {scene.name!r} view {view_name!r} has no reflective "
+                                       "surface in view; name shapes (ids or globs) to make perfect mirrors")
     if reflective_count == 0:
-        raise InputError(f"--mirror {' '.join(mirror)}: the mirrored shapes are not in view "
-                         f"{view_name!r} of scene {scene.name!r}")
+        raise InputError.for_parameter("mirror", _Globs(mirror), "the mirrored shapes are not in view "
+                                       f"{view_name!r} of scene {scene.name!r}")
     if stats is not None:
         stats.pixels = stats.primary_rays = n
         stats.mirror_rays = reflective_count

@@ -9,7 +9,10 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+from ssrtruth import backend
 from ssrtruth.exceptions import InputError
+
+from .meshes import MESH_SUFFIXES, load_mesh_file, place_room_camera
 
 __all__ = ["Scene", "bundled_scenes", "default_scene_name", "load_scene"]
 
@@ -91,8 +94,6 @@ class Scene:
 def _load_xml(path: Path):
     import mitsuba as mi
 
-    from ssrtruth import backend
-
     backend.init()
     mi.set_log_level(mi.LogLevel.Warn)
     try:
@@ -136,8 +137,6 @@ def load_scene(scene: str | os.PathLike, *, environment_lighting: bool | None = 
             raise InputError(f"scene {text}: file not found")
         if path.is_dir():
             raise InputError(f"scene {text}: is a directory, expected a Mitsuba XML file")
-        from .meshes import MESH_SUFFIXES
-
         if path.suffix.lower() in MESH_SUFFIXES:
             return _load_mesh(path, camera=camera, mirror_floor=mirror_floor)
         if path.suffix.lower() != ".xml":
@@ -145,8 +144,9 @@ def load_scene(scene: str | os.PathLike, *, environment_lighting: bool | None = 
                              f"expected a Mitsuba .xml file or a mesh ({', '.join(MESH_SUFFIXES)})")
         name = path.stem
     if mirror_floor or camera is not None:
-        raise InputError(f"scene {text}: --mirror-floor and --look-from/--look-at/--fov apply to mesh files; "
-                         "a Mitsuba scene names its own sensors (use --mirror SHAPE for mirrors)")
+        raise InputError.for_parameter("mirror_floor" if mirror_floor else "camera", None,
+                                       f"applies to mesh files only; the Mitsuba scene {text} names its own sensors "
+                                       "and materials (make its shapes mirrors by id instead)")
     mitsuba_scene = _load_xml(path)
 
     views = {}
@@ -169,10 +169,6 @@ def load_scene(scene: str | os.PathLike, *, environment_lighting: bool | None = 
 
 def _load_mesh(path: Path, *, camera=None, mirror_floor: bool = False) -> Scene:
     import mitsuba as mi
-
-    from ssrtruth import backend
-
-    from .meshes import load_mesh_file, place_room_camera
 
     backend.init()
     mi.set_log_level(mi.LogLevel.Warn)

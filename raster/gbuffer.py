@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 
@@ -15,52 +13,14 @@ from ssrtruth.camera import Camera
 from .context import RasterError, check_errors, release_framebuffers
 from .programs import fullscreen_pass, program, set_uniforms
 from .scene import RasterScene, environment_faces
-from .textures import GBufferTextures, read_image
+from .shadows import TILE_SIZE, ShadowAtlas
+from .textures import DEPTH_BITS, GBufferTextures, depth_texture, read_image
 
-__all__ = ["DEPTH_BITS", "GBufferPass", "read_gbuffer"]
+__all__ = ["GBufferPass", "read_gbuffer"]
 
-#: Depth-buffer formats: bits -> GL internal format.
-DEPTH_BITS = {16: 0x81A5, 24: 0x81A6, 32: 0x8CAC}  # DEPTH_COMPONENT16, 24, 32F
 #: Resolution of the environment cubemap the background is drawn from.
 ENVIRONMENT_SIZE = 128
 MAX_LIGHTS = 32
-
-
-def _gl_library():
-    for name in ("libOpenGL.so.0", "libGL.so.1", ctypes.util.find_library("OpenGL"), ctypes.util.find_library("GL")):
-        if not name:
-            continue
-        try:
-            return ctypes.CDLL(name)
-        except OSError:
-            continue
-    return None
-
-
-def _depth_texture(ctx, size, bits: int):
-    """A depth texture of the requested precision.
-
-    moderngl's depth textures are 24-bit; the storage of one is re-specified
-    through libOpenGL (``glTexImage2D``, allowed for mutable textures) before
-    it is attached, so the depth test and the stored values use that format.
-    """
-    texture = ctx.depth_texture(size)
-    texture.compare_func = ""  # read as values by texelFetch, not as shadow-map comparisons
-    if bits == 24:
-        return texture
-    gl = _gl_library()
-    if gl is None:
-        raise RasterError(f"--depth-bits {bits}: needs libOpenGL (Debian package libopengl0); only 24 works without")
-    gl_texture_2d, gl_depth_component, gl_float = 0x0DE1, 0x1902, 0x1406
-    gl.glBindTexture(gl_texture_2d, texture.glo)
-    gl.glTexImage2D(gl_texture_2d, 0, DEPTH_BITS[bits], size[0], size[1], 0, gl_depth_component, gl_float, None)
-    stored = ctypes.c_int()
-    gl.glGetTexLevelParameteriv(gl_texture_2d, 0, 0x884A, ctypes.byref(stored))  # GL_TEXTURE_DEPTH_SIZE
-    gl.glBindTexture(gl_texture_2d, 0)
-    check_errors(ctx, f"creating a {bits}-bit depth buffer")
-    if stored.value != bits:
-        raise RasterError(f"--depth-bits {bits}: the GL driver gave a {stored.value}-bit depth buffer")
-    return texture
 
 
 @dataclass(eq=False)
@@ -98,7 +58,7 @@ class GBufferPass:
         import moderngl
 
         if self.depth_bits not in DEPTH_BITS:
-            raise RasterError(f"--depth-bits {self.depth_bits}: must be one of 16, 24, 32")
+            raise RasterError.for_parameter("depth_bits", self.depth_bits, "must be one of 16, 24, 32")
         if len(self.scene.lights) > MAX_LIGHTS:
             raise RasterError(f"scene: {len(self.scene.lights)} lights; the rasterizer shades with at most {MAX_LIGHTS}")
         ctx = self.ctx
@@ -126,8 +86,6 @@ class GBufferPass:
         self.shadow_atlas = None
         self.shadow_milliseconds = 0.0
         if self.shadows and self.scene.lights:
-            from .shadows import ShadowAtlas
-
             self.shadow_atlas = ShadowAtlas(ctx, self.scene, [g.depth_only for g in self._geometry])
             self.shadow_milliseconds = self.shadow_atlas.milliseconds
 
@@ -136,7 +94,7 @@ class GBufferPass:
         if targets is None:
             ctx = self.ctx
             color = [ctx.texture(size, 4, dtype="f4") for _ in range(4)] + [ctx.texture(size, 1, dtype="i4")]
-            depth = _depth_texture(ctx, size, self.depth_bits)
+            depth = depth_texture(ctx, size, bits=self.depth_bits)
             position = ctx.texture(size, 4, dtype="f4")
             linear_depth = ctx.texture(size, 1, dtype="f4")
             targets = {
@@ -206,8 +164,6 @@ class GBufferPass:
                      shadow_atlas=2)
         if atlas is None:
             return
-        from .shadows import TILE_SIZE
-
         count = len(self.scene.lights)
         first = np.zeros(MAX_LIGHTS, np.int32)
         first[:count] = atlas.first_tile

@@ -93,7 +93,7 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
     shadows : bool
         Shade the G-buffer with shadow maps (rendered once; ``shadow_map_ms``).
     ctx : moderngl.Context, optional
-        Default: a new headless context.
+        Default: a new headless context, released on return.
 
     Raises
     ------
@@ -114,41 +114,46 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
         raise InputError.for_parameter("frames", frames, "must be an integer between 1 and 10000")
     methods = check_methods(methods)
     check_variant(variant)
+    owned = ctx is None
     ctx = ctx or create_context()  # before the long work: no GL, no point
-    loaded = scene if isinstance(scene, gt.Scene) else gt.load_scene(scene)
-    camera = gt.camera_for(loaded, view, size)
-    params = params or SSRParams()
-    drawn = raster_scene(loaded, mirror=mirror)
-    if cubemap is None:
-        cubemap = gt.render_cubemap(loaded, resolution=cubemap_size, mirror=mirror)
-    gbuffer_pass = GBufferPass(ctx, drawn, depth_bits=depth_bits, shadows=shadows)
-    composite_pass = CompositePass(ctx)
-    cube_texture = upload_cubemap(ctx, cubemap)
-    timer = PassTimer(ctx)
     try:
-        # One untimed frame compiles every program and allocates every target.
-        for frame in range(frames + 1):
-            record = timer if frame > 0 else None
-            textures = gbuffer_pass.render(camera, timer=record)
-            outputs = {}
-            for method in methods:
-                if record:
-                    with timer.measure(f"ssr-{method}"):
+        loaded = scene if isinstance(scene, gt.Scene) else gt.load_scene(scene)
+        camera = gt.camera_for(loaded, view, size)
+        params = params or SSRParams()
+        drawn = raster_scene(loaded, mirror=mirror)
+        if cubemap is None:
+            cubemap = gt.render_cubemap(loaded, resolution=cubemap_size, mirror=mirror)
+        gbuffer_pass = GBufferPass(ctx, drawn, depth_bits=depth_bits, shadows=shadows)
+        composite_pass = CompositePass(ctx)
+        cube_texture = upload_cubemap(ctx, cubemap)
+        timer = PassTimer(ctx)
+        try:
+            # One untimed frame compiles every program and allocates every target.
+            for frame in range(frames + 1):
+                record = timer if frame > 0 else None
+                textures = gbuffer_pass.render(camera, timer=record)
+                outputs = {}
+                for method in methods:
+                    if record:
+                        with timer.measure(f"ssr-{method}"):
+                            traced = ssr_pass(ctx, textures, method=method, params=params)
+                    else:
                         traced = ssr_pass(ctx, textures, method=method, params=params)
-                else:
-                    traced = ssr_pass(ctx, textures, method=method, params=params)
-                composite_textures = composite_pass.render(textures, traced, cube_texture, cubemap, variant=variant,
-                                                           blend_mode=blend_mode, blur=blur, timer=record,
-                                                           timer_name=f"composite-{method}")
-                if frame == frames:  # the last frame is read back
-                    outputs[method] = (read_trace(traced), *read_composite(composite_textures))
-        result_gbuffer = read_gbuffer(textures, loaded.shape_names)
-        return RasterResult(gbuffer=result_gbuffer, traces={m: o[0] for m, o in outputs.items()},
-                            composites={m: o[1] for m, o in outputs.items()},
-                            reflections={m: o[2] for m, o in outputs.items()}, timings=dict(timer.samples),
-                            renderer=renderer(ctx), clock=timer.clock, depth_bits=depth_bits, frames=frames,
-                            variant=variant, warnings=list(drawn.warnings), shadows=shadows,
-                            shadow_map_ms=gbuffer_pass.shadow_milliseconds)
+                    composite_textures = composite_pass.render(textures, traced, cube_texture, cubemap,
+                                                               variant=variant, blend_mode=blend_mode, blur=blur,
+                                                               timer=record, timer_name=f"composite-{method}")
+                    if frame == frames:  # the last frame is read back
+                        outputs[method] = (read_trace(traced), *read_composite(composite_textures))
+            result_gbuffer = read_gbuffer(textures, loaded.shape_names)
+            return RasterResult(gbuffer=result_gbuffer, traces={m: o[0] for m, o in outputs.items()},
+                                composites={m: o[1] for m, o in outputs.items()},
+                                reflections={m: o[2] for m, o in outputs.items()}, timings=dict(timer.samples),
+                                renderer=renderer(ctx), clock=timer.clock, depth_bits=depth_bits, frames=frames,
+                                variant=variant, warnings=list(drawn.warnings), shadows=shadows,
+                                shadow_map_ms=gbuffer_pass.shadow_milliseconds)
+        finally:
+            cube_texture.release()
+            gbuffer_pass.release()
     finally:
-        cube_texture.release()
-        gbuffer_pass.release()
+        if owned:  # a context made here is released here, so the caller's stays current
+            ctx.release()

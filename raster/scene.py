@@ -17,6 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ssrtruth.cube import texel_directions
+from ssrtruth.gt.materials import shape_materials
+
 from .context import RasterError
 
 __all__ = ["DrawItem", "Light", "RasterScene", "raster_scene", "TESSELLATION"]
@@ -281,8 +284,6 @@ def raster_scene(scene, *, mirror=None) -> RasterScene:
     import drjit as dr
     import mitsuba as mi
 
-    from ssrtruth.gt.materials import shape_materials
-
     shapes = scene.mitsuba.shapes()
     mirror = list(mirror or ()) + list(getattr(scene, "mirror", ()))
     materials = shape_materials(shapes, scene.shape_names, mirror)
@@ -315,8 +316,6 @@ def raster_scene(scene, *, mirror=None) -> RasterScene:
 
 def environment_faces(environment, resolution: int) -> np.ndarray:
     """The environment's radiance at every texel of a GL cubemap, (6, N, N, 3) float32 (black without one)."""
-    from ssrtruth.cube import texel_directions
-
     if environment is None:
         return np.zeros((6, resolution, resolution, 3), np.float32)
     import drjit as dr

@@ -15,7 +15,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ssrtruth.camera import farthest_corner_distance, look_at_matrix, orthographic_matrix, perspective_matrix
+
 from .context import RasterError, check_errors, release_framebuffers
+from .programs import program, set_uniforms
+from .textures import depth_texture
 
 __all__ = ["ShadowAtlas", "TILE_SIZE", "tile_matrices"]
 
@@ -25,27 +29,6 @@ COLUMNS = 8
 #: Depth-slope bias of the shadow render (glPolygonOffset factor, units).
 POLYGON_OFFSET = (2.0, 4.0)
 _FACE_AXES = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
-
-
-def _look_at(eye, forward, up) -> np.ndarray:
-    f = np.asarray(forward, np.float64) / np.linalg.norm(forward)
-    s = np.cross(f, up)
-    s /= np.linalg.norm(s)
-    u = np.cross(s, f)
-    m = np.eye(4)
-    m[0, :3], m[1, :3], m[2, :3] = s, u, -f
-    m[:3, 3] = -m[:3, :3] @ np.asarray(eye, np.float64)
-    return m
-
-
-def _perspective_90(near: float, far: float) -> np.ndarray:
-    return np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0],
-                     [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)], [0, 0, -1.0, 0]])
-
-
-def _orthographic(half: float, near: float, far: float) -> np.ndarray:
-    return np.array([[1.0 / half, 0, 0, 0], [0, 1.0 / half, 0, 0],
-                     [0, 0, -2.0 / (far - near), -(far + near) / (far - near)], [0, 0, 0, 1.0]])
 
 
 def tile_matrices(lights, bounds_min, bounds_max) -> tuple[list, list, list]:
@@ -60,24 +43,26 @@ def tile_matrices(lights, bounds_min, bounds_max) -> tuple[list, list, list]:
     """
     lo, hi = np.asarray(bounds_min, np.float64), np.asarray(bounds_max, np.float64)
     centre, radius = (lo + hi) / 2, max(float(np.linalg.norm(hi - lo)) / 2, 1e-3)
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     matrices, first_tile, texel = [], [], []
     for light in lights:
         first_tile.append(len(matrices))
         if light.kind == "directional":
             direction = np.asarray(light.direction, np.float64)
             up = (0, 1, 0) if abs(direction[1]) < 0.9 else (1, 0, 0)
-            view = _look_at(centre - direction * radius * 1.01, direction, up)
-            matrices.append(_orthographic(radius * 1.01, 0.0, radius * 2.02) @ view)
+            view = look_at_matrix(eye=centre - direction * radius * 1.01, forward=direction, up=up)
+            projection = orthographic_matrix(half_width=radius * 1.01, half_height=radius * 1.01, near=0.0,
+                                             far=radius * 2.02)
+            matrices.append(projection @ view)
             texel.append(2.02 * radius / TILE_SIZE)
         else:
             position = np.asarray(light.position, np.float64)
-            far = max(float(np.max(np.linalg.norm(corners - position, axis=1))) * 1.01, 1e-2)
+            far = max(farthest_corner_distance(position, bounds_min=lo, bounds_max=hi) * 1.01, 1e-2)
             near = max(far * 1e-4, 1e-4)
-            projection = _perspective_90(near, far)
+            # 90 degrees, square: each tile is one face of a cube map.
+            projection = perspective_matrix(fov_y=90.0, aspect=1.0, near=near, far=far)
             for axis in _FACE_AXES:
                 up = (0, 0, 1) if axis[1] != 0 else (0, 1, 0)
-                matrices.append(projection @ _look_at(position, axis, up))
+                matrices.append(projection @ look_at_matrix(eye=position, forward=axis, up=up))
             texel.append(2.0 / TILE_SIZE)
     return matrices, first_tile, texel
 
@@ -110,9 +95,6 @@ class ShadowAtlas:
     def __post_init__(self):
         import moderngl
 
-        from .gbuffer import _depth_texture
-        from .programs import program, set_uniforms
-
         ctx = self.ctx
         corners = np.concatenate([item.corners[:, :3] for item in self.scene.items]) if self.scene.items \
             else np.zeros((1, 3), np.float32)
@@ -125,9 +107,9 @@ class ShadowAtlas:
             raise RasterError(f"scene: {len(self.scene.lights)} lights need a {size[0]}x{size[1]} shadow atlas, "
                               f"above this GL's {ctx.info['GL_MAX_TEXTURE_SIZE']}")
         try:
-            self.texture = _depth_texture(ctx, size, 32)
+            self.texture = depth_texture(ctx, size, bits=32)
         except RasterError:  # no libOpenGL: moderngl's 24-bit depth
-            self.texture = _depth_texture(ctx, size, 24)
+            self.texture = depth_texture(ctx, size, bits=24)
         packed = np.stack([m.T for m in matrices]) if matrices else np.eye(4)[None]
         self.tiles = ctx.buffer(np.ascontiguousarray(packed, dtype=np.float32).tobytes())
         framebuffer = ctx.framebuffer(depth_attachment=self.texture)

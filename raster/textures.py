@@ -1,4 +1,4 @@
-"""G-buffers as GL textures, and images in and out of them.
+"""G-buffers as GL textures, images in and out of them, and depth textures.
 
 This module is the raster boundary: numpy images (row 0 at the top) are
 flipped into GL's bottom-up texel rows on upload and back on read-back.
@@ -6,6 +6,8 @@ flipped into GL's bottom-up texel rows on upload and back on read-back.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,7 +15,69 @@ import numpy as np
 from ssrtruth.buffers import GBuffer
 from ssrtruth.camera import Camera
 
-__all__ = ["GBufferTextures", "upload_image", "read_image", "upload_gbuffer"]
+from .context import RasterError, check_errors
+
+__all__ = ["DEPTH_BITS", "GBufferTextures", "depth_texture", "upload_image", "read_image", "upload_gbuffer"]
+
+#: Depth-buffer formats: bits -> GL internal format.
+DEPTH_BITS = {16: 0x81A5, 24: 0x81A6, 32: 0x8CAC}  # DEPTH_COMPONENT16, 24, 32F
+
+
+def _gl_library():
+    for name in ("libOpenGL.so.0", "libGL.so.1", ctypes.util.find_library("OpenGL"), ctypes.util.find_library("GL")):
+        if not name:
+            continue
+        try:
+            return ctypes.CDLL(name)
+        except OSError:
+            continue
+    return None
+
+
+def depth_texture(ctx, size: tuple[int, int], *, bits: int):
+    """A depth texture of the requested precision.
+
+    moderngl's depth textures are 24-bit; the storage of one is re-specified
+    through libOpenGL (``glTexImage2D``, allowed for mutable textures) before
+    it is attached, so the depth test and the stored values use that format.
+
+    Parameters
+    ----------
+    ctx : moderngl.Context
+    size : (int, int)
+        ``(width, height)`` in texels.
+    bits : {16, 24, 32}
+        A key of :data:`DEPTH_BITS` (32: float).
+
+    Returns
+    -------
+    moderngl.Texture
+        Compare mode off: read as values (``texelFetch``).
+
+    Raises
+    ------
+    RasterError
+        Without libOpenGL for 16 or 32 bits, or when the driver gives another precision.
+    """
+    texture = ctx.depth_texture(size)
+    texture.compare_func = ""  # read as values by texelFetch, not as shadow-map comparisons
+    if bits == 24:
+        return texture
+    gl = _gl_library()
+    if gl is None:
+        raise RasterError.for_parameter("depth_bits", bits,
+                                        "needs libOpenGL (Debian package libopengl0); only 24 works without")
+    gl_texture_2d, gl_depth_component, gl_float = 0x0DE1, 0x1902, 0x1406
+    gl.glBindTexture(gl_texture_2d, texture.glo)
+    gl.glTexImage2D(gl_texture_2d, 0, DEPTH_BITS[bits], size[0], size[1], 0, gl_depth_component, gl_float, None)
+    stored = ctypes.c_int()
+    gl.glGetTexLevelParameteriv(gl_texture_2d, 0, 0x884A, ctypes.byref(stored))  # GL_TEXTURE_DEPTH_SIZE
+    gl.glBindTexture(gl_texture_2d, 0)
+    check_errors(ctx, f"creating a {bits}-bit depth buffer")
+    if stored.value != bits:
+        raise RasterError.for_parameter("depth_bits", bits,
+                                        f"the GL driver gave a {stored.value}-bit depth buffer")
+    return texture
 
 
 def upload_image(ctx, image: np.ndarray, *, dtype: str = "f4"):

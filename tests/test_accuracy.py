@@ -5,7 +5,8 @@ Every bound is a measured value with a stated margin. The measured values are
 in tests/accuracy_measured.json, written by `make accuracy-references`
 (tools/measure_accuracy.py: 320x180, cubemap 32^2, default SSR parameters and
 tolerances, on the project's CPU machine with llvm_ad_rgb); the margins are
-below. A failing case writes its class map, error map and metrics to
+ACCURACY in tests/tolerances.py. The renders are the session's (render_cache in
+tests/conftest.py, the same size and cubemap resolution). A failing case writes its class map, error map and metrics to
 test-artifacts/accuracy-<scene>-<view>-<method>/.
 """
 
@@ -21,17 +22,10 @@ from conftest import ARTIFACTS
 from ssrtruth import errors, ssr
 from ssrtruth.categories import Category
 from ssrtruth.testing import Bound, check_bounds
+from tolerances import ACCURACY, TOL
 
 MEASURED = json.loads((Path(__file__).parent / "accuracy_measured.json").read_text())
 SIZE = tuple(MEASURED["size"])
-
-# Margins. Shares move by a few tenths of a percent between LLVM builds and
-# kernel changes that do not change the algorithm; these margins catch real
-# regressions (a broken depth test moves correct_share by > 0.1).
-CORRECT_MARGIN = 0.02     # correct share of visible pixels may drop this much
-WRONG_MARGIN = 0.01       # false-hit share may rise this much (absolute) ...
-WRONG_FACTOR = 1.25       # ... or by this factor, whichever is larger
-RECOVERY_MARGIN = 0.05    # share of SSR's error a fallback recovers may drop this much
 
 CASES = sorted(MEASURED["values"])
 
@@ -39,41 +33,38 @@ CASES = sorted(MEASURED["values"])
 def bounds_for(key: str) -> list[Bound]:
     values = MEASURED["values"][key]
     why = f"measured {{:.4f}} for {key} by tools/measure_accuracy.py"
-    out = [Bound("correct_share_of_visible", minimum=values["correct_share_of_visible"] - CORRECT_MARGIN,
+    out = [Bound("correct_share_of_visible", minimum=values["correct_share_of_visible"] - ACCURACY.correct_margin,
                  why=why.format(values["correct_share_of_visible"])),
-           Bound("wrong_share", maximum=max(values["wrong_share"] + WRONG_MARGIN, values["wrong_share"] * WRONG_FACTOR),
+           Bound("wrong_share", maximum=max(values["wrong_share"] + ACCURACY.wrong_margin,
+                                            values["wrong_share"] * ACCURACY.wrong_factor),
                  why=why.format(values["wrong_share"]))]
     for metric in ("recovered.ssr+cm.escaped", "recovered.ssr+pccm.escaped", "recovered.ssr+cm.offscreen",
                    "recovered.ssr+pccm.offscreen"):
         value = values[metric]
         if value is not None:
-            out.append(Bound(metric, minimum=value - RECOVERY_MARGIN, why=why.format(value)))
+            out.append(Bound(metric, minimum=value - ACCURACY.recovery_margin, why=why.format(value)))
     return out
 
 
 def write_artifacts(key, classes, layers, metrics):
-    from ssrtruth import report
+    from ssrtruth import figures
 
     folder = ARTIFACTS / ("accuracy-" + key.replace("/", "-"))
     folder.mkdir(parents=True, exist_ok=True)
-    report.save_class_map(folder / "classes.png", classes, title=key)
+    figures.save_class_map(folder / "classes.png", classes, title=key)
     reflective = classes.category != Category.NOT_REFLECTIVE
-    report.save_error_heatmap(folder / "error-ssr.png", layers["error"]["ssr"], reflective,
-                              vmax=report.shared_error_scale({"ssr": layers["error"]["ssr"]}, reflective), title=key)
-    (folder / "metrics.json").write_text(json.dumps(metrics, indent=1, default=float))
+    figures.save_error_heatmap(folder / "error-ssr.png", layers["error"]["ssr"], reflective,
+                               vmax=figures.shared_error_scale({"ssr": layers["error"]["ssr"]}, reflective), title=key)
+    (folder / "metrics.json").write_text(json.dumps(metrics.to_dict(), indent=1, default=float))
     return folder
 
 
 @pytest.fixture(scope="module")
-def renders(gt):
-    cache = {}
+def renders(render_cache):
+    """The session's renders (tests/conftest.py) at the measured size and cubemap resolution."""
 
     def get(scene, view):
-        if (scene, view) not in cache:
-            loaded = gt.load_scene(scene)
-            cache[(scene, view)] = (loaded,) + gt.render(loaded, view=view, size=SIZE,
-                                                         cubemap_size=MEASURED["cubemap"])
-        return cache[(scene, view)]
+        return render_cache(scene, view, size=SIZE, cubemap_size=MEASURED["cubemap"])
 
     return get
 
@@ -105,7 +96,7 @@ def test_mirror_sphere_categories_follow_the_geometry(renders):
     t, which = intersect_spheres(start, d, spheres)
     analytic_escaped = ~np.isfinite(t)
     escaped = classes.category[rows, cols] == Category.ESCAPED
-    assert np.mean(escaped == analytic_escaped) >= 0.999  # grazing silhouettes only (see tolerances.py)
+    assert np.mean(escaped == analytic_escaped) >= TOL.analytic_hit_agreement  # grazing silhouettes only
     visible = classes.category[rows, cols] == Category.VISIBLE
     hit = start + d * np.where(np.isfinite(t), t, 0.0)[:, None]
     centres = np.array([spheres[k][0] if k >= 0 else np.zeros(3) for k in which])
@@ -139,7 +130,5 @@ def test_atrium_upper_gallery_reflects_from_off_screen(renders):
     assert upper, loaded.shape_names
     on_upper = truth.hit & np.isin(truth.hit_shape, upper)
     assert on_upper.sum() > 200
-    # Measured 0.669 of these off-screen at 320x180 (the camera looks down 10
-    # degrees; the rest is the gallery the camera does see). Margin 0.1.
-    assert np.mean(classes.category[on_upper] == Category.OFFSCREEN) >= 0.57
+    assert np.mean(classes.category[on_upper] == Category.OFFSCREEN) >= ACCURACY.atrium_gallery_offscreen
     assert not np.any(classes.outcome[on_upper & (classes.category == Category.OFFSCREEN)] == errors.Outcome.CORRECT)

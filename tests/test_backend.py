@@ -3,6 +3,8 @@ import pytest
 from ssrtruth import backend
 from ssrtruth.exceptions import BackendError
 
+pytestmark = pytest.mark.mitsuba  # backend.init and _llvm_major import Dr.Jit and Mitsuba
+
 
 def test_old_llvm_stops_with_a_clear_message(monkeypatch):
     monkeypatch.setattr(backend, "_chosen", None)

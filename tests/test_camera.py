@@ -91,12 +91,14 @@ def test_bad_camera_parameters(kwargs, message):
 def test_from_mitsuba_sensor_converts_fov_and_frame(gt):
     import mitsuba as mi
 
+    from ssrtruth.gt.sensor import camera_from_sensor
+
     sensor = mi.load_dict({
         "type": "perspective", "fov": 60.0, "fov_axis": "x", "near_clip": 0.5, "far_clip": 50.0,
         "to_world": mi.ScalarTransform4f().look_at(origin=[1, 2, 3], target=[0, 0, 0], up=[0, 1, 0]),
         "film": {"type": "hdrfilm", "width": 400, "height": 200},
     })
-    camera = Camera.from_sensor(sensor)
+    camera = camera_from_sensor(sensor)
     assert camera.size == (400, 200)
     expected_fov_y = math.degrees(2 * math.atan(math.tan(math.radians(30.0)) * 200 / 400))
     assert camera.fov_y == pytest.approx(expected_fov_y, rel=1e-6)
@@ -108,4 +110,20 @@ def test_from_mitsuba_sensor_converts_fov_and_frame(gt):
     np.testing.assert_allclose(right, np.cross(forward, [0, 1, 0]) / np.linalg.norm(np.cross(forward, [0, 1, 0])),
                                atol=1e-6)
     # Resizing keeps the vertical fov.
-    assert Camera.from_sensor(sensor, size=(100, 100)).fov_y == pytest.approx(camera.fov_y)
+    assert camera_from_sensor(sensor, size=(100, 100)).fov_y == pytest.approx(camera.fov_y)
+
+
+def test_sensor_to_world_is_mitsubas_look_at(gt):
+    import mitsuba as mi
+
+    from ssrtruth.camera import camera_to_world_matrix
+    from ssrtruth.gt.sensor import camera_from_sensor, sensor_to_world
+
+    eye, target = [1.0, 2.0, 3.0], [0.0, 0.5, -1.0]
+    ours = sensor_to_world(camera_to_world_matrix(eye=eye, target=target, up=[0.0, 1.0, 0.0]))
+    mitsuba = mi.ScalarTransform4f().look_at(origin=eye, target=target, up=[0, 1, 0])
+    np.testing.assert_allclose(np.array(ours.matrix), np.array(mitsuba.matrix), atol=1e-6)
+    sensor = mi.load_dict({"type": "perspective", "fov": 45.0, "fov_axis": "y", "to_world": ours,
+                           "film": {"type": "hdrfilm", "width": 64, "height": 48}})
+    camera = camera_from_sensor(sensor)
+    np.testing.assert_allclose(camera.camera_to_world, look_at(eye, target), atol=1e-6)

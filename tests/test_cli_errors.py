@@ -39,6 +39,7 @@ def test_missing_scene_file(capsys, tmp_path, out_dir):
     assert_nothing_written(out_dir)
 
 
+@pytest.mark.mitsuba  # the CLI loads the scene with Mitsuba
 def test_malformed_scene_file(capsys, tmp_path, out_dir):
     bad = tmp_path / "bad.xml"
     bad.write_text('<scene version="3.0.0"><shape type="sphere">\n')
@@ -52,6 +53,7 @@ def test_unknown_bundled_scene(capsys, out_dir):
     assert_one_line_error(code, err, "no-such-scene", "not a bundled scene")
 
 
+@pytest.mark.mitsuba  # the CLI loads the scene with Mitsuba
 def test_unknown_view(capsys, tmp_path, out_dir):
     code, _, err = run_cli(capsys, "render", write_scene(tmp_path), "--view", "side", "-o", out_dir)
     assert_one_line_error(code, err, "view 'side'", "front")
@@ -66,18 +68,21 @@ def test_bad_size(capsys, tmp_path, out_dir, size, fragment):
     assert_nothing_written(out_dir)
 
 
+@pytest.mark.mitsuba  # the CLI loads the scene with Mitsuba
 def test_near_not_below_far(capsys, tmp_path, out_dir):
     code, _, err = run_cli(capsys, "render", write_scene(tmp_path, near=5.0, far=2.0), "-o", out_dir)
     assert_one_line_error(code, err, "near", "far")
     assert_nothing_written(out_dir)
 
 
+@pytest.mark.mitsuba  # the CLI loads the scene with Mitsuba
 def test_no_reflective_surface_in_view(capsys, tmp_path, out_dir):
     code, _, err = run_cli(capsys, "render", write_scene(tmp_path, floor=FLOOR_DIFFUSE), "-o", out_dir)
     assert_one_line_error(code, err, "no reflective surface in view", "--mirror")
     assert_nothing_written(out_dir)
 
 
+@pytest.mark.mitsuba  # the CLI loads the scene with Mitsuba
 def test_mirror_override_makes_it_reflective(capsys, tmp_path, out_dir):
     scene = write_scene(tmp_path, floor=FLOOR_DIFFUSE)
     code, out, err = run_cli(capsys, "render", scene, "--mirror", "flo*", "--cubemap-size", 8, "-q", "-o", out_dir)
@@ -85,6 +90,7 @@ def test_mirror_override_makes_it_reflective(capsys, tmp_path, out_dir):
     assert (out_dir / "truth.exr").is_file()
 
 
+@pytest.mark.mitsuba  # the CLI loads the scene with Mitsuba
 def test_mirror_glob_matching_nothing(capsys, tmp_path, out_dir):
     code, _, err = run_cli(capsys, "render", write_scene(tmp_path), "--mirror", "wall-*", "-o", out_dir)
     assert_one_line_error(code, err, "--mirror 'wall-*'", "matches no shape")
@@ -99,6 +105,7 @@ def test_output_is_a_file(capsys, tmp_path):
     assert target.read_text() == "x"
 
 
+@pytest.mark.mitsuba  # the CLI loads the scene with Mitsuba
 def test_scene_without_views(capsys, tmp_path, out_dir):
     code, _, err = run_cli(capsys, "render", write_scene(tmp_path, sensor=False), "-o", out_dir)
     assert_one_line_error(code, err, "defines no view")
@@ -122,6 +129,7 @@ def test_failure_while_writing_leaves_no_partial_output(tmp_path, monkeypatch, g
     assert list(out.iterdir()) == []
 
 
+@pytest.mark.mitsuba  # the CLI loads the scene with Mitsuba
 def test_successful_render_writes_every_file_and_no_temporaries(capsys, tmp_path, out_dir):
     from ssrtruth.outputs import GROUND_TRUTH_FILES
 
@@ -132,6 +140,7 @@ def test_successful_render_writes_every_file_and_no_temporaries(capsys, tmp_path
     assert "tracing G-buffer" in err  # progress lines
 
 
+@pytest.mark.mitsuba  # the CLI loads the scene with Mitsuba
 def test_scenes_lists_bundled_scenes_and_views(capsys):
     code, out, err = run_cli(capsys, "scenes")
     assert code == 0, err
@@ -140,6 +149,7 @@ def test_scenes_lists_bundled_scenes_and_views(capsys):
     assert sum(1 for line in out.splitlines() if not line.startswith(" ")) == 5
 
 
+@pytest.mark.mitsuba  # the CLI loads the scene with Mitsuba
 def test_bench_command_prints_its_figures(capsys):
     # Not a timing test: only that the benchmark runs and reports each figure.
     code, out, err = run_cli(capsys, "bench", "gt", "--scene", "mirror-sphere", "--size", "64x36",

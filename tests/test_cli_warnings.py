@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import pytest
 from test_cli_errors import run_cli
 
 
+@pytest.mark.mitsuba  # `ssrtruth render` of a mesh file
 def test_missing_texture_is_a_one_line_warning(capsys, tmp_path):
     (tmp_path / "quad.mtl").write_text("newmtl painted\nKd 0.2 0.4 0.6\nmap_Kd missing.png\n")
     (tmp_path / "quad.obj").write_text("mtllib quad.mtl\nv -1 0 -1\nv 1 0 -1\nv 1 0 1\nv -1 0 1\n"

@@ -12,6 +12,7 @@ from scene_files import write_scene
 from ssrtruth import errors, ssr
 from ssrtruth.categories import Category
 from ssrtruth.cli import main
+from ssrtruth.metrics import Report
 from ssrtruth.testing import Bound, assert_bounds, check_bounds
 
 
@@ -34,9 +35,10 @@ def test_class_codes_are_stable_and_distinct():
 def test_outcomes_partition_reflective_pixels(atrium):
     gbuffer, truth, _, result, metrics, classes, _ = atrium
     reflective = gbuffer.reflective
-    assert metrics["counts"]["reflective"] == reflective.sum()
-    assert sum(metrics["counts"]["category"].values()) == reflective.sum()
-    assert sum(sum(row.values()) for row in metrics["confusion"].values()) == reflective.sum()
+    assert metrics.counts.reflective == reflective.sum()
+    assert sum(metrics.counts.category.values()) == reflective.sum()
+    assert sum(metrics.counts.outcome.values()) == reflective.sum()
+    assert sum(sum(row.values()) for row in metrics.confusion.values()) == reflective.sum()
     # No SSR hit -> none; escaped or off-screen truth -> never correct.
     assert np.all(classes.outcome[reflective & ~result.hit] == errors.Outcome.NONE)
     for category in (Category.ESCAPED, Category.OFFSCREEN):
@@ -59,17 +61,17 @@ def test_cell_statistics_equal_scikit_image(atrium):
     data_range = float(reference[gbuffer.reflective].max())
     cell = (classes.category == Category.VISIBLE) & (classes.outcome == errors.Outcome.CORRECT)
     test = layers["reflection"]["ssr+cm"][cell]
-    stats = metrics["reflection_error"]["ssr+cm"]["cells"]["visible"]["correct"]
-    assert stats["pixels"] == cell.sum()
-    assert stats["mae"] == pytest.approx(float(np.abs(test - reference[cell]).mean()), rel=1e-6)
-    assert stats["psnr"] == pytest.approx(peak_signal_noise_ratio(reference[cell], test, data_range=data_range),
-                                          rel=1e-6)
+    stats = metrics.reflection_error["ssr+cm"].cells["visible"]["correct"]
+    assert stats.pixels == cell.sum()
+    assert stats.mae == pytest.approx(float(np.abs(test - reference[cell]).mean()), rel=1e-6)
+    assert stats.psnr == pytest.approx(peak_signal_noise_ratio(reference[cell], test, data_range=data_range),
+                                       rel=1e-6)
 
 
 def test_cubemap_recovers_most_escaped_error_in_the_open_atrium(atrium):
     # The sky is infinitely far: CM gives it back (measured 0.976 at 320x180).
     _, _, _, _, metrics, _, _ = atrium
-    assert metrics["recovered"]["ssr+cm"]["escaped"] > 0.9
+    assert metrics.recovered["ssr+cm"]["escaped"] > 0.9
 
 
 def test_testing_helper_explains_failures(atrium):
@@ -83,6 +85,7 @@ def test_testing_helper_explains_failures(atrium):
     with pytest.raises(AssertionError, match="2 accuracy bound"):
         assert_bounds(metrics, bounds)
     assert_bounds({"methods": {"screen": metrics}}, bounds[:1], method="screen")
+    assert check_bounds(metrics.to_dict(), bounds) == failures
 
 
 @pytest.fixture(scope="module")
@@ -99,9 +102,12 @@ def test_run_writes_the_whole_report(run_dir):
 
     for name in report_files(["screen", "view"]):
         assert (run_dir / name).is_file(), name
-    report = json.loads((run_dir / "report.json").read_text())
-    assert set(report["methods"]) == {"screen", "view"}
-    assert report["scene"] == "scene" and report["size"] == [64, 36]
+    data = json.loads((run_dir / "report.json").read_text())
+    report = Report.from_dict(data)
+    assert report.to_dict() == data
+    assert set(report.methods) == {"screen", "view"}
+    assert report.scene == "scene" and report.size == (64, 36)
+    assert report.files == sorted(report_files(["screen", "view"]))
     html = (run_dir / "report.html").read_text()
     assert "http://" not in html and "https://" not in html
     assert html.count("data:image/png;base64,") >= 2 * 7

@@ -10,6 +10,7 @@ from ssrtruth import fallback
 from ssrtruth.exceptions import InputError
 from ssrtruth.ssr import trace
 from ssrtruth.vocabulary import VARIANTS
+from tolerances import FALLBACK
 
 
 def test_pccm_directions_match_the_reference():
@@ -56,16 +57,14 @@ def mirror_sphere(render_cache):
 def test_cubemap_gives_back_the_sky_where_mirror_rays_escape(mirror_sphere):
     # The sky is infinitely far away: seen from the probe or from the mirror it is
     # the same, so CM must reproduce the truth on escaped pixels except where a
-    # sphere hides that direction from the probe; nearest-texel lookup of a
-    # 32^2 cubemap adds a little. Measured (320x180, view front): 0.990 of
-    # escaped pixels within 5 %, median relative error 0.0070.
+    # sphere hides that direction from the probe (FALLBACK: how it was measured).
     gbuffer, truth, cubemap = mirror_sphere
     escaped = gbuffer.reflective & ~truth.hit
     _, directions = fallback.reflection_world(gbuffer)
     cm = fallback.cubemap_lookup(cubemap, directions[escaped])
     relative = np.abs(cm - truth.reflection[escaped]).max(axis=-1) / truth.reflection[escaped].max(axis=-1)
-    assert np.median(relative) < 0.02
-    assert np.mean(relative < 0.05) > 0.95
+    assert np.median(relative) < FALLBACK.sky_median_rel
+    assert np.mean(relative < FALLBACK.sky_close_rel) > FALLBACK.sky_close_share
 
 
 def test_variants_share_the_truths_fresnel_and_keep_non_reflective_pixels(mirror_sphere):

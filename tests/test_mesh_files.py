@@ -7,11 +7,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import ASSETS
+from tolerances import MESHES
 
 from ssrtruth.exceptions import InputError
 
 CORNELL = ASSETS / "cornell-box"
-needs_assets = pytest.mark.skipif(not CORNELL.is_dir(), reason=f"third-party assets not found at {ASSETS}")
+
+
+def needs_assets(test):
+    """Marked ``assets`` (``make test-fast`` leaves it out); skipped where the assets are absent."""
+    skip = pytest.mark.skipif(not CORNELL.is_dir(), reason=f"third-party assets not found at {ASSETS}")
+    return pytest.mark.assets(skip(test))
 
 OBJ = """mtllib box.mtl
 v 0 0 0
@@ -138,13 +144,15 @@ def test_model_on_an_added_mirror_floor(gt, relative):
     assert any(d.startswith("camera: framing the bounds") for d in scene.defaults), "an object is seen from outside"
     gbuffer, truth = gt.render_views(scene, size=(160, 90))
     model = [i for i, n in enumerate(scene.shape_names) if n != "floor"]
-    # Measured at 160x90 (default camera): reflective share 0.285 (bunny) / 0.32
-    # (teapot); 8.4 % / 19.4 % of mirror rays hit the model.
-    assert gbuffer.reflective.mean() > 0.2
-    assert np.isin(truth.hit_shape[gbuffer.reflective], model).mean() > 0.05  # the model seen in the mirror
+    # Measured at 160x90 (default camera): see MESHES.
+    assert gbuffer.reflective.mean() > MESHES.model_reflective_share
+    # The model seen in the mirror.
+    assert np.isin(truth.hit_shape[gbuffer.reflective], model).mean() > MESHES.model_in_mirror_share
 
 
 @needs_assets
+@pytest.mark.mitsuba
+@pytest.mark.slow
 @pytest.mark.parametrize("box", ["CornellBox-Original", "CornellBox-Mirror", "CornellBox-Glossy-Floor"])
 def test_cornell_boxes_through_ssrtruth_run(tmp_path, box):
     import json
@@ -160,6 +168,7 @@ def test_cornell_boxes_through_ssrtruth_run(tmp_path, box):
 
 
 @needs_assets
+@pytest.mark.slow
 def test_conference_room_ply_without_normals_loads(gt):
     conference = ASSETS / "conference" / "conference.ply"
     with pytest.warns(UserWarning, match="dropped 53627 degenerate .zero-area. faces of 331179"):
@@ -184,7 +193,7 @@ def test_camera_options_for_mesh_files(gt, tmp_path, capsys):
     camera = gt.camera_for(scene)
     np.testing.assert_allclose(camera.eye, [0, 3, 4], atol=1e-5)
     assert camera.fov_y == pytest.approx(30.0, rel=1e-5)
-    with pytest.raises(InputError, match="equals --look-at"):
+    with pytest.raises(InputError, match="equals the point looked at"):
         gt.load_scene(tmp_path / "tri.obj", camera=CameraChoice(look_from=(1, 1, 1), look_at=(1, 1, 1)))
     code = main(["render", str(tmp_path / "tri.obj"), "--fov", "200", "-o", str(tmp_path / "out")])
     assert code == 2 and "--fov 200" in capsys.readouterr().err
@@ -192,7 +201,7 @@ def test_camera_options_for_mesh_files(gt, tmp_path, capsys):
     from scene_files import write_scene
 
     code = main(["render", str(write_scene(tmp_path)), "--mirror-floor", "-o", str(tmp_path / "out2")])
-    assert code == 2 and "apply to mesh files" in capsys.readouterr().err
+    assert code == 2 and "--mirror-floor: applies to mesh files only" in capsys.readouterr().err
 
 
 TINY_PLY = ("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
@@ -218,6 +227,7 @@ def test_truncated_and_corrupt_files_are_one_line_errors(gt, tmp_path, capsys):
 
 
 @needs_assets
+@pytest.mark.slow
 def test_conference_room_camera_is_inside_and_sees_lit_front_faces(gt):
     import mitsuba as mi
 
@@ -238,10 +248,8 @@ def test_conference_room_camera_is_inside_and_sees_lit_front_faces(gt):
     si = scene.mitsuba.ray_intersect(ray)
     front = (si.is_valid().numpy() & (np.sum(si.n.numpy().T * directions, axis=1) < 0)).reshape(gbuffer.valid.shape)
     lit = gbuffer.valid & (gbuffer.color.max(axis=2) > 1e-3)
-    # Measured at 96x54: 95.3 % of pixels on lit front faces, 98.4 % on front
-    # faces (from the earlier camera outside, at [468, 454, 2598]: 1.4 %, the
-    # rest the back of the walls).
-    assert (front & lit).mean() > 0.9
+    # Measured at 96x54: see MESHES.
+    assert (front & lit).mean() > MESHES.conference_lit_front_share
     # A closed room: the mirror floor is in view and its rays come back.
     assert gbuffer.reflective.mean() > 0.05 and truth.hit[gbuffer.reflective].mean() > 0.99
 

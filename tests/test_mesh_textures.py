@@ -14,6 +14,7 @@ from mesh_builders import (
     write_gltf,
     write_textured_obj,
 )
+from tolerances import MESHES
 
 SIZE = (32, 32)
 #: Pixels (row, col) at the centres of the quad's four quadrants seen from
@@ -60,8 +61,8 @@ def test_obj_map_kd_matches_mitsubas_own_obj_loader(gt, tmp_path, front_camera):
     native = gt.load_scene(xml)
     reference, _ = gt.render_views(native, size=SIZE, mirror=["*"])
     np.testing.assert_array_equal(reference.valid, gbuffer.valid)
-    # Measured: max difference 9.5e-7 (float32 rounding of the two paths); 1e-5 is ten times that.
-    np.testing.assert_allclose(gbuffer.albedo, reference.albedo, atol=1e-5)
+    # float32 rounding of the two paths (MESHES.native_obj_albedo_abs: how it was measured).
+    np.testing.assert_allclose(gbuffer.albedo, reference.albedo, atol=MESHES.native_obj_albedo_abs)
 
 
 def test_missing_texture_warns_with_the_file_and_uses_kd(gt, tmp_path, front_camera):

@@ -13,6 +13,7 @@ from ssrtruth.cli import main
 from test_cli_errors import assert_nothing_written, assert_one_line_error, run_cli
 
 
+@pytest.mark.slow  # a whole raster pipeline through the CLI
 def test_raster_command_writes_buffers_results_and_timings(gl_context, capsys, tmp_path):
     from ssrtruth import exr
     from ssrtruth.outputs import raster_files
@@ -38,6 +39,7 @@ def test_raster_command_writes_buffers_results_and_timings(gl_context, capsys, t
     assert "composite-ssr-pccm.R" in channels and "reflection.R" in channels
 
 
+@pytest.mark.slow  # a whole raster pipeline through the CLI
 def test_run_with_raster_gbuffer_traces_the_rasterized_buffer(gl_context, capsys, tmp_path):
     from ssrtruth import exr
 
@@ -53,6 +55,7 @@ def test_run_with_raster_gbuffer_traces_the_rasterized_buffer(gl_context, capsys
     assert report["methods"]["screen"]["correct_share_of_visible"] > 0.5
 
 
+@pytest.mark.mitsuba  # the command loads the scene before it fails
 def test_raster_bad_frames(capsys, tmp_path):
     out = tmp_path / "out"
     code, _, err = run_cli(capsys, "raster", "mirror-sphere", "--size", "32x18", "--frames", "0", "-o", out)
@@ -68,6 +71,7 @@ def test_raster_unsupported_shape_names_it(gl_context, capsys, tmp_path):
     assert_nothing_written(out)
 
 
+@pytest.mark.mitsuba  # the command loads the scene before it fails
 def test_no_gl_context_is_one_line(capsys, tmp_path, monkeypatch):
     import moderngl
 

@@ -8,64 +8,65 @@ Mitsuba's G-buffer), depth and normals must agree on at least 99 % of pixels
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
 
 from scene_files import write_cylinder_scene
 
 from conftest import save_failure_images
-
-
-@dataclass(frozen=True)
-class RasterTolerances:
-    # Share of non-silhouette pixels that must agree (required by the issue).
-    agreement: float = 0.99
-    # Window depth, |raster - Mitsuba|. 16 bits: one quantum 2^-16 = 1.5e-5
-    # (measured max 9.2e-6 over the 10 bundled views at 320x180). 24 bits and
-    # 32-bit float: the float32 window depth near 1 has an ulp of 6e-8, and
-    # Mitsuba's float32 sphere hits are off by ~4e-4 m (tests/tolerances.py):
-    # measured p99 9.5e-7, max 3.0e-6 (mirror-sphere low), 1.8e-7 elsewhere.
-    depth: dict = None
-    # Normals: cos between the raster's interpolated normal and Mitsuba's
-    # shading normal; measured p1 0.9999999 on every view (tessellated
-    # spheres: 256 x 128 segments).
-    normal_cos: float = 0.9999
-    # Shape ids and valid masks, share of all pixels: measured >= 0.9930
-    # (nave altar, 16 bits: z-fighting of coplanar floor decals), >= 0.9999
-    # with 24 bits.
-    shape_agreement: float = 0.99
-    # Colour of non-reflective pixels within 1 % of Mitsuba's, share (see the test).
-    colour_agreement: float = 0.9
-    # Composite pass vs resolve_variants on the same inputs: float32 rounding
-    # (measured max 1.2e-6 on atrium with blur 20).
-    composite_abs: float = 1e-5
-
-    def depth_tolerance(self, bits: int) -> float:
-        return 2.0 ** -16 if bits == 16 else 2e-6
-
-
-TOL = RasterTolerances()
+from tolerances import RASTER_GBUFFER as TOL
 
 VIEWS = [("mirror-sphere", "front"), ("mirror-sphere", "low"), ("cornell-mirror", "front"),
          ("cornell-mirror", "corner"), ("atrium", "nave"), ("atrium", "aisle"), ("table-room", "table"),
          ("table-room", "window"), ("nave", "aisle"), ("nave", "altar")]
 
 
+def _on_worker_of(scene: str):
+    """Tests of one scene share its G-buffer passes (shadow atlases) and rasterized
+    views: under ``--dist loadgroup`` they run on one xdist worker."""
+    return pytest.mark.xdist_group(f"raster-gbuffer-{scene}")
+
+
 @pytest.fixture(scope="module")
-def raster_scenes(gt):
+def raster_scenes(render_cache):
     from ssrtruth.raster.scene import raster_scene
 
     cache = {}
 
     def get(name):
         if name not in cache:
-            loaded = gt.load_scene(name)
+            loaded = render_cache.scene(name)
             cache[name] = (loaded, raster_scene(loaded))
         return cache[name]
 
     return get
+
+
+@pytest.fixture(scope="module")
+def rasterized(_gl_session, raster_scenes):
+    """``get(scene, view, camera, bits) -> GBuffer``: the view rasterized with
+    shadow maps, once per module. One GBufferPass (one shadow atlas) per scene
+    and depth precision renders all its views, as it does a game's frames."""
+    from ssrtruth.raster.gbuffer import GBufferPass, read_gbuffer
+
+    passes, results = {}, {}
+
+    def get(scene_name, view, camera, bits):
+        key = (scene_name, view, camera.size, bits)
+        if key not in results:
+            loaded, raster = raster_scenes(scene_name)
+            if (scene_name, bits) not in passes:
+                passes[(scene_name, bits)] = GBufferPass(_gl_session, raster, depth_bits=bits)
+            results[key] = read_gbuffer(passes[(scene_name, bits)].render(camera), loaded.shape_names)
+        return results[key]
+
+    yield get
+    with _gl_session:  # see gl_context
+        _gl_session.error  # errors of the last test are its own (gl_context)
+        for gbuffer_pass in passes.values():
+            gbuffer_pass.release()
+        error = _gl_session.error
+    assert error == "GL_NO_ERROR", f"GL error releasing the G-buffer passes: {error}"
 
 
 def _silhouettes(shape_id: np.ndarray) -> np.ndarray:
@@ -74,35 +75,24 @@ def _silhouettes(shape_id: np.ndarray) -> np.ndarray:
     return ndimage.maximum_filter(shape_id, 3) != ndimage.minimum_filter(shape_id, 3)
 
 
-def _rasterize(ctx, raster, camera, shape_names, bits):
-    from ssrtruth.raster.gbuffer import GBufferPass, read_gbuffer
-
-    gbuffer_pass = GBufferPass(ctx, raster, depth_bits=bits)
-    try:
-        return read_gbuffer(gbuffer_pass.render(camera), shape_names)
-    finally:
-        gbuffer_pass.release()
-
-
 # 24 bits on every view; 16 and 32 on one view of a curved and of a flat scene.
-DEPTH_CASES = [(scene, view, 24) for scene, view in VIEWS] + \
-    [(scene, view, bits) for scene, view in (("mirror-sphere", "front"), ("nave", "altar")) for bits in (16, 32)]
+DEPTH_CASES = [pytest.param(scene, view, bits, marks=_on_worker_of(scene)) for scene, view, bits in
+               [(scene, view, 24) for scene, view in VIEWS] +
+               [(scene, view, bits) for scene, view in (("mirror-sphere", "front"), ("nave", "altar"))
+                for bits in (16, 32)]]
 
 
 @pytest.mark.parametrize("scene_name, view, bits", DEPTH_CASES)
-def test_rasterized_depth_and_normals_match_mitsuba(gl_context, render_cache, raster_scenes, scene_name, view, bits):
-    loaded, raster = raster_scenes(scene_name)
+def test_rasterized_depth_and_normals_match_mitsuba(gl_context, render_cache, rasterized, scene_name, view, bits):
     _, mitsuba, _, _ = render_cache(scene_name, view)
-    ours = _rasterize(gl_context, raster, mitsuba.camera, loaded.shape_names, bits)
+    ours = rasterized(scene_name, view, mitsuba.camera, bits)
     inner = mitsuba.valid & ~_silhouettes(mitsuba.shape_id)
     depth_ok = np.abs(ours.depth - mitsuba.depth) <= TOL.depth_tolerance(bits)
     normal_ok = np.sum(ours.normal * mitsuba.normal, axis=-1) >= TOL.normal_cos
     shapes_ok = (ours.shape_id == mitsuba.shape_id) & (ours.valid == mitsuba.valid)
-    # Linear depth is resolved from the depth buffer as an engine does, in
-    # float32: linearising a window depth near 1 amplifies its rounding by about
-    # z / near (measured max 4.1e-5 relative against float64, every view).
+    # Linear depth is resolved from the depth buffer as an engine does, in float32.
     expected_linear = mitsuba.camera.linear_depth(ours.depth.astype(np.float64))
-    np.testing.assert_allclose(ours.linear_depth[ours.valid], expected_linear[ours.valid], rtol=2e-4)
+    np.testing.assert_allclose(ours.linear_depth[ours.valid], expected_linear[ours.valid], rtol=TOL.linear_depth_rel)
     shares = {"depth": depth_ok[inner].mean(), "normal": normal_ok[inner].mean(), "shape": shapes_ok.mean()}
     if min(shares["depth"], shares["normal"]) < TOL.agreement or shares["shape"] < TOL.shape_agreement:
         save_failure_images(f"raster-gbuffer-{scene_name}-{view}-{bits}", depth_ok=depth_ok, normal_ok=normal_ok,
@@ -116,32 +106,30 @@ def test_rasterized_depth_and_normals_match_mitsuba(gl_context, render_cache, ra
     np.testing.assert_allclose(ours.r0[both & ours.reflective], mitsuba.r0[both & ours.reflective], atol=1e-6)
 
 
-def test_depth_buffer_has_the_requested_precision(gl_context, render_cache, raster_scenes):
-    loaded, raster = raster_scenes("mirror-sphere")
+@_on_worker_of("mirror-sphere")
+def test_depth_buffer_has_the_requested_precision(gl_context, render_cache, rasterized):
     _, mitsuba, _, _ = render_cache("mirror-sphere", "front")
     quantum = 65535.0
-    depth16 = _rasterize(gl_context, raster, mitsuba.camera, loaded.shape_names, 16).depth[mitsuba.valid]
+    depth16 = rasterized("mirror-sphere", "front", mitsuba.camera, 16).depth[mitsuba.valid]
     # A 16-bit buffer stores k / 65535: read back as float, every value is within float32 rounding of one.
     np.testing.assert_allclose(depth16 * quantum, np.round(depth16 * quantum), atol=2e-3)
-    depth32 = _rasterize(gl_context, raster, mitsuba.camera, loaded.shape_names, 32).depth[mitsuba.valid]
+    depth32 = rasterized("mirror-sphere", "front", mitsuba.camera, 32).depth[mitsuba.valid]
     off_grid = np.abs(depth32 * quantum - np.round(depth32 * quantum)) > 2e-3
     assert off_grid.mean() > 0.9  # a float buffer is not on the 16-bit grid
 
 
-def test_background_and_positions_follow_gbuffer_conventions(gl_context, render_cache, raster_scenes):
-    loaded, raster = raster_scenes("mirror-sphere")
+@_on_worker_of("mirror-sphere")
+def test_background_and_positions_follow_gbuffer_conventions(gl_context, render_cache, rasterized):
     _, mitsuba, _, _ = render_cache("mirror-sphere", "front")
-    ours = _rasterize(gl_context, raster, mitsuba.camera, loaded.shape_names, 32)
+    ours = rasterized("mirror-sphere", "front", mitsuba.camera, 32)
     camera = mitsuba.camera
     background = ~ours.valid
     assert background.any()
     assert np.all(ours.depth[background] == 1.0) and np.all(ours.shape_id[background] == -1)
     np.testing.assert_allclose(ours.linear_depth[background], camera.far, rtol=1e-6)
-    # The sky: escaped pixels show the environment, drawn from a 128^2 cubemap
-    # baked with Mitsuba's own eval and filtered bilinearly (a skybox): measured
-    # median relative difference 1e-5, max 3.7 % on mirror-sphere's gradient sky.
+    # The sky: escaped pixels show the environment, drawn from a 128^2 cubemap (a skybox).
     relative = np.abs(ours.color - mitsuba.color)[background] / np.maximum(mitsuba.color[background], 1e-6)
-    assert np.median(relative) < 1e-3 and relative.max() < 0.05
+    assert np.median(relative) < TOL.sky_median_rel and relative.max() < TOL.sky_max_rel
     # Positions are reconstructed from depth and reproject onto their own pixel centres.
     rows, cols = np.nonzero(ours.valid)
     projected = camera.view_to_pixel(ours.position[rows, cols].astype(np.float64))
@@ -156,26 +144,24 @@ def _colour_agreement(ours, mitsuba) -> float:
     return float((relative[inner] <= 0.01).mean())
 
 
-@pytest.mark.parametrize("scene_name, view", VIEWS)
-def test_lighting_with_shadow_maps_matches_the_ground_truth_colour(gl_context, render_cache, raster_scenes,
+@pytest.mark.parametrize("scene_name, view", [pytest.param(*case, marks=_on_worker_of(case[0])) for case in VIEWS])
+def test_lighting_with_shadow_maps_matches_the_ground_truth_colour(gl_context, render_cache, rasterized,
                                                                    scene_name, view):
-    # The G-buffer pass shades like the truth's colour layer (emission + Lambert
-    # from delta lights), shadows from a 1024^2-per-tile depth atlas where the
-    # truth traces shadow rays. Measured share within 1 % at 320x180: 0.924
-    # (atrium aisle: blurred sun-shadow edges) to 0.9995 (cornell-mirror corner).
-    loaded, raster = raster_scenes(scene_name)
+    # The G-buffer pass shades like the truth's colour layer, shadows from a
+    # depth atlas where the truth traces shadow rays (TOL.colour_agreement).
     _, mitsuba, _, _ = render_cache(scene_name, view)
-    ours = _rasterize(gl_context, raster, mitsuba.camera, loaded.shape_names, 24)
+    ours = rasterized(scene_name, view, mitsuba.camera, 24)
     agreement = _colour_agreement(ours, mitsuba)
     if agreement < TOL.colour_agreement:
         save_failure_images(f"raster-colour-{scene_name}-{view}", raster=ours.color, mitsuba=mitsuba.color)
     assert agreement >= TOL.colour_agreement
 
 
+@_on_worker_of("atrium")
 def test_shadow_maps_are_what_makes_the_colours_agree(gl_context, render_cache, raster_scenes):
     from ssrtruth.raster.gbuffer import GBufferPass, read_gbuffer
 
-    # Without them the sunlit hall is lit everywhere: measured 0.157 (atrium nave) against 0.952 with them.
+    # Without them the sunlit hall is lit everywhere (TOL.unshadowed_colour_agreement).
     loaded, raster = raster_scenes("atrium")
     _, mitsuba, _, _ = render_cache("atrium", "nave")
     unshadowed = GBufferPass(gl_context, raster, shadows=False)
@@ -183,7 +169,7 @@ def test_shadow_maps_are_what_makes_the_colours_agree(gl_context, render_cache, 
         ours = read_gbuffer(unshadowed.render(mitsuba.camera), loaded.shape_names)
     finally:
         unshadowed.release()
-    assert _colour_agreement(ours, mitsuba) < 0.5
+    assert _colour_agreement(ours, mitsuba) < TOL.unshadowed_colour_agreement
 
 
 @pytest.mark.parametrize("blur", [0.0, 20.0])

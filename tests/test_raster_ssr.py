@@ -1,16 +1,8 @@
 """The GLSL SSR pass (ssrtruth.raster.ssr) against the Dr.Jit kernel
 (ssrtruth.ssr.trace) on the same Mitsuba G-buffer, uploaded with upload_gbuffer.
 
-How the tolerances were measured: every case of this file (the five bundled
-scenes at 320x180, default views; both methods with the default SSRParams; the
-variants below), Mesa 22.3.6 llvmpipe (LLVM 15) against Dr.Jit 1.5.0 on the
-LLVM backend (AVX-512), 2 cores. All 20 cases gave the same hit flag and the
-same march and refinement counts on 100 % of the reflective pixels; 78-90 % of
-the common hits at the bit-identical screen point; the largest hit-point
-distance 0.028 px (table-room, view, linear); the largest hit-position
-distance 0.0016 m (atrium, screen, ndc); confidence within 3.6e-4; the same
-colour on >= 99.99 % of the common hits (atrium, view, ndc: one hit 0.014 px
-from a pixel border). The remaining differences come from Dr.Jit's rsqrt
+The tolerances, and how they were measured, are RASTER_SSR in
+tests/tolerances.py. The remaining differences come from Dr.Jit's rsqrt
 (rsqrt14 and a Newton step), which the shader cannot reproduce bit for bit:
 a 1-ulp change of R flips a comparison in the bisection now and then, which
 moves the hit by one bisection interval (2^-binary_steps of a step).
@@ -18,39 +10,14 @@ moves the hit by one bisection interval (2^-binary_steps of a step).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
 from conftest import save_failure_images
+from tolerances import RASTER_SSR
 
 from ssrtruth.exceptions import InputError
 from ssrtruth.ssr import trace as drjit_trace
 from ssrtruth.ssr_params import SSRParams
-
-
-@dataclass(frozen=True)
-class Tolerances:
-    #: Share of reflective pixels whose hit flag agrees: the issue's bar
-    #: (measured: 1.0 in every case).
-    hit_mask_share: float = 0.995
-    #: Largest distance (pixels) between the hit points of a common hit, for
-    #: every common hit: the issue's bar (measured: at most 0.028 px).
-    hit_pixel: float = 0.5
-    #: Share of reflective pixels with the same march and refinement counts
-    #: (measured: 1.0 in every case; the margin is for a float tie at a step).
-    step_share: float = 0.995
-    #: Largest distance (scene units) between the view-space hit positions
-    #: (measured: at most 0.0016 on atrium).
-    hit_position: float = 0.01
-    #: Largest confidence difference on common hits (measured: at most 3.6e-4).
-    confidence: float = 1e-3
-    #: Share of common hits that fetch the same colour (measured: >= 0.9999;
-    #: a hit point a hundredth of a pixel from a pixel border may change pixel).
-    color_share: float = 0.999
-
-
-TOLERANCES = Tolerances()
 
 SCENES = ("mirror-sphere", "atrium", "cornell-mirror", "table-room", "nave")
 METHODS = ("screen", "view")
@@ -80,8 +47,9 @@ def uploaded(_gl_session, render_cache):
         return cache[scene]
 
     yield get
-    for _, textures in cache.values():
-        textures.release()
+    with _gl_session:  # current, as in gl_context (tests/conftest.py)
+        for _, textures in cache.values():
+            textures.release()
 
 
 def _agreement(glsl, drjit, reflective) -> dict:
@@ -107,18 +75,18 @@ def _check_against_drjit(ctx, uploaded, scene: str, method: str, params: SSRPara
     drjit = drjit_trace(gbuffer, method=method, params=params)
     reflective = gbuffer.reflective
     measured = _agreement(glsl, drjit, reflective)
-    passed = (measured["hit_mask_share"] >= TOLERANCES.hit_mask_share
-              and measured["hit_pixel"] <= TOLERANCES.hit_pixel
-              and measured["step_share"] >= TOLERANCES.step_share
-              and measured["hit_position"] <= TOLERANCES.hit_position
-              and measured["confidence"] <= TOLERANCES.confidence
-              and measured["color_share"] >= TOLERANCES.color_share)
+    passed = (measured["hit_mask_share"] >= RASTER_SSR.hit_mask_share
+              and measured["hit_pixel"] <= RASTER_SSR.hit_pixel
+              and measured["step_share"] >= RASTER_SSR.step_share
+              and measured["hit_position"] <= RASTER_SSR.hit_position
+              and measured["confidence"] <= RASTER_SSR.confidence
+              and measured["color_share"] >= RASTER_SSR.color_share)
     if not passed:
         folder = save_failure_images(name, glsl_hit=glsl.hit, drjit_hit=drjit.hit,
                                      hit_differs=glsl.hit != drjit.hit,
                                      steps_differ=glsl.march_steps != drjit.march_steps,
                                      glsl_color=glsl.color, drjit_color=drjit.color)
-        pytest.fail(f"{scene} {method} {params}: {measured} against {TOLERANCES} (images in {folder})")
+        pytest.fail(f"{scene} {method} {params}: {measured} against {RASTER_SSR} (images in {folder})")
     # Pixels that are not traced: no hit, no steps, as the kernel.
     assert not glsl.hit[~reflective].any()
     assert not glsl.march_steps[~reflective].any() and not glsl.refine_steps[~reflective].any()

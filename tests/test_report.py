@@ -1,33 +1,59 @@
-"""Report pictures and the HTML page, from a tiny real run of the mirror-sphere scene."""
+"""Report pictures, the typed report and its HTML page, from a tiny real run of the mirror-sphere scene."""
 
 from __future__ import annotations
 
+import base64
+import dataclasses
+import io
+import json
 import re
+import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
 
+import markupsafe
 import numpy as np
 import pytest
 from PIL import Image
 
-from ssrtruth import report
+from ssrtruth import figures, report
 from ssrtruth.errors import CLASS_CODES, class_color
+from ssrtruth.metrics import MethodMetrics, Report
+from ssrtruth.vocabulary import FALLBACK_VARIANTS, VARIANTS
 
 SIZE = (64, 36)
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+CHROMIUM = Path("/usr/bin/chromium")
 
 
 @pytest.fixture(scope="module")
 def run(gt):
-    from ssrtruth import errors, ssr
+    """Both methods scored by :func:`ssrtruth.report.build_report`, as ``ssrtruth compare`` does."""
+    from ssrtruth import ssr
+    from ssrtruth.jobs import RenderDirectory
+    from ssrtruth.outputs import ground_truth_metadata
 
     loaded = gt.load_scene("mirror-sphere")
     gbuffer, truth, cubemap = gt.render(loaded, size=SIZE, cubemap_size=8)
-    shared = {}
-    methods, classes, layers = {}, {}, {}
-    for method in ("screen", "view"):
-        trace = ssr.trace(gbuffer, method=method)
-        methods[method], classes[method], layers[method] = errors.compare(gbuffer, truth, trace, cubemap,
-                                                                          shared=shared)
-    return {"gbuffer": gbuffer, "truth": truth, "methods": methods, "classes": classes, "layers": layers}
+    traces = {method: (ssr.trace(gbuffer, method=method), {"blend": "fade", "blur": 0.0})
+              for method in ("screen", "view")}
+    inputs = RenderDirectory(directory=Path("."), gbuffer=gbuffer, truth=truth, cubemap=cubemap, traces=traces,
+                             metadata=ground_truth_metadata(loaded, "front", truth=truth))
+    scored = report.build_report(inputs)
+    return {"gbuffer": gbuffer, "truth": truth, "scored": scored, "report": scored.report,
+            "methods": {m: r[0] for m, r in scored.results.items()},
+            "classes": {m: r[1] for m, r in scored.results.items()},
+            "layers": {m: r[2] for m, r in scored.results.items()}}
+
+
+@pytest.fixture(scope="module")
+def written(run, tmp_path_factory):
+    """The report's files, as ``ssrtruth compare`` writes them."""
+    from ssrtruth.outputs import write_report
+
+    folder = tmp_path_factory.mktemp("report")
+    assert write_report(folder, run["scored"]) == folder / "report.html"
+    return folder
 
 
 def open_png(path):
@@ -39,21 +65,23 @@ def open_png(path):
     return image
 
 
+# ----------------------------------------------------------------- figures
+
 def test_legend_entries_of_a_known_map():
     codes = np.array([[0, 51], [51, 10]], dtype=np.uint8)
-    assert report.class_legend_entries(codes) == [
+    assert figures.class_legend_entries(codes) == [
         "not reflective (1 px, 25.0 %)",
         "escaped / none (1 px, 25.0 %)",
         "visible / correct (2 px, 50.0 %)",
     ]
     with pytest.raises(ValueError, match="unknown class codes"):
-        report.class_legend_entries(np.array([[0, 7]]))
+        figures.class_legend_entries(np.array([[0, 7]]))
 
 
 def test_legend_lists_exactly_the_classes_present(run):
     classes = run["classes"]["screen"]
     present, counts = np.unique(classes.code, return_counts=True)
-    entries = report.class_legend_entries(classes)
+    entries = figures.class_legend_entries(classes)
     assert len(entries) == len(present)
     for code, count, entry in zip(present, counts, entries):
         name = "not reflective" if code == 0 else " / ".join(CLASS_CODES[int(code)])
@@ -63,9 +91,15 @@ def test_legend_lists_exactly_the_classes_present(run):
         assert not any(e.startswith(" / ".join(CLASS_CODES[code]) + " (") for e in entries)
 
 
+def test_format_share_keeps_tiny_shares_visible():
+    assert figures.format_share(0.5) == "50.0 %"
+    assert figures.format_share(0.0001) == "<0.1 %"
+    assert figures.format_share(0.0) == "0.0 %"
+
+
 def test_class_map_image_uses_class_colors(run):
     classes = run["classes"]["screen"]
-    picture = report.class_map_image(classes)
+    picture = figures.class_map_image(classes)
     assert picture.shape == classes.code.shape + (3,) and picture.dtype == np.uint8
     for code in np.unique(classes.code):
         assert np.all(picture[classes.code == code] == class_color(int(code)))
@@ -73,7 +107,7 @@ def test_class_map_image_uses_class_colors(run):
 
 def test_save_class_map_writes_png_to_the_given_path(run, tmp_path):
     path = tmp_path / "classes.tmp.png"
-    report.save_class_map(path, run["classes"]["screen"], title="mirror-sphere <screen>")
+    figures.save_class_map(path, run["classes"]["screen"], title="mirror-sphere <screen>")
     image = open_png(path)
     assert image.width > image.height >= 100  # the legend sits beside the image
     assert list(tmp_path.iterdir()) == [path]
@@ -83,67 +117,124 @@ def test_shared_error_scale(run):
     reflective = run["gbuffer"].reflective
     maps = run["layers"]["screen"]["error"]
     pooled = np.concatenate([m[reflective] for m in maps.values()])
-    assert report.shared_error_scale(maps, reflective) == pytest.approx(float(np.percentile(pooled, 99)))
+    assert figures.shared_error_scale(maps, reflective) == pytest.approx(float(np.percentile(pooled, 99)))
     zeros = {"a": np.zeros(reflective.shape, np.float32)}
-    assert report.shared_error_scale(zeros, reflective) == 1e-6
+    assert figures.shared_error_scale(zeros, reflective) == 1e-6
     # Non-reflective pixels do not count.
     loud = np.where(reflective, 0.0, 1e6).astype(np.float32)
-    assert report.shared_error_scale({"a": loud}, reflective) == 1e-6
+    assert figures.shared_error_scale({"a": loud}, reflective) == 1e-6
 
 
 def test_save_error_heatmap(run, tmp_path):
     reflective = run["gbuffer"].reflective
     error = run["layers"]["screen"]["error"]["ssr"]
-    vmax = report.shared_error_scale(run["layers"]["screen"]["error"], reflective)
+    vmax = figures.shared_error_scale(run["layers"]["screen"]["error"], reflective)
     path = tmp_path / "error.png"
-    report.save_error_heatmap(path, error, reflective, vmax=vmax, title="error")
+    figures.save_error_heatmap(path, error, reflective, vmax=vmax, title="error")
     image = open_png(path)
     assert image.width > image.height >= 100
     pixels = np.asarray(image.convert("RGB")).reshape(-1, 3)
     assert np.any(np.all(pixels == (217, 217, 217), axis=1))  # masked non-reflective pixels: light grey
     with pytest.raises(ValueError, match="vmax"):
-        report.save_error_heatmap(path, error, reflective, vmax=0.0, title="error")
+        figures.save_error_heatmap(path, error, reflective, vmax=0.0, title="error")
     with pytest.raises(ValueError, match="shape"):
-        report.save_error_heatmap(path, error, reflective[:-1], vmax=vmax, title="error")
+        figures.save_error_heatmap(path, error, reflective[:-1], vmax=vmax, title="error")
 
 
 def test_save_panels(run, tmp_path):
     layers = run["layers"]["screen"]
     reflective = run["gbuffer"].reflective
     path = tmp_path / "panels.tmp.png"
-    report.save_panels(path, truth=run["truth"].composite,
-                       variants={v: layers["composite"][v] for v in ("ssr", "ssr+cm", "ssr+pccm")},
-                       error=layers["error"]["ssr"], reflective=reflective, exposure=1.0,
-                       vmax=report.shared_error_scale(layers["error"], reflective))
+    figures.save_panels(path, truth=run["truth"].composite,
+                        variants={v: layers["composite"][v] for v, variant in VARIANTS.items() if variant.uses_ssr},
+                        error=layers["error"]["ssr"], reflective=reflective, exposure=1.0,
+                        vmax=figures.shared_error_scale(layers["error"], reflective))
     image = open_png(path)
     assert image.width > 4 * image.height and image.height >= 100
 
 
 def test_class_bar_chart_png(run):
-    data = report.class_bar_chart_png(run["methods"])
+    data = figures.class_bar_chart_png(run["methods"])
     assert data.startswith(PNG_SIGNATURE)
-    import io
-
     image = Image.open(io.BytesIO(data))
     assert image.format == "PNG" and image.width >= 200 and image.height >= 200
+    # report.json's dicts draw the same chart.
+    assert figures.class_bar_chart_png({m: v.to_dict() for m, v in run["methods"].items()}) == data
     # A method without metrics gets an empty bar instead of an error.
-    assert report.class_bar_chart_png({"screen": run["methods"]["screen"], "dda": None}).startswith(PNG_SIGNATURE)
+    assert figures.class_bar_chart_png({"screen": run["methods"]["screen"], "dda": None}).startswith(PNG_SIGNATURE)
 
+
+# ----------------------------------------------------------------- the typed report
+
+def test_report_json_is_the_reports_to_dict_and_reads_back(run, written):
+    scored_report = run["report"]
+    text = (written / "report.json").read_text()
+    data = json.loads(text)
+    assert list(data) == ["scene", "view", "scene_file", "size", "camera", "mirror", "versions", "created", "methods",
+                          "roughness", "defaults", "error_scale", "files"]
+    assert list(data["methods"]["screen"]) == [
+        "method", "params", "tolerance", "blend", "blur", "counts", "shares", "confusion",
+        "correct_share_of_visible", "wrong_share", "reflection_error", "recovered", "composite", "steps", "seconds"]
+    assert data == scored_report.to_dict()
+    back = Report.from_dict(data)
+    assert back == scored_report
+    assert json.dumps(back.to_dict(), indent=1) == text
+    assert data["files"] == sorted(p.name for p in written.iterdir())
+
+
+def test_method_metrics_read_back_and_keep_units(run):
+    for method, metrics in run["methods"].items():
+        data = metrics.to_dict()
+        assert MethodMetrics.from_dict(json.loads(json.dumps(data))) == metrics
+        assert metrics.method == method and metrics.counts.reflective == int(run["gbuffer"].reflective.sum())
+        assert list(metrics.reflection_error) == list(VARIANTS) == list(metrics.composite)
+        assert list(metrics.recovered) == list(FALLBACK_VARIANTS)
+        assert metrics.reflection_error["ssr"].all.pixels == metrics.counts.reflective
+        assert metrics.composite["ssr"].ssim is not None and 0 <= metrics.composite["ssr"].flip <= 1
+        assert metrics.steps.max >= metrics.steps.p99 >= metrics.steps.p50 > 0
+    # to_dict gives copies: changing them leaves the metrics as they were.
+    data = run["methods"]["screen"].to_dict()
+    data["confusion"]["visible"]["correct"] = -1
+    assert run["methods"]["screen"].confusion["visible"]["correct"] >= 0
+
+
+def test_from_dict_names_what_is_missing(run):
+    data = run["report"].to_dict()
+    del data["methods"]["view"]["steps"]["p99"]
+    with pytest.raises(ValueError, match="step statistics: missing 'p99'"):
+        Report.from_dict(data)
+    with pytest.raises(ValueError, match="report: expected a mapping, got list"):
+        Report.from_dict([])
+
+
+def test_testing_helpers_take_the_typed_report(run):
+    from ssrtruth.testing import Bound, check_bounds, metric_value
+
+    typed = run["report"]
+    bounds = [Bound("correct_share_of_visible", minimum=2.0), Bound("steps.mean", maximum=1e9)]
+    failures = check_bounds(typed, bounds, method="view")
+    assert failures == check_bounds(typed.to_dict(), bounds, method="view") and len(failures) == 1
+    assert metric_value(typed.methods["screen"], "steps.mean") == typed.methods["screen"].steps.mean
+
+
+# ----------------------------------------------------------------- the HTML page
 
 def make_report(run, scene="mirror-sphere", methods=None):
+    """A hand-made report dict with missing values (camera far, a version)."""
     camera = run["gbuffer"].camera
+    methods = {m: v.to_dict() for m, v in run["methods"].items()} if methods is None else methods
     return {"scene": scene, "view": "front", "size": list(SIZE),
             "camera": {"fov_y": camera.fov_y, "near": camera.near, "far": None},
             "versions": {"ssrtruth": "0.1.0", "mitsuba": None}, "created": "2025-01-02T03:04:05",
-            "methods": run["methods"] if methods is None else methods}
+            "methods": methods}
 
 
 def test_write_html(run, tmp_path):
     reflective = run["gbuffer"].reflective
     classes_path = tmp_path / "classes.tmp.png"
-    report.save_class_map(classes_path, run["classes"]["screen"], title="screen")
+    figures.save_class_map(classes_path, run["classes"]["screen"], title="screen")
     error_path = tmp_path / "error.png"
-    report.save_error_heatmap(error_path, run["layers"]["screen"]["error"]["ssr"], reflective, vmax=1.0, title="e")
+    figures.save_error_heatmap(error_path, run["layers"]["screen"]["error"]["ssr"], reflective, vmax=1.0, title="e")
     # One file may appear under two captions: each caption is its own figure.
     images = {"class map <screen>": classes_path, "class map again": str(classes_path), "error & more": error_path}
 
@@ -159,20 +250,128 @@ def test_write_html(run, tmp_path):
     assert "class map &lt;screen&gt;" in text and "error &amp; more" in text
     for method, metrics in run["methods"].items():
         assert f"Method: {method}" in text
-        for category, row in metrics["confusion"].items():
+        for category, row in metrics.confusion.items():
             for outcome, count in row.items():
                 assert f"<td>{count} <span" in text, (method, category, outcome)
-    assert "Screen-space vs view-space" in text
+    assert '<section class="comparison"><h2>Methods compared: screen vs view</h2>' in text
+    assert "<th>view \u2212 screen</th>" in text
     assert "\u2013" in text  # None values (camera far, a version) render as a dash
+
+
+def test_typed_report_renders_like_its_dict(run, tmp_path):
+    typed, from_dict = tmp_path / "typed.html", tmp_path / "dict.html"
+    report.write_html(typed, run["report"], {})
+    report.write_html(from_dict, run["report"].to_dict(), {})
+    assert typed.read_text(encoding="utf-8") == from_dict.read_text(encoding="utf-8")
+
+
+def test_every_variant_label_of_the_vocabulary_is_shown(run, tmp_path):
+    out = tmp_path / "report.html"
+    report.write_html(out, run["report"], {})
+    text = out.read_text(encoding="utf-8")
+    for variant in VARIANTS.values():
+        # A row of the reflection-error and composite tables of each method.
+        assert text.count(f'<th scope="row">{markupsafe.escape(variant.label)}</th>') >= 2 * len(run["methods"])
+    for name in FALLBACK_VARIANTS:
+        assert f'<th scope="row">{markupsafe.escape(VARIANTS[name].label)}</th><td>' in text
+
+
+def _tiny_png(folder: Path) -> Path:
+    path = folder / "tiny.png"
+    Image.new("RGB", (4, 4), (200, 30, 30)).save(path)
+    return path
+
+
+def test_html_is_autoescaped(run, tmp_path):
+    hostile = "<script>alert('x')</script>"
+    out = tmp_path / "report.html"
+    report.write_html(out, dataclasses.replace(run["report"], scene=hostile, versions={hostile: hostile}),
+                      {hostile: _tiny_png(tmp_path)})
+    text = out.read_text(encoding="utf-8")
+    assert "<script" not in text
+    assert text.count(str(markupsafe.escape(hostile))) >= 5  # title, heading, meta table, versions, figure
 
 
 def test_write_html_one_method_and_missing_values(run, tmp_path):
     out = tmp_path / "one.html"
-    report.write_html(out, make_report(run, methods={"screen": run["methods"]["screen"], "view": None}), {})
+    report.write_html(out, make_report(run, methods={"screen": run["methods"]["screen"].to_dict(), "view": None}), {})
     text = out.read_text(encoding="utf-8")
-    assert "Screen-space vs view-space" not in text
+    assert 'class="comparison"' not in text
+    assert "No metrics (\u2013)" in text
     assert text.count("data:image/png;base64,") == 1
     empty = {"scene": None, "view": None, "size": None, "camera": None, "versions": None, "created": None,
              "methods": {}}
     report.write_html(tmp_path / "empty.html", empty, {})
-    assert "data:image" not in (tmp_path / "empty.html").read_text(encoding="utf-8")
+    text = (tmp_path / "empty.html").read_text(encoding="utf-8")
+    assert "data:image" not in text and "No SSR method measured" in text
+
+
+# ----------------------------------------------------------------- in a browser
+
+class _Page(HTMLParser):
+    """Tables, captions, headings and images of a (dumped) page."""
+
+    def __init__(self):
+        super().__init__()
+        self.tables, self.images, self.texts, self._open = 0, [], {"caption": [], "h2": [], "figcaption": []}, None
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "table":
+            self.tables += 1
+        elif tag == "img":
+            self.images.append(dict(attrs))
+        elif tag in self.texts:
+            self._open = tag
+            self.texts[tag].append("")
+
+    def handle_endtag(self, tag):
+        if tag == self._open:
+            self._open = None
+
+    def handle_data(self, data):
+        if self._open:
+            self.texts[self._open][-1] += data
+
+
+def _chromium(profile: Path, *arguments: str) -> subprocess.CompletedProcess:
+    command = [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+               "--disable-background-networking", "--disable-component-update", "--disable-sync",
+               f"--user-data-dir={profile}", *arguments]
+    return subprocess.run(command, capture_output=True, text=True, timeout=180, check=True)
+
+
+@pytest.mark.browser
+@pytest.mark.skipif(not CHROMIUM.is_file(), reason=f"no headless browser: {CHROMIUM} not found "
+                                                    "(apt-get install chromium)")
+def test_the_page_in_a_browser(run, written, tmp_path):
+    page = (written / "report.html").as_uri()
+    dumped = _chromium(tmp_path / "profile", "--dump-dom", page).stdout
+    dom = _Page()
+    dom.feed(dumped)
+    methods = run["report"].methods
+    # The meta table, the two scene tables, five per method and the comparison.
+    assert dom.tables == 1 + 2 + 5 * len(methods) + 1
+    assert dom.texts["caption"].count("Summary") == len(methods)
+    assert "The thesis's comparison, measured on this view" in dom.texts["caption"]
+    assert dom.texts["h2"] == ["Scene", *(f"Method: {m}" for m in methods), "Classes per method",
+                               "Methods compared: screen vs view", "Images"]
+    captions = [f"classes ({m})" for m in methods]
+    assert all(c in dom.texts["figcaption"] for c in captions)
+    # Every image is embedded and decodes: the bar chart, and 2 + one per variant for each method.
+    assert len(dom.images) == 1 + len(methods) * (2 + len(VARIANTS))
+    for image in dom.images:
+        header, _, payload = image["src"].partition(",")
+        assert header == "data:image/png;base64"
+        Image.open(io.BytesIO(base64.b64decode(payload))).load()
+
+    shot = tmp_path / "page.png"
+    _chromium(tmp_path / "profile", "--hide-scrollbars", "--window-size=1280,12000", f"--screenshot={shot}", page)
+    pixels = np.asarray(Image.open(shot).convert("RGB"))
+    drawn = np.nonzero((pixels != 255).any(axis=(1, 2)))[0]
+    assert drawn.size and drawn.max() - drawn.min() > 5000  # tables and 15 pictures, not a blank or broken page
+    # The pictures are drawn: each class colour of the screen's class map appears (map, legend, bar chart).
+    packed = np.unique((pixels[..., 0].astype(np.uint32) << 16) | (pixels[..., 1].astype(np.uint32) << 8)
+                       | pixels[..., 2])
+    for code in np.unique(run["classes"]["screen"].code):
+        red, green, blue = class_color(int(code))
+        assert (red << 16 | green << 8 | blue) in packed, code

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from ssrtruth.exceptions import InputError
+from tolerances import SCENES
 
 SMALL = (160, 90)
 
@@ -21,13 +22,13 @@ def test_catalogue_lists_five_scenes_with_a_default(gt):
 
 
 @pytest.mark.parametrize("name", ["mirror-sphere", "cornell-mirror", "atrium", "table-room", "nave"])
-def test_every_view_has_mirror_pixels_hits_and_escapes(gt, name):
-    scene = gt.load_scene(name)
+def test_every_view_has_mirror_pixels_hits_and_escapes(render_cache, name):
+    scene = render_cache.scene(name)
     assert len(scene.views) >= 2
     assert scene.default_view in scene.views
     assert len(set(scene.shape_names)) == len(scene.shape_names), "shape ids must be unique"
     for view in scene.views:
-        gbuffer, truth = gt.render_views(scene, view=view, size=SMALL)
+        gbuffer, truth = render_cache.views(name, view, size=SMALL)
         reflective = gbuffer.reflective
         # The catalogue promises a reflective surface on >= 15 % of every view.
         assert reflective.mean() >= 0.15, (view, reflective.mean())
@@ -44,15 +45,14 @@ def offscreen_share(camera, truth, reflective):
     return outside.sum() / max(reflective.sum(), 1)
 
 
-def test_atrium_floor_reflects_what_is_above_the_frame(gt):
-    scene = gt.load_scene("atrium")
-    gbuffer, truth = gt.render_views(scene, view="nave", size=SMALL)
+def test_atrium_floor_reflects_what_is_above_the_frame(render_cache):
+    gbuffer, truth = render_cache.views("atrium", "nave", size=SMALL)
     assert offscreen_share(gbuffer.camera, truth, gbuffer.reflective) > 0.02
 
 
-def test_table_underside_is_seen_only_in_the_floor(gt):
-    scene = gt.load_scene("table-room")
-    gbuffer, truth = gt.render_views(scene, view="table", size=(320, 180))
+def test_table_underside_is_seen_only_in_the_floor(render_cache):
+    scene = render_cache.scene("table-room")
+    gbuffer, truth = render_cache.views("table-room", "table", size=(320, 180))
     table = scene.shape_names.index("table-top")
     on_table = truth.hit & (truth.hit_shape == table)
     normal_world = gbuffer.camera.view_to_world_directions(truth.hit_normal[on_table])
@@ -63,9 +63,9 @@ def test_table_underside_is_seen_only_in_the_floor(gt):
     assert np.all(seen[:, 1] > -0.5)
 
 
-def test_mirror_override_by_glob(gt):
-    scene = gt.load_scene("cornell-mirror")
-    plain, _ = gt.render_views(scene, size=SMALL)
+def test_mirror_override_by_glob(gt, render_cache):
+    scene = render_cache.scene("cornell-mirror")
+    plain, _ = render_cache.views("cornell-mirror", size=SMALL)
     walls = [n for n in scene.shape_names if "wall" in n]
     assert walls
     mirrored, truth = gt.render_views(scene, size=SMALL, mirror=["*wall*"])
@@ -89,14 +89,6 @@ def test_cubemap_defaults_sit_above_the_reflective_floor(gt):
     assert cubemap.faces.max() > 0
 
 
-# Smallest category share among the five default views, measured at 320x180
-# with `truth_categories` (default tolerance): mirror-sphere front occluded
-# 0.009, cornell-mirror front backface 0.026, table-room table occluded 0.027;
-# atrium nave and nave aisle have every class above 0.02. Half the smallest,
-# so that each class stays plainly visible.
-MIN_CATEGORY_SHARE = 0.0045
-
-
 @pytest.mark.parametrize("name", ["mirror-sphere", "cornell-mirror", "atrium", "table-room", "nave"])
 def test_default_view_shows_every_failure_category(render_cache, name):
     from ssrtruth.categories import Category, truth_categories
@@ -105,4 +97,4 @@ def test_default_view_shows_every_failure_category(render_cache, name):
     categories = truth_categories(gbuffer, truth)
     reflective = gbuffer.reflective.sum()
     shares = {c.name: np.sum(categories == c) / reflective for c in Category if c != Category.NOT_REFLECTIVE}
-    assert min(shares.values()) >= MIN_CATEGORY_SHARE, shares
+    assert min(shares.values()) >= SCENES.min_category_share, shares

@@ -16,25 +16,17 @@ from ssr_reference import reference_trace
 from ssrtruth.exceptions import InputError
 from ssrtruth.ssr import trace
 from ssrtruth.ssr_params import SSRParams
+from tolerances import KERNEL
 
 SMALL = (96, 54)
-AGREEMENT = 0.999     # required share of reflective pixels (the bound)
-HIT_PIXEL_PX = 1e-3   # the hit-pixel bound where both hit ...
-# ... met on this share of common hits. The rest differ by one final bisection
-# interval (ds / 2**binary_steps: 1/256 px by default) where delta at the last
-# midpoint is 0 within float32 rounding. Measured at 96x54 (these cases): all
-# hit masks and step counts equal; hit pixels beyond 1e-3 px on 0-0.3 % of
-# common hits with linear depth and 1.15 % with ndc (window depth near 1 has
-# float32 steps of 6e-8, so ties are common), never beyond 0.0039 px.
-HIT_PIXEL_SHARE = 0.985
+# The bounds (the issue's, and the share of common hits on which the hit-pixel
+# bound holds, with how it was measured) are KERNEL in tests/tolerances.py.
 
 
 @pytest.fixture(scope="module")
-def small_gbuffers(gt):
-    out = {}
-    for scene, view in (("mirror-sphere", "front"), ("atrium", "nave"), ("table-room", "table")):
-        out[scene] = gt.render_views(gt.load_scene(scene), view=view, size=SMALL)[0]
-    return out
+def small_gbuffers(render_cache):
+    return {scene: render_cache.views(scene, view, size=SMALL)[0]
+            for scene, view in (("mirror-sphere", "front"), ("atrium", "nave"), ("table-room", "table"))}
 
 
 CASES = [
@@ -51,7 +43,7 @@ CASES = [
 
 @pytest.mark.parametrize("scene, method, params", CASES,
                          ids=[f"{s}-{m}-{i}" for i, (s, m, _) in enumerate(CASES)])
-def test_kernel_matches_reference(small_gbuffers, scene, method, params):
+def test_kernel_matches_reference(request, small_gbuffers, scene, method, params):
     gbuffer = small_gbuffers[scene]
     ours = trace(gbuffer, method=method, params=params)
     reference = reference_trace(gbuffer, method=method, params=params)
@@ -60,16 +52,18 @@ def test_kernel_matches_reference(small_gbuffers, scene, method, params):
     same_steps = (ours.march_steps == reference["march_steps"]) & (ours.refine_steps == reference["refine_steps"])
     hit_share = same_hit[reflective].mean()
     steps_share = same_steps[reflective].mean()
-    if hit_share < AGREEMENT or steps_share < AGREEMENT:
-        save_failure_images(f"ssr-{scene}-{method}", ours=ours.hit, reference=reference["hit"],
+    if hit_share < KERNEL.agreement or steps_share < KERNEL.agreement:
+        # One folder per case (two cases share scene and method; xdist may run them at once).
+        save_failure_images(f"ssr-{request.node.callspec.id}", ours=ours.hit, reference=reference["hit"],
                             steps_differ=~same_steps & reflective)
     assert reference["hit"][reflective].mean() > 0.2, "the case should have hits to compare"
-    assert hit_share >= AGREEMENT, f"hit masks agree on {hit_share:.4f} of reflective pixels"
-    assert steps_share >= AGREEMENT, f"step counts agree on {steps_share:.4f} of reflective pixels"
+    assert hit_share >= KERNEL.agreement, f"hit masks agree on {hit_share:.4f} of reflective pixels"
+    assert steps_share >= KERNEL.agreement, f"step counts agree on {steps_share:.4f} of reflective pixels"
     both = ours.hit & reference["hit"]
     pixel_error = np.abs(ours.hit_pixel[both] - reference["hit_pixel"][both]).max(axis=-1)
-    within = np.mean(pixel_error <= HIT_PIXEL_PX)
-    assert within >= HIT_PIXEL_SHARE, f"hit pixels within {HIT_PIXEL_PX} px on {within:.4f} of common hits"
+    within = np.mean(pixel_error <= KERNEL.hit_pixel_px)
+    assert within >= KERNEL.hit_pixel_share, \
+        f"hit pixels within {KERNEL.hit_pixel_px} px on {within:.4f} of common hits"
     last_interval = 2.0 ** -params.binary_steps + 1e-4
     assert pixel_error.max() <= last_interval, f"hit pixels differ by up to {pixel_error.max():.2e} px"
     position_error = np.abs(ours.hit_position[both] - reference["hit_position"][both]).max()

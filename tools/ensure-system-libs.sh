@@ -5,6 +5,7 @@
 #   libLLVM >= 16 is present (or DRJIT_LIBLLVM_PATH is not set to one).
 # - The moderngl pipeline needs EGL and Mesa's llvmpipe driver for a headless GL
 #   context on machines without a GPU (libegl1, libegl-mesa0, libgl1-mesa-dri).
+# - The report's browser test needs Debian's chromium.
 set -eu
 packages=""
 
@@ -29,6 +30,8 @@ have_lib libEGL.so.1 || packages="$packages libegl1"
 have_lib libEGL_mesa.so.0 || packages="$packages libegl-mesa0"
 have_lib dri/swrast_dri.so || packages="$packages libgl1-mesa-dri"
 have_lib libOpenGL.so.0 || packages="$packages libopengl0"
+# The HTML report is tested in a real browser: Debian's Chromium, headless.
+[ -x /usr/bin/chromium ] || packages="$packages chromium"
 
 [ -n "$packages" ] || exit 0
 echo "ssrtruth setup: installing Debian packages:$packages" >&2

@@ -27,13 +27,13 @@ def panel(scene: str, view: str, size=(480, 270)) -> Path:
 
 
 def class_map(scene: str, view: str, size=(640, 360)) -> Path:
-    from ssrtruth import errors, report, ssr
+    from ssrtruth import errors, figures, ssr
 
     loaded = gt.load_scene(scene)
     gbuffer, truth = gt.render_views(loaded, view=view, size=size)
     classes = errors.classify(gbuffer, truth, ssr.trace(gbuffer, method="screen"))
     path = OUT / f"{scene}-classes.png"
-    report.save_class_map(path, classes, title=f"{scene} / {view}: screen")
+    figures.save_class_map(path, classes, title=f"{scene} / {view}: screen")
     return path
 
 

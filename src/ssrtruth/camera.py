@@ -1,5 +1,10 @@
 """The camera: the one place where projection math lives.
 
+:class:`Camera` is the pinhole camera of a view; the plain functions beside it
+(look-at, perspective and orthographic matrices, pixel rays, framing) are
+what it, the shadow maps and the mesh loader's added camera are built from.
+Mitsuba's sensors are converted in :mod:`ssrtruth.gt.sensor`.
+
 Conventions (DESIGN.md): view space is OpenGL's (right-handed, the camera at
 the origin looking down -Z, +Y up, +X right); the projection is an OpenGL
 perspective matrix; window depth is ``z_ndc * 0.5 + 0.5`` in [0, 1]; pixel
@@ -18,7 +23,9 @@ import numpy as np
 from ._array import sqrt
 from .exceptions import InputError
 
-__all__ = ["Camera", "MAX_IMAGE_SIDE", "check_size"]
+__all__ = ["Camera", "MAX_IMAGE_SIDE", "check_size", "camera_to_world_matrix", "world_to_view_matrix",
+           "look_at_matrix", "perspective_matrix", "orthographic_matrix", "pixel_centres", "pixel_ray_directions",
+           "vertical_fov", "framing_distance", "farthest_corner_distance"]
 
 #: Largest accepted image side in pixels (8K). Past it a 1-sample G-buffer,
 #: truth and the Dr.Jit wavefront no longer fit a 24 GiB machine comfortably.
@@ -49,6 +56,215 @@ class _Size(str):
 
     def __repr__(self) -> str:
         return str(self)
+
+
+# ------------------------------------------------------- projection math
+# Plain functions of numbers, so that the camera, the shadow maps and the mesh
+# loader's framing share one formula for each matrix.
+def camera_to_world_matrix(*, eye, up, target=None, forward=None) -> np.ndarray:
+    """The camera-to-world transform of a camera at ``eye`` looking at ``target`` (or along ``forward``).
+
+    The columns are the camera's right, up and back axes and ``eye``: OpenGL's
+    view space (looking down -Z, +Y up) in world space. Give exactly one of
+    ``target`` and ``forward``.
+
+    Parameters
+    ----------
+    eye : (3,) array_like
+        Camera position, world space.
+    up : (3,) array_like
+        World direction that appears upwards; must not be parallel to the view direction.
+    target : (3,) array_like, optional
+        World point at the centre of the view.
+    forward : (3,) array_like, optional
+        World view direction (need not be unit length).
+
+    Returns
+    -------
+    (4, 4) float64 array
+        A rigid transform (orthonormal, right-handed rotation).
+    """
+    if (target is None) == (forward is None):
+        raise TypeError("camera_to_world_matrix: give exactly one of target and forward")
+    eye = np.asarray(eye, np.float64)
+    if forward is None:
+        forward = np.asarray(target, np.float64) - eye
+    forward = np.asarray(forward, np.float64) / np.linalg.norm(forward)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    matrix = np.eye(4)
+    matrix[:3, 0], matrix[:3, 1], matrix[:3, 2], matrix[:3, 3] = right, np.cross(right, forward), -forward, eye
+    return matrix
+
+
+def world_to_view_matrix(camera_to_world) -> np.ndarray:
+    """The inverse of a rigid camera-to-world transform: the OpenGL "view" matrix.
+
+    Parameters
+    ----------
+    camera_to_world : (4, 4) array_like
+        Rotation and translation only.
+
+    Returns
+    -------
+    (4, 4) float64 array
+        ``[R^T, -R^T t]``, exact for a rigid transform (no general inversion).
+    """
+    camera_to_world = np.asarray(camera_to_world, np.float64)
+    rotation, translation = camera_to_world[:3, :3], camera_to_world[:3, 3]
+    matrix = np.eye(4)
+    matrix[:3, :3] = rotation.T
+    matrix[:3, 3] = -rotation.T @ translation
+    return matrix
+
+
+def look_at_matrix(*, eye, up, target=None, forward=None) -> np.ndarray:
+    """World -> view matrix (``gluLookAt``) of a camera at ``eye``; see :func:`camera_to_world_matrix`.
+
+    Returns
+    -------
+    (4, 4) float64 array
+    """
+    return world_to_view_matrix(camera_to_world_matrix(eye=eye, up=up, target=target, forward=forward))
+
+
+def perspective_matrix(*, fov_y: float, aspect: float, near: float, far: float) -> np.ndarray:
+    """View -> clip matrix of a symmetric perspective frustum (``gluPerspective``).
+
+    Parameters
+    ----------
+    fov_y : float
+        Full vertical field of view in degrees.
+    aspect : float
+        Width over height.
+    near, far : float
+        Clip distances along -Z in scene units, ``0 < near < far``.
+
+    Returns
+    -------
+    (4, 4) float64 array
+        Maps ``z = -near`` to ``z_ndc = -1`` and ``z = -far`` to ``+1``.
+    """
+    f = 1.0 / math.tan(math.radians(fov_y) / 2.0)
+    return np.array(
+        [
+            [f / aspect, 0.0, 0.0, 0.0],
+            [0.0, f, 0.0, 0.0],
+            [0.0, 0.0, (far + near) / (near - far), 2.0 * far * near / (near - far)],
+            [0.0, 0.0, -1.0, 0.0],
+        ]
+    )
+
+
+def orthographic_matrix(*, half_width: float, half_height: float, near: float, far: float) -> np.ndarray:
+    """View -> clip matrix of a box centred on the view axis (``glOrtho`` with ``left = -right``).
+
+    Parameters
+    ----------
+    half_width, half_height : float
+        Half the box's extent along X and Y, scene units.
+    near, far : float
+        Clip distances along -Z in scene units, ``near < far``.
+
+    Returns
+    -------
+    (4, 4) float64 array
+    """
+    return np.array(
+        [
+            [1.0 / half_width, 0.0, 0.0, 0.0],
+            [0.0, 1.0 / half_height, 0.0, 0.0],
+            [0.0, 0.0, -2.0 / (far - near), -(far + near) / (far - near)],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def pixel_centres(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Screen coordinates ``x = j + 0.5, y = i + 0.5`` of every pixel centre.
+
+    Returns
+    -------
+    x, y : (height, width) float64 arrays
+        Pixels, row 0 at the top.
+    """
+    x = np.arange(width, dtype=np.float64) + 0.5
+    y = np.arange(height, dtype=np.float64) + 0.5
+    return np.meshgrid(x, y)
+
+
+def pixel_ray_directions(px, py, *, width: int, height: int, fov_y: float):
+    """Unit view-space directions of a pinhole camera's rays through screen points.
+
+    Components in and out, with arithmetic only, so that the same formula runs
+    on numpy arrays and inside Dr.Jit kernels.
+
+    Parameters
+    ----------
+    px, py : array_like or Dr.Jit array
+        Screen coordinates in pixels (x right, y down, row 0 at the top).
+    width, height : int
+        Image size in pixels.
+    fov_y : float
+        Full vertical field of view in degrees.
+
+    Returns
+    -------
+    x, y, z : arrays like ``px``
+        Unit directions in OpenGL view space (``z < 0``).
+    """
+    tan_half = math.tan(math.radians(fov_y) / 2.0)
+    dx = (px * (2.0 / width) - 1.0) * (tan_half * (width / height))
+    dy = (1.0 - py * (2.0 / height)) * tan_half
+    inverse_length = 1.0 / sqrt(dx * dx + dy * dy + 1.0)
+    return dx * inverse_length, dy * inverse_length, -inverse_length
+
+
+def vertical_fov(horizontal_fov: float, *, width: int, height: int) -> float:
+    """The vertical field of view, in degrees, of a horizontal one on a ``width x height`` image."""
+    return math.degrees(2.0 * math.atan(math.tan(math.radians(horizontal_fov) / 2.0) * height / width))
+
+
+def framing_distance(*, half_width: float, half_height: float, fov_y: float, aspect: float) -> float:
+    """Distance at which a rectangle facing the camera just fills the frame.
+
+    Parameters
+    ----------
+    half_width, half_height : float
+        Half the rectangle's extent, scene units.
+    fov_y : float
+        Full vertical field of view in degrees.
+    aspect : float
+        Width over height of the frame.
+
+    Returns
+    -------
+    float
+        Scene units from the eye to the rectangle's plane; the rectangle's
+        wider side (relative to the frame) touches the frame's border.
+    """
+    tan_half = math.tan(math.radians(fov_y) / 2.0)
+    return max(half_height / tan_half, half_width / (tan_half * aspect))
+
+
+def farthest_corner_distance(point, *, bounds_min, bounds_max) -> float:
+    """Distance from ``point`` to the farthest corner of an axis-aligned box.
+
+    A far plane at least this far keeps the whole box in front of it, whatever
+    the view direction.
+
+    Parameters
+    ----------
+    point, bounds_min, bounds_max : (3,) array_like
+        World space.
+
+    Returns
+    -------
+    float
+    """
+    lo, hi = np.asarray(bounds_min, np.float64), np.asarray(bounds_max, np.float64)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    return float(np.max(np.linalg.norm(corners - np.asarray(point, np.float64), axis=1)))
 
 
 def _as_matrix(value) -> np.ndarray:
@@ -119,26 +335,12 @@ class Camera:
     @property
     def view_matrix(self) -> np.ndarray:
         """World -> view (OpenGL "view" matrix), (4, 4) float64."""
-        r = self.camera_to_world[:3, :3]
-        t = self.camera_to_world[:3, 3]
-        m = np.eye(4)
-        m[:3, :3] = r.T
-        m[:3, 3] = -r.T @ t
-        return m
+        return world_to_view_matrix(self.camera_to_world)
 
     @property
     def projection_matrix(self) -> np.ndarray:
         """View -> clip, OpenGL ``gluPerspective`` form, (4, 4) float64."""
-        f = 1.0 / self.tan_half_fov_y
-        n, fa = self.near, self.far
-        return np.array(
-            [
-                [f / self.aspect, 0.0, 0.0, 0.0],
-                [0.0, f, 0.0, 0.0],
-                [0.0, 0.0, (fa + n) / (n - fa), 2.0 * fa * n / (n - fa)],
-                [0.0, 0.0, -1.0, 0.0],
-            ]
-        )
+        return perspective_matrix(fov_y=self.fov_y, aspect=self.aspect, near=self.near, far=self.far)
 
     def resized(self, width: int, height: int) -> "Camera":
         """The same camera with another image size; the vertical fov is kept."""
@@ -163,12 +365,8 @@ class Camera:
         return self.rotate_to_view(x - float(e[0]), y - float(e[1]), z - float(e[2]))
 
     def ray_direction(self, px, py):
-        """Unit view-space direction through screen point ``(px, py)`` (pixels)."""
-        t = self.tan_half_fov_y
-        dx = (px * (2.0 / self.width) - 1.0) * (t * self.aspect)
-        dy = (1.0 - py * (2.0 / self.height)) * t
-        inverse_length = 1.0 / sqrt(dx * dx + dy * dy + 1.0)
-        return dx * inverse_length, dy * inverse_length, -inverse_length
+        """Unit view-space direction through screen point ``(px, py)`` (pixels); see :func:`pixel_ray_directions`."""
+        return pixel_ray_directions(px, py, width=self.width, height=self.height, fov_y=self.fov_y)
 
     def project(self, x, y, z):
         """View-space point -> ``(px, py, depth)``: screen pixels (row 0 at the
@@ -236,10 +434,8 @@ class Camera:
         return np.stack([ndc_x * t * self.aspect * -z, ndc_y * t * -z, z], axis=-1)
 
     def pixel_centres(self) -> tuple[np.ndarray, np.ndarray]:
-        """Screen coordinates of every pixel centre, two (H, W) float64 arrays."""
-        x = np.arange(self.width, dtype=np.float64) + 0.5
-        y = np.arange(self.height, dtype=np.float64) + 0.5
-        return np.meshgrid(x, y)
+        """Screen coordinates of every pixel centre, two (H, W) float64 arrays; see :func:`pixel_centres`."""
+        return pixel_centres(self.width, self.height)
 
     def view_ray_directions(self, px=None, py=None) -> np.ndarray:
         """Unit view-space directions through screen points (default: pixel centres).
@@ -292,45 +488,3 @@ class Camera:
                 and self.far == other.far and np.array_equal(self.camera_to_world, other.camera_to_world))
 
     __hash__ = None  # mutable numpy member; cameras are compared, not hashed
-
-    # ------------------------------------------------------------ Mitsuba side
-    @classmethod
-    def from_sensor(cls, sensor, *, size: tuple[int, int] | None = None,
-                    far: float | None = None) -> "Camera":
-        """Build the camera of a Mitsuba ``perspective`` sensor.
-
-        Mitsuba stores the horizontal fov for the film's aspect; it is converted
-        to the vertical axis, which is kept when ``size`` changes the aspect.
-        Mitsuba's camera frame (+X left, +Y up, +Z forward) becomes OpenGL's by
-        flipping X and Z.
-
-        Parameters
-        ----------
-        sensor : mitsuba.Sensor
-            A ``perspective`` sensor without principal-point offset.
-        size : (int, int), optional
-            ``(width, height)``; default: the sensor's film size.
-        far : float, optional
-            Far distance; default: the sensor's ``far_clip``.
-        """
-        import mitsuba as mi
-
-        name = sensor.id() or "sensor"
-        params = mi.traverse(sensor)
-        if "x_fov" not in params:
-            raise InputError(f"view {name!r}: only 'perspective' sensors are supported")
-        for key in ("principal_point_offset_x", "principal_point_offset_y"):
-            if key in params and abs(float(params[key][0])) > 1e-9:
-                raise InputError(f"view {name!r}: a principal point offset is not supported")
-        film_w, film_h = (int(v) for v in sensor.film().size())
-        x_fov = float(params["x_fov"][0])
-        fov_y = math.degrees(2.0 * math.atan(math.tan(math.radians(x_fov) / 2.0) * film_h / film_w))
-        width, height = size if size is not None else (film_w, film_h)
-        matrix = np.array(sensor.world_transform().matrix, dtype=np.float64).reshape(4, 4)
-        if matrix.ndim == 3:
-            matrix = matrix[..., 0]
-        camera_to_world = matrix @ np.diag([-1.0, 1.0, -1.0, 1.0])
-        # Scale in to_world would change the fov; keep only the rotation.
-        camera_to_world[:3, :3] /= np.linalg.norm(camera_to_world[:3, :3], axis=0, keepdims=True)
-        return cls(width, height, fov_y, float(sensor.near_clip()),
-                   float(far if far is not None else sensor.far_clip()), camera_to_world)

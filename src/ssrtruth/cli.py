@@ -122,10 +122,10 @@ def _cmd_compare(args) -> int:
 
 
 def _print_summary(report) -> None:
-    for method, metrics in report["methods"].items():
-        correct = metrics["correct_share_of_visible"]
-        print(f"{method}: correct on {correct:.1%} of visible pixels, wrong hits on {metrics['wrong_share']:.1%} "
-              f"of reflective pixels, {metrics['steps']['mean']:.0f} steps per ray"
+    for method, metrics in report.methods.items():
+        correct = metrics.correct_share_of_visible
+        print(f"{method}: correct on {correct:.1%} of visible pixels, wrong hits on {metrics.wrong_share:.1%} "
+              f"of reflective pixels, {metrics.steps.mean:.0f} steps per ray"
               if correct is not None else f"{method}: no visible pixels", file=sys.stderr)
 
 
@@ -313,7 +313,8 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 
 #: Library parameter names whose CLI spelling is not ``--`` + the name with dashes.
 _FLAG_NAMES = {"output": "-o", "directory": "DIR", "gbuffer_source": "--gbuffer", "methods": "--method",
-               "blend_mode": "--blend", "pixels_per_metre": "--blur", "scene": "SCENE"}
+               "blend_mode": "--blend", "pixels_per_metre": "--blur", "scene": "SCENE",
+               "camera": "--look-from/--look-at/--fov"}
 
 
 def flag_name(parameter: str) -> str:

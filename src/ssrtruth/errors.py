@@ -17,6 +17,7 @@ import numpy as np
 from .buffers import Cubemap, GBuffer, Trace, Truth
 from .categories import CATEGORY_COLORS, Category, CategoryTolerance, truth_categories
 from .exceptions import InputError
+from .metrics import ErrorStats, ImageMetrics, MethodMetrics, PixelCounts, PixelShares, StepStats, VariantError
 from .vocabulary import FALLBACK_VARIANTS, VARIANTS
 
 __all__ = ["Outcome", "ErrorTolerance", "ClassMap", "classify", "compare", "class_code", "CLASS_CODES",
@@ -162,18 +163,18 @@ def pixel_error(reflection: np.ndarray, truth_reflection: np.ndarray) -> np.ndar
     return np.mean(np.abs(reflection - truth_reflection), axis=-1).astype(np.float32)
 
 
-def _stats_from_sums(pixels: int, absolute_sum: float, squared_sum: float, data_range: float) -> dict:
+def _stats_from_sums(pixels: int, absolute_sum: float, squared_sum: float, data_range: float) -> ErrorStats:
     """Mean absolute error, RMSE and PSNR over ``pixels`` RGB pixels from their error sums.
 
     PSNR is ``10 log10(data_range**2 / MSE)``, the definition of
     ``skimage.metrics.peak_signal_noise_ratio``; None where undefined.
     """
     if pixels == 0:
-        return {"pixels": 0, "mae": None, "rmse": None, "psnr": None}
+        return ErrorStats(pixels=0, mae=None, rmse=None, psnr=None)
     mse = squared_sum / (3 * pixels)
     psnr = None if mse == 0 else float(10.0 * np.log10(data_range**2 / mse))
-    return {"pixels": int(pixels), "mae": float(absolute_sum / (3 * pixels)), "rmse": float(np.sqrt(mse)),
-            "psnr": psnr}
+    return ErrorStats(pixels=int(pixels), mae=float(absolute_sum / (3 * pixels)), rmse=float(np.sqrt(mse)),
+                      psnr=psnr)
 
 
 def _flip_crop(reflective: np.ndarray, margin: int = 8) -> tuple[slice, slice]:
@@ -184,7 +185,7 @@ def _flip_crop(reflective: np.ndarray, margin: int = 8) -> tuple[slice, slice]:
 
 
 def _image_metrics(reference: np.ndarray, test: np.ndarray, reflective: np.ndarray, exposure: float,
-                   perceptual: bool = True) -> dict:
+                   perceptual: bool = True) -> ImageMetrics:
     """PSNR and SSIM (scikit-image) of the linear composites; mean FLIP (NVIDIA,
     LDR) over the reflective pixels of the composites as displayed (the
     previews' exposure and sRGB), computed on the reflective pixels' bounding
@@ -200,7 +201,7 @@ def _image_metrics(reference: np.ndarray, test: np.ndarray, reflective: np.ndarr
     equal = np.array_equal(reference, test)
     psnr = None if equal else float(peak_signal_noise_ratio(reference, test, data_range=data_range))
     if not perceptual:
-        return {"psnr": psnr, "ssim": None, "flip": None}
+        return ImageMetrics(psnr=psnr, ssim=None, flip=None)
     small = min(reference.shape[:2]) < 7
     ssim = None if small else float(structural_similarity(reference, test, data_range=data_range,
                                                           channel_axis=-1))
@@ -213,27 +214,28 @@ def _image_metrics(reference: np.ndarray, test: np.ndarray, reflective: np.ndarr
         error_map, _, _ = flip_evaluator.evaluate(ldr_reference, ldr_test, "LDR", inputsRGB=True,
                                                   applyMagma=False, computeMeanError=False)
         flip = float(np.asarray(error_map).reshape(ldr_reference.shape[:2])[reflective[rows, cols]].mean())
-    return {"psnr": psnr, "ssim": ssim, "flip": flip}
+    return ImageMetrics(psnr=psnr, ssim=ssim, flip=flip)
 
 
 def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
             tolerance: ErrorTolerance | None = None, blend_mode: str = "fade", blur: float = 0.0,
             classes: ClassMap | None = None, exposure: float | None = None,
-            shared: dict | None = None, perceptual: bool = True) -> tuple[dict, ClassMap, dict]:
+            shared: dict | None = None, perceptual: bool = True) -> tuple[MethodMetrics, ClassMap, dict]:
     """Metrics of one SSR method against the truth.
 
     Returns
     -------
-    metrics : dict
-        JSON-serialisable: ``counts`` (pixels per category, outcome and class),
-        ``shares`` (of reflective pixels), ``confusion`` (category x outcome
-        counts), ``reflection_error`` (per variant: overall and per category x
-        outcome cell, mean absolute error / RMSE / PSNR of the reflection
-        layer), ``recovered`` (per fallback variant and category: the share of
-        SSR-alone's absolute reflection error it removes), ``composite`` (per
-        variant: PSNR, SSIM, FLIP of the composite against the truth's),
-        ``correct_share_of_visible``, ``wrong_share``, ``method``, ``params``,
-        ``tolerance``, ``steps`` (mean, p50, p99, max).
+    metrics : MethodMetrics
+        ``counts`` (pixels per category and outcome), ``shares`` (of
+        reflective pixels), ``confusion`` (category x outcome counts),
+        ``reflection_error`` (per variant: overall, per category and per
+        category x outcome cell, mean absolute error / RMSE / PSNR of the
+        reflection layer), ``recovered`` (per fallback variant and category:
+        the share of SSR-alone's absolute reflection error it removes),
+        ``composite`` (per variant: PSNR, SSIM, FLIP of the composite against
+        the truth's), ``correct_share_of_visible``, ``wrong_share``,
+        ``method``, ``params``, ``tolerance``, ``steps`` (mean, p50, p99, max);
+        ``to_dict()`` is its entry of ``report.json``.
     classes : ClassMap
     layers : dict
         ``reflection`` and ``composite`` per variant and ``error`` per variant
@@ -286,7 +288,7 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
                  for c, cname in CATEGORY_NAMES.items()}
         by_category = {cname: stats([10 * c + o for o in Outcome]) for c, cname in CATEGORY_NAMES.items()}
         every = [10 * c + o for c in CATEGORY_NAMES for o in Outcome]
-        reflection_error[variant] = {"all": stats(every), "category": by_category, "cells": cells}
+        reflection_error[variant] = VariantError(all=stats(every), category=by_category, cells=cells)
 
     recovered = {}
     for variant in FALLBACK_VARIANTS:
@@ -314,25 +316,25 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
     composite = {v: composite[v] for v in VARIANTS}
     visible = counts["category"]["visible"]
     steps = trace.steps[reflective]
-    metrics = {
-        "method": trace.method,
-        "params": trace.params.to_dict(),
-        "tolerance": tolerance.to_dict(),
-        "blend": blend_mode,
-        "blur": blur,
-        "counts": counts,
-        "shares": shares,
-        "confusion": confusion,
-        "correct_share_of_visible": (confusion["visible"]["correct"] / visible) if visible else None,
-        "wrong_share": shares["outcome"]["wrong"],
-        "reflection_error": reflection_error,
-        "recovered": recovered,
-        "composite": composite,
-        "steps": {"mean": float(steps.mean()) if total else 0.0,
-                  "p50": float(np.percentile(steps, 50)) if total else 0.0,
-                  "p99": float(np.percentile(steps, 99)) if total else 0.0,
-                  "max": int(steps.max()) if total else 0},
-        "seconds": float(trace.seconds),
-    }
+    metrics = MethodMetrics(
+        method=trace.method,
+        params=trace.params.to_dict(),
+        tolerance=tolerance.to_dict(),
+        blend=blend_mode,
+        blur=blur,
+        counts=PixelCounts(**counts),
+        shares=PixelShares(**shares),
+        confusion=confusion,
+        correct_share_of_visible=(confusion["visible"]["correct"] / visible) if visible else None,
+        wrong_share=shares["outcome"]["wrong"],
+        reflection_error=reflection_error,
+        recovered=recovered,
+        composite=composite,
+        steps=StepStats(mean=float(steps.mean()) if total else 0.0,
+                        p50=float(np.percentile(steps, 50)) if total else 0.0,
+                        p99=float(np.percentile(steps, 99)) if total else 0.0,
+                        max=int(steps.max()) if total else 0),
+        seconds=float(trace.seconds),
+    )
     layers = {"reflection": resolved.reflection, "composite": resolved.composite, "error": errors}
     return metrics, classes, layers

@@ -9,15 +9,42 @@ from __future__ import annotations
 import numpy as np
 
 from .buffers import Cubemap
+from .cube import direction_to_texel
 
-__all__ = ["srgb_encode", "tonemap", "auto_exposure", "to_uint8", "save_png", "normal_image", "depth_image",
-           "mask_image", "cube_cross"]
+__all__ = ["srgb_encode", "srgb_decode", "tonemap", "auto_exposure", "to_uint8", "save_png", "normal_image",
+           "depth_image", "mask_image", "cube_cross"]
 
 
 def srgb_encode(linear: np.ndarray) -> np.ndarray:
-    """IEC 61966-2-1 sRGB transfer function of values in [0, 1]."""
+    """The IEC 61966-2-1 sRGB transfer function: encoded values of linear ones.
+
+    Parameters
+    ----------
+    linear : array_like
+        Linear values; clipped to [0, 1].
+
+    Returns
+    -------
+    float64 array, same shape, in [0, 1]
+    """
     x = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
+
+
+def srgb_decode(encoded: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`srgb_encode` (IEC 61966-2-1): linear values of encoded ones.
+
+    Parameters
+    ----------
+    encoded : array_like
+        sRGB-encoded values in [0, 1], e.g. 8-bit colour texels divided by 255.
+
+    Returns
+    -------
+    float64 array, same shape, in [0, 1]
+    """
+    x = np.asarray(encoded, dtype=np.float64)
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
 
 
 def auto_exposure(radiance: np.ndarray, *, percentile: float = 99.0) -> float:
@@ -71,8 +98,6 @@ def cube_cross(cubemap: Cubemap) -> np.ndarray:
     :func:`ssrtruth.cube.direction_to_texel`, so the picture looks natural
     although OpenGL stores the faces mirrored.
     """
-    from .cube import direction_to_texel
-
     n = cubemap.resolution
     x, y, z = np.eye(3)
     cells = {  # (row, col): (forward, right, up)

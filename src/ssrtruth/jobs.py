@@ -252,7 +252,10 @@ def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | Non
 
     Returns
     -------
-    (Path of report.html, Report)
+    html : Path
+        The written ``report.html``.
+    report : ssrtruth.metrics.Report
+        The report; ``report.to_dict()`` is what ``report.json`` holds.
     """
     from .outputs import write_report
     from .report import build_report

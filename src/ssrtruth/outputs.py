@@ -209,7 +209,8 @@ def report_files(methods) -> dict:
 
 def write_report(directory: str | os.PathLike, scored) -> Path:
     """Write the report of :func:`ssrtruth.report.build_report` into ``directory``, all or nothing:
-    ``report.json``, ``report.html`` and the pictures and EXRs of :func:`report_files`.
+    ``report.json`` (``scored.report.to_dict()``), ``report.html`` and the pictures and EXRs of
+    :func:`report_files`.
 
     Returns
     -------
@@ -217,12 +218,13 @@ def write_report(directory: str | os.PathLike, scored) -> Path:
     """
     import json
 
-    from . import report as pictures
+    from . import figures
     from .errors import CLASS_CODES
     from .exr import write_exr
+    from .report import write_html
 
     report, truth, gbuffer = scored.report, scored.truth, scored.gbuffer
-    reflective, vmax, camera = gbuffer.reflective, report["error_scale"], gbuffer.camera
+    reflective, vmax, camera = gbuffer.reflective, report.error_scale, gbuffer.camera
     methods = scored.methods
     ssr_variants = [name for name, v in VARIANTS.items() if v.uses_ssr]
     existing = existing_outputs(directory, report_files(methods))
@@ -234,30 +236,29 @@ def write_report(directory: str | os.PathLike, scored) -> Path:
         pictures_written = {}
         for method, (_, classes, layers) in scored.results.items():
             path = out.path(f"classes-{method}.png")
-            pictures.save_class_map(path, classes, title=f"{report['scene']} / {report['view']}: {method}")
+            figures.save_class_map(path, classes, title=f"{report.scene} / {report.view}: {method}")
             pictures_written[f"classes ({method})"] = path
             path = out.path(f"panels-{method}.png")
-            pictures.save_panels(path, truth=truth.composite,
-                                 variants={v: layers["composite"][v] for v in ssr_variants},
-                                 error=layers["error"]["ssr"], reflective=reflective, exposure=scored.exposure,
-                                 vmax=vmax)
+            figures.save_panels(path, truth=truth.composite,
+                                variants={v: layers["composite"][v] for v in ssr_variants},
+                                error=layers["error"]["ssr"], reflective=reflective, exposure=scored.exposure,
+                                vmax=vmax)
             pictures_written[f"panels ({method})"] = path
             for name, variant in VARIANTS.items():
                 path = out.path(f"error-{method}-{variant.file_suffix}.png")
-                pictures.save_error_heatmap(path, layers["error"][name], reflective, vmax=vmax,
-                                            title=f"{method}: {name}")
+                figures.save_error_heatmap(path, layers["error"][name], reflective, vmax=vmax,
+                                           title=f"{method}: {name}")
                 pictures_written[f"error of {name} ({method})"] = path
             channels = {"class.I": classes.code.astype(np.uint32), "category.I": classes.category.astype(np.uint32),
                         "outcome.I": classes.outcome.astype(np.uint32)}
             channels.update({f"error-{v.file_suffix}.Y": layers["error"][name] for name, v in VARIANTS.items()})
             write_exr(out.path(f"errors-{method}.exr"), channels,
-                      {"kind": "errors", "scene": str(report["scene"]), "view": str(report["view"]),
+                      {"kind": "errors", "scene": str(report.scene), "view": str(report.view),
                        "method": method, "camera": camera.to_json(),
                        "class_codes": json.dumps({str(k): list(v) for k, v in CLASS_CODES.items()})})
-        report["files"] = sorted(report_files(methods))
         with open(out.path("report.json"), "w") as f:
-            json.dump(report, f, indent=1, allow_nan=False, default=_json_default)
-        pictures.write_html(out.path("report.html"), report, pictures_written)
+            json.dump(report.to_dict(), f, indent=1, allow_nan=False, default=_json_default)
+        write_html(out.path("report.html"), report, pictures_written)
     return Path(directory) / "report.html"
 
 

@@ -4,8 +4,10 @@
 >>> assert_bounds(report, [Bound("correct_share_of_visible", minimum=0.9),
 ...                        Bound("recovered.ssr+pccm.escaped", minimum=0.5)], method="screen")
 
-Metric names are dotted paths into the metrics of :func:`ssrtruth.errors.compare`
-(also ``report.json``'s ``methods.<method>``), e.g. ``wrong_share``,
+The report or metrics may be a :class:`~ssrtruth.metrics.Report` or
+:class:`~ssrtruth.metrics.MethodMetrics`, or their ``to_dict()`` (what
+``report.json`` holds). Metric names are dotted paths into a method's
+metrics (``report.json``'s ``methods.<method>``), e.g. ``wrong_share``,
 ``shares.category.offscreen``, ``confusion.visible.correct``,
 ``reflection_error.ssr+cm.category.escaped.mae``, ``composite.ssr+pccm.flip``.
 """
@@ -13,6 +15,8 @@ Metric names are dotted paths into the metrics of :func:`ssrtruth.errors.compare
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from .metrics import MethodMetrics, Report
 
 __all__ = ["Bound", "metric_value", "check_bounds", "assert_bounds"]
 
@@ -32,9 +36,9 @@ class Bound:
             raise ValueError(f"Bound {self.metric!r}: give a minimum, a maximum or both")
 
 
-def metric_value(metrics: dict, path: str):
-    """The value at a dotted ``path`` of a metrics dict (KeyError naming the missing part)."""
-    value = metrics
+def metric_value(metrics: MethodMetrics | dict, path: str):
+    """The value at a dotted ``path`` of a method's metrics (KeyError naming the missing part)."""
+    value = _as_dict(metrics)
     for part in path.split("."):
         if not isinstance(value, dict) or part not in value:
             raise KeyError(f"metric {path!r}: no {part!r} (have {', '.join(value) if isinstance(value, dict) else '-'})")
@@ -42,7 +46,12 @@ def metric_value(metrics: dict, path: str):
     return value
 
 
-def _metrics_of(report_or_metrics: dict, method: str | None) -> dict:
+def _as_dict(value):
+    return value.to_dict() if isinstance(value, (Report, MethodMetrics)) else value
+
+
+def _metrics_of(report_or_metrics: Report | MethodMetrics | dict, method: str | None) -> dict:
+    report_or_metrics = _as_dict(report_or_metrics)
     if "methods" in report_or_metrics:
         methods = report_or_metrics["methods"]
         if method is None:
@@ -53,7 +62,7 @@ def _metrics_of(report_or_metrics: dict, method: str | None) -> dict:
     return report_or_metrics
 
 
-def check_bounds(report_or_metrics: dict, bounds, *, method: str | None = None) -> list[str]:
+def check_bounds(report_or_metrics: Report | MethodMetrics | dict, bounds, *, method: str | None = None) -> list[str]:
     """One explanation per violated bound (empty when all hold)."""
     metrics = _metrics_of(report_or_metrics, method)
     failures = []
@@ -73,7 +82,7 @@ def check_bounds(report_or_metrics: dict, bounds, *, method: str | None = None) 
     return failures
 
 
-def assert_bounds(report_or_metrics: dict, bounds, *, method: str | None = None) -> None:
+def assert_bounds(report_or_metrics: Report | MethodMetrics | dict, bounds, *, method: str | None = None) -> None:
     """Raise ``AssertionError`` listing every violated bound with its value."""
     failures = check_bounds(report_or_metrics, bounds, method=method)
     if failures:
