@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from conftest import ARTIFACTS
+from ssrtruth.classes import Outcome, classify
 from ssrtruth import errors, ssr
 from ssrtruth.categories import Category
 from ssrtruth.testing import Bound, check_bounds
@@ -87,7 +88,7 @@ def test_mirror_sphere_categories_follow_the_geometry(renders):
 
     loaded, gbuffer, truth, _ = renders("mirror-sphere", "front")
     result = ssr.trace(gbuffer, method="screen")
-    classes = errors.classify(gbuffer, truth, result)
+    classes = classify(gbuffer, truth, result)
     camera = gbuffer.camera
     _, spheres = scene_geometry(loaded, gbuffer)
     rows, cols = np.nonzero(gbuffer.reflective)
@@ -104,13 +105,13 @@ def test_mirror_sphere_categories_follow_the_geometry(renders):
     assert visible.sum() > 500
     assert np.mean(facing_camera[visible & ~analytic_escaped]) >= 0.999
     # SSR never claims a correct hit where the truth escaped.
-    assert not np.any((classes.outcome == errors.Outcome.CORRECT) & (classes.category == Category.ESCAPED))
+    assert not np.any((classes.outcome == Outcome.CORRECT) & (classes.category == Category.ESCAPED))
 
 
 def test_table_underside_is_backface_or_occluded(renders):
     loaded, gbuffer, truth, _ = renders("table-room", "table")
     result = ssr.trace(gbuffer, method="screen")
-    classes = errors.classify(gbuffer, truth, result)
+    classes = classify(gbuffer, truth, result)
     table = loaded.shape_names.index("table-top")
     normal_world = gbuffer.camera.view_to_world_directions(truth.hit_normal)
     underside = truth.hit & (truth.hit_shape == table) & (normal_world[..., 1] < -0.9)
@@ -119,16 +120,16 @@ def test_table_underside_is_backface_or_occluded(renders):
     assert np.all((category == Category.BACKFACE) | (category == Category.OCCLUDED))
     # SSR cannot see it: the table top's upper side lies within the depth
     # tolerance, but faces the other way, so it is never a correct hit.
-    assert not np.any(classes.outcome[underside] == errors.Outcome.CORRECT)
+    assert not np.any(classes.outcome[underside] == Outcome.CORRECT)
 
 
 def test_atrium_upper_gallery_reflects_from_off_screen(renders):
     loaded, gbuffer, truth, _ = renders("atrium", "nave")
     result = ssr.trace(gbuffer, method="screen")
-    classes = errors.classify(gbuffer, truth, result)
+    classes = classify(gbuffer, truth, result)
     upper = [i for i, n in enumerate(loaded.shape_names) if n.startswith("gallery")]
     assert upper, loaded.shape_names
     on_upper = truth.hit & np.isin(truth.hit_shape, upper)
     assert on_upper.sum() > 200
     assert np.mean(classes.category[on_upper] == Category.OFFSCREEN) >= ACCURACY.atrium_gallery_offscreen
-    assert not np.any(classes.outcome[on_upper & (classes.category == Category.OFFSCREEN)] == errors.Outcome.CORRECT)
+    assert not np.any(classes.outcome[on_upper & (classes.category == Category.OFFSCREEN)] == Outcome.CORRECT)

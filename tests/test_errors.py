@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from scene_files import write_scene
+from ssrtruth.classes import CLASS_CODES, ErrorTolerance, Outcome, class_code, class_color
 from ssrtruth import errors, ssr
 from ssrtruth.categories import Category
 from ssrtruth.cli import main
@@ -25,11 +26,11 @@ def atrium(render_cache):
 
 
 def test_class_codes_are_stable_and_distinct():
-    assert errors.class_code(Category.VISIBLE, errors.Outcome.CORRECT) == 51
-    assert errors.class_code(Category.OCCLUDED, errors.Outcome.WRONG) == 42
-    assert errors.class_code(Category.NOT_REFLECTIVE, errors.Outcome.WRONG) == 0
-    colours = {errors.class_color(code) for code in errors.CLASS_CODES}
-    assert len(colours) == len(errors.CLASS_CODES)
+    assert class_code(Category.VISIBLE, Outcome.CORRECT) == 51
+    assert class_code(Category.OCCLUDED, Outcome.WRONG) == 42
+    assert class_code(Category.NOT_REFLECTIVE, Outcome.WRONG) == 0
+    colours = {class_color(code) for code in CLASS_CODES}
+    assert len(colours) == len(CLASS_CODES)
 
 
 def test_outcomes_partition_reflective_pixels(atrium):
@@ -40,17 +41,17 @@ def test_outcomes_partition_reflective_pixels(atrium):
     assert sum(metrics.counts.outcome.values()) == reflective.sum()
     assert sum(sum(row.values()) for row in metrics.confusion.values()) == reflective.sum()
     # No SSR hit -> none; escaped or off-screen truth -> never correct.
-    assert np.all(classes.outcome[reflective & ~result.hit] == errors.Outcome.NONE)
+    assert np.all(classes.outcome[reflective & ~result.hit] == Outcome.NONE)
     for category in (Category.ESCAPED, Category.OFFSCREEN):
-        assert not np.any((classes.category == category) & (classes.outcome == errors.Outcome.CORRECT))
+        assert not np.any((classes.category == category) & (classes.outcome == Outcome.CORRECT))
 
 
 def test_correct_hits_land_on_the_truths_hit(atrium):
     gbuffer, truth, _, result, _, classes, _ = atrium
-    correct = classes.outcome == errors.Outcome.CORRECT
+    correct = classes.outcome == Outcome.CORRECT
     projected = gbuffer.camera.view_to_pixel(truth.hit_position[correct])
     distance = np.linalg.norm(result.hit_pixel[correct] - projected[:, :2], axis=-1)
-    assert distance.max() <= errors.ErrorTolerance().pixels
+    assert distance.max() <= ErrorTolerance().pixels
 
 
 def test_cell_statistics_equal_scikit_image(atrium):
@@ -59,7 +60,7 @@ def test_cell_statistics_equal_scikit_image(atrium):
     gbuffer, truth, _, _, metrics, classes, layers = atrium
     reference = truth.reflection
     data_range = float(reference[gbuffer.reflective].max())
-    cell = (classes.category == Category.VISIBLE) & (classes.outcome == errors.Outcome.CORRECT)
+    cell = (classes.category == Category.VISIBLE) & (classes.outcome == Outcome.CORRECT)
     test = layers["reflection"]["ssr+cm"][cell]
     stats = metrics.reflection_error["ssr+cm"].cells["visible"]["correct"]
     assert stats.pixels == cell.sum()

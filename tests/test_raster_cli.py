@@ -9,7 +9,6 @@ import pytest
 
 from scene_files import write_cylinder_scene
 
-from ssrtruth.cli import main
 from test_cli_errors import assert_nothing_written, assert_one_line_error, run_cli
 
 

@@ -17,7 +17,7 @@ import pytest
 from PIL import Image
 
 from ssrtruth import figures, report
-from ssrtruth.errors import CLASS_CODES, class_color
+from ssrtruth.classes import CLASS_CODES, class_color
 from ssrtruth.metrics import MethodMetrics, Report
 from ssrtruth.vocabulary import FALLBACK_VARIANTS, VARIANTS
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ssrtruth.classes import classify
 from ssrtruth import gt, images
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "images"
@@ -27,11 +28,11 @@ def panel(scene: str, view: str, size=(480, 270)) -> Path:
 
 
 def class_map(scene: str, view: str, size=(640, 360)) -> Path:
-    from ssrtruth import errors, figures, ssr
+    from ssrtruth import figures, ssr
 
     loaded = gt.load_scene(scene)
     gbuffer, truth = gt.render_views(loaded, view=view, size=size)
-    classes = errors.classify(gbuffer, truth, ssr.trace(gbuffer, method="screen"))
+    classes = classify(gbuffer, truth, ssr.trace(gbuffer, method="screen"))
     path = OUT / f"{scene}-classes.png"
     figures.save_class_map(path, classes, title=f"{scene} / {view}: screen")
     return path

@@ -5,7 +5,7 @@ paths the caller gives (the caller owns atomicity: write to a temporary name,
 then rename). Matplotlib is imported inside the functions that plot, with the
 non-interactive ``Agg`` backend, so importing this module stays cheap.
 
-Colours come from :func:`ssrtruth.errors.class_color` (one colour per class,
+Colours come from :func:`ssrtruth.classes.class_color` (one colour per class,
 shared with the EXR ``class`` channel's legend); radiance is tone-mapped with
 :func:`ssrtruth.images.tonemap` only here, at the edge.
 """
@@ -18,7 +18,7 @@ import os
 
 import numpy as np
 
-from .errors import CLASS_CODES, class_color
+from .classes import CLASS_CODES, class_color
 from .images import tonemap
 from .metrics import MethodMetrics
 from .vocabulary import variant_label
@@ -44,7 +44,7 @@ def _pyplot():
 
 
 def _codes(classes) -> np.ndarray:
-    """(H, W) integer class codes from a :class:`~ssrtruth.errors.ClassMap` or an array."""
+    """(H, W) integer class codes from a :class:`~ssrtruth.classes.ClassMap` or an array."""
     code = np.asarray(getattr(classes, "code", classes))
     if code.ndim != 2:
         raise ValueError(f"class map: expected an (H, W) array of class codes, got shape {code.shape}")
@@ -76,7 +76,7 @@ def _present_codes(code: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     values, counts = np.unique(code, return_counts=True)
     unknown = [int(v) for v in values if int(v) != 0 and int(v) not in CLASS_CODES]
     if unknown:
-        raise ValueError(f"class map: unknown class codes {unknown} (see ssrtruth.errors.CLASS_CODES)")
+        raise ValueError(f"class map: unknown class codes {unknown} (see ssrtruth.classes.CLASS_CODES)")
     return values, counts
 
 
@@ -86,7 +86,7 @@ def class_legend_entries(classes) -> list[str]:
     Parameters
     ----------
     classes : ClassMap or (H, W) integer array
-        A :class:`~ssrtruth.errors.ClassMap` (its ``code`` is used) or the codes
+        A :class:`~ssrtruth.classes.ClassMap` (its ``code`` is used) or the codes
         themselves (``10 * category + outcome``, 0 for non-reflective pixels).
 
     Returns
@@ -103,7 +103,7 @@ def class_legend_entries(classes) -> list[str]:
 
 
 def class_map_image(classes) -> np.ndarray:
-    """The class map as colours of :func:`~ssrtruth.errors.class_color`.
+    """The class map as colours of :func:`~ssrtruth.classes.class_color`.
 
     Parameters
     ----------
@@ -182,7 +182,7 @@ def shared_error_scale(errors: dict, reflective) -> float:
     ----------
     errors : dict
         Name -> (H, W) float error map (e.g. ``layers["error"]`` of
-        :func:`ssrtruth.errors.compare`, possibly of several methods).
+        :func:`ssrtruth.classes.compare`, possibly of several methods).
     reflective : (H, W) bool array
         Pixels that count.
 
@@ -352,7 +352,7 @@ def class_bar_chart_png(metrics_by_method: dict) -> bytes:
     ----------
     metrics_by_method : dict
         Method name -> :class:`~ssrtruth.metrics.MethodMetrics` of
-        :func:`ssrtruth.errors.compare`, or its ``to_dict()`` as in
+        :func:`ssrtruth.classes.compare`, or its ``to_dict()`` as in
         ``report.json`` (uses ``confusion`` and ``counts["reflective"]``); a
         method whose metrics are None gets an empty bar.
 

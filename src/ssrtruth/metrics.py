@@ -14,8 +14,8 @@ units, per RGB channel); PSNR is in dB; shares are fractions in [0, 1]; pixel
 counts are pixels of the image at the report's size; steps are depth-buffer
 samples per ray; seconds are wall-clock seconds.
 
-Names used as keys: categories are :data:`ssrtruth.errors.CATEGORY_NAMES`
-(``escaped`` ... ``visible``), outcomes :data:`ssrtruth.errors.OUTCOME_NAMES`
+Names used as keys: categories are :data:`ssrtruth.classes.CATEGORY_NAMES`
+(``escaped`` ... ``visible``), outcomes :data:`ssrtruth.classes.OUTCOME_NAMES`
 (``none``, ``correct``, ``wrong``), variants :data:`ssrtruth.vocabulary.VARIANTS`
 and methods :data:`ssrtruth.vocabulary.METHODS`.
 """

@@ -219,7 +219,7 @@ def write_report(directory: str | os.PathLike, scored) -> Path:
     import json
 
     from . import figures
-    from .errors import CLASS_CODES
+    from .classes import CLASS_CODES
     from .exr import write_exr
     from .report import write_html
 

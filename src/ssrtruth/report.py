@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .buffers import GBuffer, Truth
-from .errors import CATEGORY_NAMES, OUTCOME_NAMES
+from .classes import CATEGORY_NAMES, OUTCOME_NAMES
 from .figures import class_bar_chart_png, format_share, shared_error_scale
 from .metrics import CameraSummary, Report, RoughnessSummary, SceneSummary, ShapeRoughness
 from .vocabulary import FALLBACK_VARIANTS, METHODS, VARIANTS, variant_label, variant_with_fallback
@@ -82,7 +82,8 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True) -> ScoredVi
     """
     import datetime
 
-    from .errors import ErrorTolerance, compare
+    from .classes import ErrorTolerance
+    from .errors import compare
     from .outputs import report_files, versions
 
     tolerance = tolerance or ErrorTolerance()

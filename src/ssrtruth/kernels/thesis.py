@@ -46,7 +46,7 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str) -> dict:
     from ssrtruth import backend
 
     xp = backend.array_module()
-    Float, Int32, UInt32, Bool, Array3f = xp.Float, xp.Int32, xp.UInt32, xp.Bool, xp.Array3f
+    Float, UInt32, Bool, Array3f = xp.Float, xp.UInt32, xp.Bool, xp.Array3f
     camera = gbuffer.camera
     w, h = camera.width, camera.height
     pixels = w * h
