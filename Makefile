@@ -41,5 +41,7 @@ clean:
 docs-images: setup
 	$(PY) tools/make_docs_images.py
 
+# Measures the accuracy references and prints old -> new; exits 1 if any value moved beyond its margin.
+# Writes tests/accuracy_measured.json only with OVERWRITE=1 (say why in the commit).
 accuracy-references: setup
-	$(PY) tools/measure_accuracy.py
+	$(PY) tools/measure_accuracy.py $(if $(OVERWRITE),--overwrite)

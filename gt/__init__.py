@@ -1,9 +1,10 @@
 """ssrtruth.gt — the Mitsuba side: scenes, G-buffer, exact mirror truth, cubemaps."""
 
 from .materials import Material, classify_bsdf, shape_materials
-from .render import RenderStats, ShadingOptions, camera_for, default_probe, render, render_cubemap, render_views
+from .render import (DEFAULT_SAMPLES, RenderStats, ShadingOptions, camera_for, check_samples, default_probe, render,
+                     render_cubemap, render_views)
 from .scene import Scene, bundled_scenes, default_scene_name, load_scene
 
 __all__ = ["render", "render_views", "render_cubemap", "default_probe", "camera_for", "ShadingOptions",
-           "RenderStats", "load_scene", "bundled_scenes", "default_scene_name", "Scene", "Material",
+           "RenderStats", "DEFAULT_SAMPLES", "check_samples", "load_scene", "bundled_scenes", "default_scene_name", "Scene", "Material",
            "classify_bsdf", "shape_materials"]

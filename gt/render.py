@@ -2,9 +2,16 @@
 
 Everything is one sample at each pixel centre, traced as Dr.Jit wavefronts over
 ``scene.ray_intersect`` and shaded by one function, :meth:`_Shader.radiance`
-(DESIGN.md, "What ground truth means"). Camera math (pixel rays, view space,
+(docs/ARCHITECTURE.md, "What ground truth means"). Camera math (pixel rays, view space,
 depth) is done by :class:`ssrtruth.camera.Camera` in numpy; the kernels only
 trace and shade in world space.
+
+Delta lights (point, spot, directional) shade exactly. Area lights and lighting
+environments are Monte Carlo: N seeded samples per shaded point, each a
+direction from every such emitter and one from the BSDF's diffuse lobe,
+combined by multiple importance sampling (the power heuristic, as Mitsuba's
+``direct`` integrator); each radiance comes with the standard error of its
+estimate (``GBuffer.color_stderr``, ``Truth.reflection_stderr``).
 """
 
 from __future__ import annotations
@@ -29,8 +36,32 @@ from .sensor import camera_from_sensor
 
 _log = logging.getLogger("ssrtruth")
 
-__all__ = ["ShadingOptions", "RenderStats", "render", "render_views", "render_cubemap",
-           "default_probe", "camera_for"]
+__all__ = ["ShadingOptions", "DEFAULT_SAMPLES", "check_samples", "RenderStats", "render", "render_views",
+           "render_cubemap", "default_probe", "camera_for"]
+
+#: Default Monte Carlo sample count (``ShadingOptions.samples``, ``--samples``), measured on the
+#: bundled scenes with their point lights made spherical area lights (r = 0.15 m, same power;
+#: 320x180, 2 shared cores). The noise floor (sqrt(2/pi) times the truth's mean standard error on
+#: reflective pixels) over the screen method's mean absolute error on visible/correct pixels is, at
+#: 256 samples, 0.009 / 0.17 / 0.10 / 0.13 / 0.06 (mirror-sphere, cornell-mirror, atrium,
+#: table-room, nave; 0.02-0.29 at 64); with the fetched G-buffer colour's noise on those same
+#: pixels, against their noise-free error, 0.05 / 0.27 / 0.09 / 0.23 / 0.08. Under a tenth
+#: everywhere takes 1024 samples (about 2048 for the second measure): 4-8x the time of 256, which
+#: already takes 1-4.5 min for a 1080p area-lit bundled scene on 2 cores (45 s at 64 for the
+#: atrium). Correct SSR reflections of diffuse surfaces err only by the hit pixel's offset (under
+#: 0.002 on cornell-mirror and table-room), so noise is large beside them. Lit by the environment,
+#: the floor stays at 0.09-0.59 of that error at 256 samples.
+DEFAULT_SAMPLES = 256
+#: Largest sample count accepted (a 4096-sample 1080p render takes hours on 2 cores).
+MAX_SAMPLES = 4096
+
+
+def check_samples(samples) -> int:
+    """``samples`` as an int, or :class:`InputError` naming the parameter."""
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or not 1 <= samples <= MAX_SAMPLES:
+        raise InputError.for_parameter("samples", samples, f"must be an integer between 1 and {MAX_SAMPLES}")
+    return int(samples)
+
 
 @dataclass(frozen=True)
 class ShadingOptions:
@@ -42,19 +73,27 @@ class ShadingOptions:
         Environment emitters light surfaces (Monte Carlo); default: the scene's
         choice (:attr:`Scene.environment_lighting`).
     samples : int
-        Monte Carlo samples per pixel for each non-delta emitter (area lights,
-        environments). Point, spot and directional lights are exact.
+        Monte Carlo samples per shaded point, 1-4096: each sample is one
+        direction drawn from every non-delta emitter (area lights,
+        environments) plus one drawn from the BSDF's diffuse lobe, combined by
+        multiple importance sampling. Point, spot and directional lights are
+        exact (one deterministic shadow ray each). The standard error of the
+        estimate is computed from the samples' spread, so it needs 2 or more.
     seed : int
-        Seed of the sampler for those samples.
+        Seed of the sampler for those samples (renders are deterministic).
+    mis : bool
+        Combine emitter and BSDF sampling with the power heuristic (default).
+        False samples the emitters only (the estimator before MIS; kept to
+        measure what MIS gains).
     """
 
     environment_lighting: bool | None = None
-    samples: int = 16
+    samples: int = DEFAULT_SAMPLES
     seed: int = 0
+    mis: bool = True
 
     def __post_init__(self):
-        if not 1 <= int(self.samples) <= 4096:
-            raise InputError(f"samples {self.samples}: must be between 1 and 4096")
+        check_samples(self.samples)
 
 
 @dataclass
@@ -65,7 +104,9 @@ class RenderStats:
     primary_rays: int = 0
     mirror_rays: int = 0
     cubemap_rays: int = 0
-    shadow_rays: int = 0  #: upper bound: one per light and shaded hit (lights facing away trace none)
+    #: Upper bound of the shading rays: per shaded hit, one shadow ray per delta light, and per sample one
+    #: shadow ray per non-delta emitter plus one BSDF ray (lights facing away trace none).
+    shadow_rays: int = 0
     seconds_views: float = 0.0
     seconds_cubemap: float = 0.0
 
@@ -93,19 +134,20 @@ class _Shader:
         self.scene = scene.mitsuba
         env_lighting = scene.environment_lighting if options.environment_lighting is None \
             else options.environment_lighting
-        self.emitters = []
+        self.delta_emitters, self.stochastic_emitters = [], []
         for emitter in self.scene.emitters():
-            flags = emitter.flags()
-            delta = mi.has_flag(flags, mi.EmitterFlags.DeltaPosition) or \
-                mi.has_flag(flags, mi.EmitterFlags.DeltaDirection)
+            delta = _is_delta(mi, emitter)
             # Environments (envmap, constant) light surfaces only when asked. A
             # directional light is flagged Infinite too, but it is a delta light
             # (a sun): it always lights, exactly, with shadow rays.
-            environment = mi.has_flag(flags, mi.EmitterFlags.Infinite) and not delta
+            environment = mi.has_flag(emitter.flags(), mi.EmitterFlags.Infinite) and not delta
             if environment and not env_lighting:
                 continue
-            self.emitters.append((emitter, 1 if delta else int(options.samples), delta))
-        self.stochastic = any(not delta for _, _, delta in self.emitters)
+            (self.delta_emitters if delta else self.stochastic_emitters).append(emitter)
+        # BSDF-sampled rays that escape see the environment only where it lights.
+        env = self.scene.environment()
+        self.environment_lights = bool(env_lighting) and env is not None and not _is_delta(mi, env)
+        self.stochastic = bool(self.stochastic_emitters)
         self.options = options
         self.sampler = None
         if self.stochastic:
@@ -124,7 +166,9 @@ class _Shader:
         self.r0_tables = [mi.Float(np.ascontiguousarray(r0[:, c])) for c in range(3)]
 
     def shadow_rays_per_hit(self) -> int:
-        return sum(n for _, n, _ in self.emitters)
+        """Shading rays per shaded hit: delta lights' shadow rays, and per sample the emitters' plus a BSDF ray."""
+        per_sample = len(self.stochastic_emitters) + (1 if self.options.mis and self.stochastic else 0)
+        return len(self.delta_emitters) + self.options.samples * per_sample
 
     def shape_index(self, si, active):
         dr, mi = self.dr, self.mi
@@ -147,22 +191,112 @@ class _Shader:
         return dr.select(active, env.eval(si, active), mi.Color3f(0.0))
 
     def radiance(self, si, active):
-        """Emission + direct light through the BSDF's diffuse part at ``si``, seen from ``si.wi``."""
+        """Emission + direct light through the BSDF's diffuse part at ``si``, seen from ``si.wi``.
+
+        Returns
+        -------
+        value : mi.Color3f
+            The estimate (linear radiance), 0 where not ``active``.
+        stderr : mi.Color3f
+            Standard error of ``value`` per channel, ``sqrt(s^2 / N)`` with
+            ``s^2`` the unbiased variance of the N per-sample estimates: 0 where
+            only delta lights shine or not ``active``, NaN where it cannot be
+            estimated (one sample).
+        """
         dr, mi = self.dr, self.mi
-        result = dr.select(active, si.emitter(self.scene, active).eval(si, active), mi.Color3f(0.0))
+        zero = mi.Color3f(0.0)
+        result = dr.select(active, si.emitter(self.scene, active).eval(si, active), zero)
         bsdf = si.bsdf()
-        ctx = mi.BSDFContext()
-        ctx.type_mask = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.DiffuseTransmission
-        for emitter, samples, delta in self.emitters:
-            for _ in range(samples):
-                u = mi.Point2f(0.5) if delta else self.sampler.next_2d(active)
-                ds, weight = emitter.sample_direction(si, u, active)
-                contribution = bsdf.eval(ctx, si, si.to_local(ds.d), active & (ds.pdf > 0)) * weight
-                # Shadow rays only where the light would contribute (faces it, inside a spot's cone).
-                lit = active & (ds.pdf > 0) & (dr.max(contribution) > 0)
-                lit &= ~self.scene.ray_test(si.spawn_ray_to(ds.p), coherent=delta, active=lit)
-                result += dr.select(lit, contribution, mi.Color3f(0.0)) * (1.0 / samples)
-        return result
+        ctx = _diffuse_context(mi)
+        for emitter in self.delta_emitters:
+            ds, weight = emitter.sample_direction(si, mi.Point2f(0.5), active)
+            contribution = bsdf.eval(ctx, si, si.to_local(ds.d), active & (ds.pdf > 0)) * weight
+            # Shadow rays only where the light would contribute (faces it, inside a spot's cone).
+            lit = active & (ds.pdf > 0) & (dr.max(contribution) > 0)
+            lit &= ~self.scene.ray_test(si.spawn_ray_to(ds.p), coherent=True, active=lit)
+            result += dr.select(lit, contribution, zero)
+        if not self.stochastic:
+            return result, dr.zeros(mi.Color3f, dr.width(active))  # exact: no standard error
+
+        # The N samples run in one symbolic loop (one kernel whatever N), and
+        # their mean and spread are accumulated with Welford's update: the
+        # naive sum of squares minus the squared sum cancels catastrophically
+        # in float32 when the spread is small against the mean.
+        count = self.options.samples
+
+        def body(sampler, k, mean, m2):
+            z = self._one_sample(si, bsdf, ctx, sampler, active)
+            k = k + 1
+            d = z - mean
+            mean = mean + d / mi.Float(k)
+            m2 = m2 + d * (z - mean)
+            return sampler, k, mean, m2
+
+        state = (self.sampler, mi.UInt32(0), mi.Color3f(0.0), mi.Color3f(0.0))
+        _, _, mean, m2 = dr.while_loop(state, lambda sampler, k, mean, m2: k < dr.opaque(mi.UInt32, count), body,
+                                       labels=("sampler", "k", "mean", "m2"), label="ssrtruth shading samples")
+        if count > 1:
+            # Opaque, like the loop's count: a literal would recompile the fused render kernel for every N.
+            stderr = dr.sqrt(dr.maximum(m2, 0.0) * dr.opaque(mi.Float, 1.0 / ((count - 1) * count)))
+        else:
+            stderr = mi.Color3f(dr.nan)
+        return result + dr.select(active, mean, zero), dr.select(active, stderr, zero)
+
+    def _one_sample(self, si, bsdf, ctx, sampler, active):
+        """One sample of the non-delta lighting: a direction from every such emitter and, with MIS,
+        one from the BSDF's diffuse lobe, weighted by the power heuristic as Mitsuba's ``direct`` and
+        ``path`` integrators weigh them (Veach's thesis, 1997, chapter 9). Each emitter and the BSDF draw the
+        same number of samples, so the weights need no sample-count fractions."""
+        dr, mi = self.dr, self.mi
+        mis = self.options.mis
+        zero = mi.Color3f(0.0)
+        z = mi.Color3f(0.0)
+        for emitter in self.stochastic_emitters:
+            ds, weight = emitter.sample_direction(si, sampler.next_2d(active), active)
+            wo = si.to_local(ds.d)
+            ok = active & (ds.pdf > 0)
+            contribution = bsdf.eval(ctx, si, wo, ok) * weight
+            if mis:
+                contribution *= _power_heuristic(dr, ds.pdf, bsdf.pdf(ctx, si, wo, ok))
+            lit = ok & (dr.max(contribution) > 0)
+            lit &= ~self.scene.ray_test(si.spawn_ray_to(ds.p), coherent=False, active=lit)
+            z += dr.select(lit, contribution, zero)
+        if mis:
+            sample, weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
+            ok = active & (sample.pdf > 0) & (dr.max(weight) > 0)
+            ray = si.spawn_ray(si.to_world(sample.wo))
+            hit = self.scene.ray_intersect(ray, ray_flags=_ray_flags(mi), coherent=False, active=ok)
+            # An escaped ray's "emitter" is the environment, which lights only when asked.
+            emitter = hit.emitter(self.scene, ok)
+            seen = ok & (emitter != None)  # a Dr.Jit pointer array, compared lane by lane
+            if not self.environment_lights:
+                seen &= hit.is_valid()
+            radiance = emitter.eval(hit, seen)
+            # Density of the emitter strategy for the same direction (per emitter: each draws its own samples).
+            pdf_emitter = emitter.pdf_direction(si, mi.DirectionSample3f(self.scene, hit, si), seen)
+            z += dr.select(seen, weight * radiance * _power_heuristic(dr, sample.pdf, pdf_emitter), zero)
+        return z
+
+
+def _is_delta(mi, emitter) -> bool:
+    """Point, spot, directional: light from one point or direction, shaded exactly."""
+    flags = emitter.flags()
+    return mi.has_flag(flags, mi.EmitterFlags.DeltaPosition) or mi.has_flag(flags, mi.EmitterFlags.DeltaDirection)
+
+
+def _diffuse_context(mi):
+    """A BSDF context that sees the non-specular (diffuse) part only: specular lobes are the truth's job."""
+    ctx = mi.BSDFContext()
+    ctx.type_mask = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.DiffuseTransmission
+    return ctx
+
+
+def _power_heuristic(dr, pdf_a, pdf_b):
+    """Power-heuristic (exponent 2) weight of strategy a against b at equal sample counts:
+    ``a^2 / (a^2 + b^2)``, 0 where undefined (both densities 0, or infinite)."""
+    a, b = dr.square(pdf_a), dr.square(pdf_b)
+    w = a / (a + b)
+    return dr.select(dr.isfinite(w), w, 0.0)
 
 
 def _ray_flags(mi):
@@ -251,7 +385,8 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
     known = valid & (index != 0xFFFFFFFF)
     shape_id = dr.select(known, mi.Int32(index), NO_SHAPE)
     reflective = shader.is_reflective(index, valid)
-    color = dr.select(valid, shader.radiance(si, valid), shader.environment(ray.d, ~valid))
+    color, color_stderr = shader.radiance(si, valid)
+    color = dr.select(valid, color, shader.environment(ray.d, ~valid))  # the environment is exact: stderr 0
     albedo = dr.select(valid, si.bsdf().eval_diffuse_reflectance(si, valid), zero3)
     roughness = dr.gather(mi.Float, shader.roughness_table, index, reflective)
     r0 = mi.Color3f(*(dr.gather(mi.Float, table, index, reflective) for table in shader.r0_tables))
@@ -262,18 +397,24 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
     si2 = scene.mitsuba.ray_intersect(mirror_ray, ray_flags=_ray_flags(mi), coherent=True, active=reflective)
     hit = reflective & si2.is_valid()
     escaped = reflective & ~si2.is_valid()
-    reflection = dr.select(hit, shader.radiance(si2, hit), shader.environment(mirror_ray.d, escaped))
+    reflection, reflection_stderr = shader.radiance(si2, hit)
+    reflection = dr.select(hit, reflection, shader.environment(mirror_ray.d, escaped))
     hit_position = dr.select(hit, mi.Vector3f(*camera.point_to_view(si2.p.x, si2.p.y, si2.p.z)), zero3)
     hn_world = _facing(dr, si2, -mirror_ray.d)
     hit_normal = dr.select(hit, mi.Vector3f(*camera.rotate_to_view(hn_world.x, hn_world.y, hn_world.z)), zero3)
+    # The face's own normal decides which side the mirror ray hit (shading normals bend on smooth meshes).
+    gn_world = si2.n * dr.select(dr.dot(si2.n, -mirror_ray.d) >= 0, 1.0, -1.0)
+    hit_geometric_normal = dr.select(hit, mi.Vector3f(*camera.rotate_to_view(gn_world.x, gn_world.y, gn_world.z)),
+                                     zero3)
     hit_distance = dr.select(hit, si2.t, dr.inf)
     hit_index = shader.shape_index(si2, hit)
     hit_shape = dr.select(hit & (hit_index != 0xFFFFFFFF), mi.Int32(hit_index), NO_SHAPE)
     fresnel = dr.select(reflective, schlick_fresnel(r0, -dr.dot(normal, dir_view)), zero3)
     mixed = composite(color, reflection, fresnel, reflective)
 
-    vectors = {"color": color, "position": position, "normal": normal, "albedo": albedo, "r0": r0,
-               "reflection": reflection, "hit_position": hit_position, "hit_normal": hit_normal,
+    vectors = {"color": color, "color_stderr": color_stderr, "position": position, "normal": normal,
+               "albedo": albedo, "r0": r0, "reflection": reflection, "reflection_stderr": reflection_stderr,
+               "hit_position": hit_position, "hit_normal": hit_normal, "hit_geometric_normal": hit_geometric_normal,
                "fresnel": fresnel, "composite": mixed}
     flat = {key: dr.ravel(value, order='F') for key, value in vectors.items()}
     scalars = {"depth": depth, "linear_depth": linear_depth, "roughness": roughness, "shape_id": shape_id,
@@ -283,15 +424,17 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
     dr.sync_thread()
     out = {key: value.numpy().reshape(h, w, 3) for key, value in flat.items()}
     out.update({key: value.numpy().reshape(h, w) for key, value in scalars.items()})
-    del flat, scalars, vectors, si, si2, ray, mirror_ray
+    del flat, scalars, vectors, si, si2, ray, mirror_ray, hit_geometric_normal
 
     gbuffer = GBuffer(camera=camera, color=out["color"], position=out["position"], normal=out["normal"],
                       depth=out["depth"], linear_depth=out["linear_depth"], albedo=out["albedo"],
                       reflective=out["reflective"], roughness=out["roughness"], r0=out["r0"],
-                      shape_id=out["shape_id"], valid=out["valid"], shape_names=scene.shape_names)
+                      shape_id=out["shape_id"], valid=out["valid"], shape_names=scene.shape_names,
+                      color_stderr=out["color_stderr"])
     truth = Truth(reflection=out["reflection"], hit=out["hit"], hit_position=out["hit_position"],
-                  hit_normal=out["hit_normal"], hit_distance=out["hit_distance"], hit_shape=out["hit_shape"],
-                  fresnel=out["fresnel"], composite=out["composite"])
+                  hit_normal=out["hit_normal"], hit_geometric_normal=out["hit_geometric_normal"],
+                  hit_distance=out["hit_distance"], hit_shape=out["hit_shape"], fresnel=out["fresnel"],
+                  composite=out["composite"], reflection_stderr=out["reflection_stderr"])
     reflective_count = int(np.count_nonzero(gbuffer.reflective))
     if reflective_count == 0 and not mirror:
         raise InputError.for_parameter("mirror", None, f"scene {scene.name!r} view {view_name!r} has no reflective "
@@ -320,7 +463,7 @@ def _shape_area_normal(mi, shape, samples: int = 4096) -> tuple[np.ndarray, floa
 
 
 def default_probe(scene: Scene, materials: Sequence[Material]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Default cubemap probe and box proxy (DESIGN.md).
+    """Default cubemap probe and box proxy (README.md, the cubemap section).
 
     The probe is the centre of the reflective shapes' bounds, lifted along their
     area-weighted mean normal halfway to the scene's bounds; the proxy is the
@@ -395,7 +538,8 @@ def render_cubemap(scene: Scene | str, *, probe=None, proxy=None, resolution: in
     ray = mi.Ray3f(mi.Point3f(*(float(v) for v in probe)), _vector(mi, dirs))
     si = scene.mitsuba.ray_intersect(ray, ray_flags=_ray_flags(mi), coherent=True)
     valid = si.is_valid()
-    radiance = dr.select(valid, shader.radiance(si, valid), shader.environment(ray.d, ~valid))
+    radiance, _ = shader.radiance(si, valid)  # the cubemap is a fallback SSR reads, not a truth: no stderr
+    radiance = dr.select(valid, radiance, shader.environment(ray.d, ~valid))
     faces = _numpy3(radiance).reshape(6, n, n, 3)
     if stats is not None:
         stats.cubemap_rays = dirs.shape[0]

@@ -19,7 +19,7 @@ from ssrtruth.buffers import Trace
 from ssrtruth.camera import Camera
 from ssrtruth.exceptions import InputError
 from ssrtruth.ssr_params import NEAR_CLIP_MARGIN, SCREEN_PHASE, SSRParams
-from ssrtruth.vocabulary import Method, check_method
+from ssrtruth.vocabulary import EndReason, Method, check_method
 
 from .context import check_errors, release_framebuffers
 from .programs import fullscreen_pass, program
@@ -49,8 +49,9 @@ class SSRTextures:
         edge-fade confidence in [0, 1]. All 0 without a hit.
     hit_position : RGBA32F texture
         xyz: view-space point of the ray at the hit (scene units); 0 without one.
-    steps : RG32I texture
-        March steps, refinement steps (the step that stopped the march included).
+    steps : RGBA32I texture
+        March steps, refinement steps (as :class:`~ssrtruth.buffers.Trace`
+        counts them), the :class:`~ssrtruth.vocabulary.EndReason`, 0.
     color : RGBA32F texture
         rgb: G-buffer colour at the hit pixel ``(floor(y), floor(x))``; 0 without a hit.
     framebuffer : moderngl.Framebuffer
@@ -120,6 +121,7 @@ def fused_fma(ctx) -> bool:
 
 def _defines(ctx, method: Method, params: SSRParams) -> dict:
     defines = dict(method.glsl_defines)
+    defines.update({f"END_REASON_{reason.name}": int(reason) for reason in EndReason})
     if params.depth == "ndc":
         defines["SSR_DEPTH_NDC"] = 1
     if not fused_fma(ctx):
@@ -170,7 +172,7 @@ def _targets(ctx, size: tuple[int, int], method: str, reuse: bool):
         return cache[key], cache, key
     result = ctx.texture(size, 4, dtype="f4")
     hit_position = ctx.texture(size, 4, dtype="f4")
-    steps = ctx.texture(size, 2, dtype="i4")
+    steps = ctx.texture(size, 4, dtype="i4")
     color = ctx.texture(size, 4, dtype="f4")
     framebuffer = ctx.framebuffer(color_attachments=[result, hit_position, steps, color])
     targets = (result, hit_position, steps, color, framebuffer)
@@ -256,7 +258,9 @@ def read_trace(ssr: SSRTextures, *, seconds: float = 0.0) -> Trace:
         ``hit`` (H, W) bool; ``hit_pixel`` (H, W, 2) float32, NaN without a
         hit; ``hit_position`` (H, W, 3) float32, 0 without; ``march_steps``,
         ``refine_steps`` (H, W) int32; ``color`` (H, W, 3) float32, 0 without;
-        ``confidence`` (H, W) float32, 0 without. Rows top-down.
+        ``confidence`` (H, W) float32, 0 without; ``end_reason`` (H, W) int32,
+        an :class:`~ssrtruth.vocabulary.EndReason` code (0 where not traced).
+        Rows top-down.
     """
     result = read_image(ssr.result)
     hit = result[..., 2] > 0.5
@@ -268,6 +272,7 @@ def read_trace(ssr: SSRTextures, *, seconds: float = 0.0) -> Trace:
         hit_pixel=np.where(where, result[..., :2], np.float32(np.nan)).astype(np.float32),
         hit_position=np.where(where, read_image(ssr.hit_position, components=3), 0).astype(np.float32),
         march_steps=np.ascontiguousarray(steps[..., 0]), refine_steps=np.ascontiguousarray(steps[..., 1]),
+        end_reason=np.ascontiguousarray(steps[..., 2]),
         color=np.where(where, read_image(ssr.color, components=3), 0).astype(np.float32),
         confidence=np.where(hit, result[..., 3], 0).astype(np.float32), seconds=float(seconds))
 

@@ -36,3 +36,48 @@ def aov_buffers(scene, camera) -> dict[str, np.ndarray]:
 
     return {"position": take("pp.X", "pp.Y", "pp.Z"), "normal": take("nn.X", "nn.Y", "nn.Z"),
             "hit": image[..., index["dd.T"]] > 0}
+
+
+def integrator_estimates(scene, origins: np.ndarray, directions: np.ndarray, integrator: dict, *, repeats: int,
+                         seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and standard error of a Mitsuba integrator's radiance along given rays.
+
+    Each ray is traced ``repeats`` times by ``integrator.sample`` (Mitsuba's own
+    estimator, e.g. ``{"type": "direct", "emitter_samples": 1, "bsdf_samples": 1}``)
+    with an independent sampler, so the spread of the repeats gives each
+    ray's standard error, as the truth's ``*_stderr`` layers give ours.
+
+    Parameters
+    ----------
+    scene : mitsuba.Scene
+    origins, directions : (N, 3) float arrays
+        World-space rays (directions unit length).
+    integrator : dict
+        ``mi.load_dict`` description of a sampling integrator.
+    repeats : int
+        Independent estimates per ray (2 or more).
+    seed : int
+        Seed of the sampler (use one that differs from the truth's).
+
+    Returns
+    -------
+    mean, stderr : (N, 3) float64 arrays
+        Linear radiance and its standard error ``std(estimates) / sqrt(repeats)``.
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    count = origins.shape[0]
+    wavefront = count * repeats
+    o = np.repeat(np.asarray(origins, dtype=np.float32), repeats, axis=0)  # ray i's repeats are adjacent
+    d = np.repeat(np.asarray(directions, dtype=np.float32), repeats, axis=0)
+    ray = mi.RayDifferential3f(mi.Point3f(o[:, 0], o[:, 1], o[:, 2]), mi.Vector3f(d[:, 0], d[:, 1], d[:, 2]))
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(seed, wavefront)
+    estimator = mi.load_dict(integrator)
+    spectrum, _, _ = estimator.sample(scene, sampler, ray)
+    value = mi.Color3f(spectrum)
+    dr.eval(value)
+    samples = np.stack([np.asarray(value.x), np.asarray(value.y), np.asarray(value.z)], axis=-1)
+    samples = samples.astype(np.float64).reshape(count, repeats, 3)
+    return samples.mean(axis=1), samples.std(axis=1, ddof=1) / np.sqrt(repeats)

@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from ssrtruth.ssr_params import NEAR_CLIP_MARGIN, SCREEN_PHASE
+from ssrtruth.vocabulary import EndReason
 
 #: The methods this reference implements (the thesis's two marches).
 METHODS = ("screen", "view")
@@ -23,8 +24,9 @@ __all__ = ["reference_trace", "reference_pccm_direction"]
 def _march(sample, ds, s_end, scene, width, height, params, origin, phase=0.0):
     """The specification's state machine for one ray.
 
-    ``sample(s)`` returns ``(x, y, ray_depth)``. Returns ``(k, b, s_hit)``,
-    ``s_hit`` None without a hit.
+    ``sample(s)`` returns ``(x, y, ray_depth)``. Returns ``(k, b, s_hit,
+    reason)``: march and refinement samples, ``s_hit`` (None without a hit) and
+    the :class:`~ssrtruth.vocabulary.EndReason`.
     """
     max_steps, binary_steps, thickness = params.max_steps, params.binary_steps, params.thickness
 
@@ -42,11 +44,18 @@ def _march(sample, ds, s_end, scene, width, height, params, origin, phase=0.0):
     while True:
         k += 1
         s = (k + phase) * ds
-        if k > max_steps or s > s_end:
-            return k, b, None
+        # The three ends, tested in the specification's order: a step past the
+        # budget is BUDGET even where it would also be past s_end or off-screen.
+        if k > max_steps:
+            reason = EndReason.BUDGET
+            break
+        if s > s_end:
+            reason = EndReason.END
+            break
         delta = probe(s)
         if delta is None:
-            return k, b, None
+            reason = EndReason.OFFSCREEN
+            break
         x, y, _ = sample(s)
         near_origin = math.hypot(x - origin[0], y - origin[1]) < params.min_hit_distance
         if delta < 0.0 or near_origin:
@@ -71,9 +80,16 @@ def _march(sample, ds, s_end, scene, width, height, params, origin, phase=0.0):
             else:
                 lo = mid
         if delta_hi <= thickness:
-            return k, b, hi
+            return k, b, hi, EndReason.HIT
         # thicker than `thickness`: march on from s (k and b keep counting),
         # refining again only once the ray is back in front
+    if not front:
+        # ended, whichever way, behind the surface a rejected search found: the
+        # ray passed behind everything it met since
+        reason = EndReason.THICKNESS
+    # the last step only found the end (budget, s_end or the screen's edge); it
+    # read no depth and is not counted
+    return k - 1, b, None, reason
 
 
 def reference_trace(gbuffer, *, method, params) -> dict:
@@ -84,7 +100,8 @@ def reference_trace(gbuffer, *, method, params) -> dict:
     gbuffer : ssrtruth.buffers.GBuffer
     method : {"screen", "view"}
     params : ssrtruth.ssr_params.SSRParams
-        ``None`` fields are resolved from ``gbuffer.camera``.
+        ``None`` fields are resolved from ``gbuffer.camera`` (``max_steps``:
+        ``max(W, H)``).
 
     Returns
     -------
@@ -92,10 +109,14 @@ def reference_trace(gbuffer, *, method, params) -> dict:
         ``hit`` bool; ``hit_pixel`` (H, W, 2) float64 screen ``x, y`` of the
         hit (NaN without a hit); ``hit_position`` (H, W, 3) float64 view-space
         point on the ray at ``s_hit`` (0 without); ``march_steps`` int64 (the
-        spec's ``k`` when the loop stopped, the stopping step included; 0 on
-        non-reflective pixels and where ``L <= 0``); ``refine_steps`` int64
-        (``b``); ``color`` (H, W, 3) float64 G-buffer colour at the fetched
-        pixel (0 without); ``confidence`` float64.
+        spec's ``k``: depth samples of the march, the step that only found a
+        miss's end not counted, so at most ``max_steps``; 0 on non-reflective
+        pixels and where ``L <= 0``); ``refine_steps`` int64 (``b``); ``color``
+        (H, W, 3) float64 G-buffer colour at the fetched pixel (0 without);
+        ``confidence`` float64; ``end_reason`` int64
+        :class:`~ssrtruth.vocabulary.EndReason` code (``HIT`` with a hit, one
+        of ``BUDGET``, ``OFFSCREEN``, ``END``, ``THICKNESS`` without; ``END``
+        where ``L <= 0``; 0 = ``NOT_TRACED`` on non-reflective pixels).
     """
     if method not in METHODS:
         raise ValueError(f"method {method!r}: expected one of {METHODS}")
@@ -118,6 +139,7 @@ def reference_trace(gbuffer, *, method, params) -> dict:
     refine_steps = np.zeros((height, width), dtype=np.int64)
     hit_colour = np.zeros((height, width, 3))
     confidence = np.zeros((height, width))
+    end_reason = np.full((height, width), int(EndReason.NOT_TRACED), dtype=np.int64)
 
     for i, j in zip(*np.nonzero(np.asarray(gbuffer.reflective, dtype=bool))):
         P = position[i, j]
@@ -134,7 +156,8 @@ def reference_trace(gbuffer, *, method, params) -> dict:
         if rz > 0.0:
             L = min(L, (-NEAR_CLIP_MARGIN * near - pz) / rz)
         if not L > 0.0:
-            continue  # no hit, 0 steps
+            end_reason[i, j] = EndReason.END  # ends at once: no hit, 0 steps
+            continue
 
         if method == "screen":
             ex, ey, ez = px + L * rx, py + L * ry, pz + L * rz
@@ -170,9 +193,10 @@ def reference_trace(gbuffer, *, method, params) -> dict:
 
         origin = camera.project(px, py, pz)[:2]
         phase = SCREEN_PHASE if method == "screen" else 0.0
-        k, b, s_hit = _march(sample, ds, s_end, scene, width, height, p, origin, phase)
+        k, b, s_hit, reason = _march(sample, ds, s_end, scene, width, height, p, origin, phase)
         march_steps[i, j] = k
         refine_steps[i, j] = b
+        end_reason[i, j] = reason
         if s_hit is None:
             continue
         if method == "screen":
@@ -197,6 +221,7 @@ def reference_trace(gbuffer, *, method, params) -> dict:
         "refine_steps": refine_steps,
         "color": hit_colour,
         "confidence": confidence,
+        "end_reason": end_reason,
     }
 
 

@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from scene_files import write_scene
-from ssrtruth.classes import CLASS_CODES, ErrorTolerance, Outcome, class_code, class_color
+from ssrtruth.classes import CLASS_CODES, MISSES, OUTCOME_NAMES, ErrorTolerance, Outcome, class_code, class_color
 from ssrtruth import errors, ssr
 from ssrtruth.categories import Category
 from ssrtruth.cli import main
-from ssrtruth.metrics import Report
-from ssrtruth.testing import Bound, assert_bounds, check_bounds
+from ssrtruth.images import tonemap
+from ssrtruth.metrics import NONE_TOTAL, Report
+from ssrtruth.testing import Bound, assert_bounds, check_bounds, metric_value
 
 
 @pytest.fixture(scope="module")
@@ -38,12 +39,24 @@ def test_outcomes_partition_reflective_pixels(atrium):
     reflective = gbuffer.reflective
     assert metrics.counts.reflective == reflective.sum()
     assert sum(metrics.counts.category.values()) == reflective.sum()
-    assert sum(metrics.counts.outcome.values()) == reflective.sum()
+    assert sum(metrics.counts.outcome[name] for name in OUTCOME_NAMES.values()) == reflective.sum()
     assert sum(sum(row.values()) for row in metrics.confusion.values()) == reflective.sum()
-    # No SSR hit -> none; escaped or off-screen truth -> never correct.
-    assert np.all(classes.outcome[reflective & ~result.hit] == Outcome.NONE)
+    # No SSR hit -> a none outcome (by reason); escaped or off-screen truth -> never correct.
+    assert np.all(np.isin(classes.outcome[reflective & ~result.hit], [int(o) for o in MISSES]))
     for category in (Category.ESCAPED, Category.OFFSCREEN):
         assert not np.any((classes.category == category) & (classes.outcome == Outcome.CORRECT))
+
+
+def test_none_by_reason_adds_up_to_the_pixels_without_a_hit(atrium):
+    gbuffer, _, _, result, metrics, _, _ = atrium
+    no_hit = int(np.sum(gbuffer.reflective & ~result.hit))
+    reasons = [OUTCOME_NAMES[o] for o in MISSES]
+    assert metrics.counts.outcome[NONE_TOTAL] == no_hit == sum(metrics.counts.outcome[name] for name in reasons)
+    assert sum(row[name] for row in metrics.confusion.values() for name in reasons) == no_hit
+    assert metrics.shares.outcome[NONE_TOTAL] == pytest.approx(no_hit / metrics.counts.reflective)
+    assert metrics.counts.outcome["none: unknown"] == 0  # the kernels record why every march ended
+    assert metric_value(metrics, "confusion.visible.none: thickness") == metrics.confusion["visible"]["none: thickness"]
+    assert metric_value(metrics, f"shares.outcome.{NONE_TOTAL}") == metrics.shares.outcome[NONE_TOTAL]
 
 
 def test_correct_hits_land_on_the_truths_hit(atrium):
@@ -67,6 +80,53 @@ def test_cell_statistics_equal_scikit_image(atrium):
     assert stats.mae == pytest.approx(float(np.abs(test - reference[cell]).mean()), rel=1e-6)
     assert stats.psnr == pytest.approx(peak_signal_noise_ratio(reference[cell], test, data_range=data_range),
                                        rel=1e-6)
+
+
+def test_composite_psnr_is_masked_and_on_the_displayed_images(atrium):
+    from skimage.metrics import peak_signal_noise_ratio
+
+    gbuffer, truth, _, _, metrics, _, layers = atrium
+    reflective, exposure = gbuffer.reflective, metrics.display_transform.exposure
+    reference = tonemap(truth.composite, exposure=exposure)
+    for variant, image in metrics.composite.items():
+        test = tonemap(layers["composite"][variant], exposure=exposure)
+        masked = peak_signal_noise_ratio(reference[reflective], test[reflective], data_range=1.0)
+        assert image.psnr == pytest.approx(masked, rel=1e-9)  # float64 of the same values
+        # The whole frame reads higher: its non-reflective pixels are equal.
+        assert peak_signal_noise_ratio(reference, test, data_range=1.0) > image.psnr
+
+
+def test_oracles_exist_where_the_truths_hit_is_on_screen(atrium):
+    gbuffer, _, _, _, metrics, classes, layers = atrium
+    on_screen = gbuffer.reflective & ~np.isin(classes.category, [Category.ESCAPED, Category.OFFSCREEN])
+    for name in errors.ORACLES:
+        error = metrics.reflection_error[name]
+        assert error.all.pixels == int(on_screen.sum()) < metrics.counts.reflective
+        assert error.category["escaped"].pixels == error.category["offscreen"].pixels == 0
+        assert error.category["visible"].pixels == metrics.counts.category["visible"]
+        assert np.all(layers["oracle"][name][~on_screen] == 0) and np.all(layers["error"][name][~on_screen] == 0)
+    # On visible pixels SSR's correct hits fetch about the oracle's pixel (measured 0.0197 vs 0.0194 at
+    # 320x180): within a factor 1.5 of each other; the 3x3 oracle picks the best neighbour: lower.
+    ssr_error = metrics.reflection_error["ssr"].cells["visible"]["correct"].mae
+    oracle = metrics.reflection_error["oracle"].cells["visible"]["correct"].mae
+    assert oracle / 1.5 < ssr_error < oracle * 1.5
+    assert metrics.reflection_error["oracle-3x3"].cells["visible"]["correct"].mae < oracle
+    # Point lights only: no Monte Carlo noise, no floor.
+    assert metrics.noise_floor.all == 0.0
+
+
+def test_noise_floor_of_an_environment_lit_view(gt):
+    # The environment lights surfaces with 8 samples: every buffer carries Monte Carlo noise.
+    loaded = gt.load_scene("mirror-sphere")
+    gbuffer, truth, cubemap = gt.render(loaded, size=(64, 36), cubemap_size=8,
+                                        shading=gt.ShadingOptions(environment_lighting=True, samples=8))
+    metrics, _, _ = errors.compare(gbuffer, truth, ssr.trace(gbuffer, method="screen"), cubemap, perceptual=False)
+    floor = metrics.noise_floor
+    assert floor.category["escaped"] == 0.0  # the environment seen directly is exact
+    assert floor.category["visible"] > 0
+    # The nearest oracle is the truth's expectation plus a bias plus noise: E|b + n| >= E|n|
+    # (measured 0.044 against a floor of 0.030; 0.9 leaves room for the estimated standard errors).
+    assert metrics.reflection_error["oracle"].cells["visible"]["correct"].mae > 0.9 * floor.cells["visible"]["correct"]
 
 
 def test_cubemap_recovers_most_escaped_error_in_the_open_atrium(atrium):

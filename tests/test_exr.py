@@ -91,3 +91,24 @@ def test_missing_layer_and_wrong_kind_are_reported(tmp_path, rendered):
     (tmp_path / "junk.exr").write_bytes(b"not an exr")
     with pytest.raises(InputError, match="not a readable EXR"):
         exr.load_gbuffer(tmp_path / "junk.exr")
+
+
+def test_trace_round_trips_bit_exactly_and_old_traces_are_refused(tmp_path, rendered):
+    from ssrtruth import ssr
+    from ssrtruth.buffers import Trace
+
+    gbuffer, _, _ = rendered
+    trace = ssr.trace(gbuffer, method="screen")
+    exr.save_trace(tmp_path / "s.exr", trace, gbuffer.camera, metadata={"scene": "test"})
+    loaded, meta, _ = exr.load_trace(tmp_path / "s.exr")
+    assert loaded.method == "screen" and loaded.params == trace.params
+    for layer in Trace.LAYERS:
+        a, b = getattr(trace, layer.field), getattr(loaded, layer.field)
+        assert a.dtype == b.dtype, layer.field
+        np.testing.assert_array_equal(bits(a), bits(b), err_msg=layer.field)
+    # A trace written before end reasons existed lacks end_reason.I: one clear line.
+    channels, attributes = exr.read_exr(tmp_path / "s.exr")
+    del channels["end_reason.I"]
+    exr.write_exr(tmp_path / "old.exr", channels, attributes)
+    with pytest.raises(InputError, match="missing EXR layer 'end_reason'"):
+        exr.load_trace(tmp_path / "old.exr")

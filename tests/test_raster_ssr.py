@@ -18,6 +18,7 @@ from tolerances import RASTER_SSR
 from ssrtruth.exceptions import InputError
 from ssrtruth.ssr import trace as drjit_trace
 from ssrtruth.ssr_params import SSRParams
+from ssrtruth.vocabulary import EndReason
 
 SCENES = ("mirror-sphere", "atrium", "cornell-mirror", "table-room", "nave")
 METHODS = ("screen", "view")
@@ -61,6 +62,7 @@ def _agreement(glsl, drjit, reflective) -> dict:
         "hit_mask_share": float((glsl.hit == drjit.hit)[reflective].mean()),
         "hit_pixel": float(distance.max(initial=0.0)),
         "step_share": float(same_steps[reflective].mean()),
+        "end_reason_share": float((glsl.end_reason == drjit.end_reason)[reflective].mean()),
         "hit_position": float(np.linalg.norm(glsl.hit_position - drjit.hit_position, axis=-1)[both].max(initial=0.0)),
         "confidence": float(np.abs(glsl.confidence - drjit.confidence)[both].max(initial=0.0)),
         "color_share": float(np.all(glsl.color == drjit.color, axis=-1)[both].mean()) if both.any() else 1.0,
@@ -78,6 +80,7 @@ def _check_against_drjit(ctx, uploaded, scene: str, method: str, params: SSRPara
     passed = (measured["hit_mask_share"] >= RASTER_SSR.hit_mask_share
               and measured["hit_pixel"] <= RASTER_SSR.hit_pixel
               and measured["step_share"] >= RASTER_SSR.step_share
+              and measured["end_reason_share"] >= RASTER_SSR.end_reason_share
               and measured["hit_position"] <= RASTER_SSR.hit_position
               and measured["confidence"] <= RASTER_SSR.confidence
               and measured["color_share"] >= RASTER_SSR.color_share)
@@ -85,11 +88,13 @@ def _check_against_drjit(ctx, uploaded, scene: str, method: str, params: SSRPara
         folder = save_failure_images(name, glsl_hit=glsl.hit, drjit_hit=drjit.hit,
                                      hit_differs=glsl.hit != drjit.hit,
                                      steps_differ=glsl.march_steps != drjit.march_steps,
+                                     reasons_differ=glsl.end_reason != drjit.end_reason,
                                      glsl_color=glsl.color, drjit_color=drjit.color)
         pytest.fail(f"{scene} {method} {params}: {measured} against {RASTER_SSR} (images in {folder})")
-    # Pixels that are not traced: no hit, no steps, as the kernel.
+    # Pixels that are not traced: no hit, no steps, no end reason, as the kernel.
     assert not glsl.hit[~reflective].any()
     assert not glsl.march_steps[~reflective].any() and not glsl.refine_steps[~reflective].any()
+    assert np.all(glsl.end_reason[~reflective] == EndReason.NOT_TRACED)
     assert glsl.hit.any(), "no hits at all: the comparison would be empty"
     return glsl, drjit
 
@@ -122,8 +127,10 @@ def test_new_parameter_values_reuse_the_program(gl_context, uploaded):
     for method in METHODS:
         glsl, _ = _check_against_drjit(gl_context, uploaded, "cornell-mirror", method, changed,
                                        f"raster_ssr_uniforms_{method}")
-        assert glsl.march_steps.max() <= changed.max_steps + 1
-        assert glsl.refine_steps.max() <= (changed.max_steps + 1) * changed.binary_steps
+        # the step that found the budget is not counted; at most one search a step
+        assert glsl.march_steps.max() <= changed.max_steps
+        assert glsl.refine_steps.max() <= changed.max_steps * changed.binary_steps
+        assert (glsl.end_reason == EndReason.BUDGET).any(), "a budget of 40 should bind"
         assert len(programs) == compiled, "a numeric parameter compiled a new program"
 
 
@@ -138,6 +145,11 @@ def test_trace_layout(gl_context, uploaded):
     assert result.hit_pixel.shape == (h, w, 2) and result.hit_pixel.dtype == np.float32
     assert result.hit_position.shape == (h, w, 3) and result.color.shape == (h, w, 3)
     assert result.march_steps.dtype == np.int32 and result.refine_steps.dtype == np.int32
+    assert result.end_reason.shape == (h, w) and result.end_reason.dtype == np.int32
+    reflective = gbuffer.reflective
+    assert np.all(result.end_reason[result.hit] == EndReason.HIT)
+    misses = result.end_reason[reflective & ~result.hit]
+    assert np.all((misses >= EndReason.BUDGET) & (misses <= EndReason.THICKNESS))
     assert np.isnan(result.hit_pixel[~result.hit]).all() and np.isfinite(result.hit_pixel[result.hit]).all()
     assert not result.hit_position[~result.hit].any() and not result.color[~result.hit].any()
     assert not result.confidence[~result.hit].any()

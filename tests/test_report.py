@@ -17,11 +17,14 @@ import pytest
 from PIL import Image
 
 from ssrtruth import figures, report
-from ssrtruth.classes import CLASS_CODES, class_color
-from ssrtruth.metrics import MethodMetrics, Report
+from ssrtruth.classes import CLASS_CODES, Outcome, class_color
+from ssrtruth.errors import ORACLES
+from ssrtruth.metrics import DisplayTransform, MethodMetrics, Report, ShadingSummary
 from ssrtruth.vocabulary import FALLBACK_VARIANTS, VARIANTS
 
 SIZE = (64, 36)
+#: The render's shading metadata as ``ssrtruth render`` records it (the default options).
+SHADING = {"samples": 16, "environment_lighting": False}
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 CHROMIUM = Path("/usr/bin/chromium")
 
@@ -38,7 +41,7 @@ def run(gt):
     traces = {method: (ssr.trace(gbuffer, method=method), {"blend": "fade", "blur": 0.0})
               for method in ("screen", "view")}
     inputs = RenderDirectory(directory=Path("."), gbuffer=gbuffer, truth=truth, cubemap=cubemap, traces=traces,
-                             metadata=ground_truth_metadata(loaded, "front", truth=truth))
+                             metadata=ground_truth_metadata(loaded, "front", truth=truth, shading=SHADING))
     scored = report.build_report(inputs)
     return {"gbuffer": gbuffer, "truth": truth, "scored": scored, "report": scored.report,
             "methods": {m: r[0] for m, r in scored.results.items()},
@@ -71,9 +74,14 @@ def test_legend_entries_of_a_known_map():
     codes = np.array([[0, 51], [51, 10]], dtype=np.uint8)
     assert figures.class_legend_entries(codes) == [
         "not reflective (1 px, 25.0 %)",
-        "escaped / none (1 px, 25.0 %)",
+        "escaped / none: reason not recorded (1 px, 25.0 %)",
         "visible / correct (2 px, 50.0 %)",
     ]
+    # By category, then the hits, each reason of none, and none without a reason last.
+    codes = np.array([[50, 53, 56], [52, 51, 14]], dtype=np.uint8)
+    assert [entry.split(" (")[0] for entry in figures.class_legend_entries(codes)] == [
+        "escaped / none: offscreen", "visible / correct", "visible / wrong", "visible / none: budget",
+        "visible / none: thickness", "visible / none: reason not recorded"]
     with pytest.raises(ValueError, match="unknown class codes"):
         figures.class_legend_entries(np.array([[0, 7]]))
 
@@ -83,12 +91,17 @@ def test_legend_lists_exactly_the_classes_present(run):
     present, counts = np.unique(classes.code, return_counts=True)
     entries = figures.class_legend_entries(classes)
     assert len(entries) == len(present)
-    for code, count, entry in zip(present, counts, entries):
-        name = "not reflective" if code == 0 else " / ".join(CLASS_CODES[int(code)])
-        assert entry.startswith(f"{name} ({count} px, ")
+
+    def name(code):
+        if code == 0:
+            return "not reflective"
+        return f"{CLASS_CODES[code][0]} / {figures.outcome_label(Outcome(code % 10))}"
+
+    for code, count in zip(present, counts):
+        assert sum(entry.startswith(f"{name(int(code))} ({count} px, ") for entry in entries) == 1
     absent = set(CLASS_CODES) - set(int(c) for c in present)
     for code in absent:
-        assert not any(e.startswith(" / ".join(CLASS_CODES[code]) + " (") for e in entries)
+        assert not any(e.startswith(name(code) + " (") for e in entries)
 
 
 def test_format_share_keeps_tiny_shares_visible():
@@ -170,11 +183,18 @@ def test_report_json_is_the_reports_to_dict_and_reads_back(run, written):
     scored_report = run["report"]
     text = (written / "report.json").read_text()
     data = json.loads(text)
-    assert list(data) == ["scene", "view", "scene_file", "size", "camera", "mirror", "versions", "created", "methods",
-                          "roughness", "defaults", "error_scale", "files"]
+    assert list(data) == ["scene", "view", "scene_file", "size", "camera", "mirror", "versions", "created", "shading",
+                          "display_transform", "methods", "roughness", "defaults", "error_scale", "files"]
     assert list(data["methods"]["screen"]) == [
-        "method", "params", "tolerance", "blend", "blur", "counts", "shares", "confusion",
-        "correct_share_of_visible", "wrong_share", "reflection_error", "recovered", "composite", "steps", "seconds"]
+        "method", "params", "tolerance", "blend", "blur", "display_transform", "counts", "shares", "confusion",
+        "correct_share_of_visible", "wrong_share", "reflection_error", "noise_floor", "recovered", "composite",
+        "steps", "seconds"]
+    assert data["shading"] == SHADING
+    exposure = run["scored"].exposure
+    assert data["display_transform"] == {"exposure": exposure, "encoding": "sRGB", "clip": [0.0, 1.0]}
+    assert scored_report.display_transform == DisplayTransform(exposure=exposure)
+    assert scored_report.shading == ShadingSummary(samples=16, environment_lighting=False)
+    assert all(m["display_transform"] == data["display_transform"] for m in data["methods"].values())
     assert data == scored_report.to_dict()
     back = Report.from_dict(data)
     assert back == scored_report
@@ -187,7 +207,8 @@ def test_method_metrics_read_back_and_keep_units(run):
         data = metrics.to_dict()
         assert MethodMetrics.from_dict(json.loads(json.dumps(data))) == metrics
         assert metrics.method == method and metrics.counts.reflective == int(run["gbuffer"].reflective.sum())
-        assert list(metrics.reflection_error) == list(VARIANTS) == list(metrics.composite)
+        assert list(metrics.reflection_error) == list(VARIANTS) + list(ORACLES)
+        assert list(metrics.composite) == list(VARIANTS)
         assert list(metrics.recovered) == list(FALLBACK_VARIANTS)
         assert metrics.reflection_error["ssr"].all.pixels == metrics.counts.reflective
         assert metrics.composite["ssr"].ssim is not None and 0 <= metrics.composite["ssr"].flip <= 1
@@ -196,6 +217,32 @@ def test_method_metrics_read_back_and_keep_units(run):
     data = run["methods"]["screen"].to_dict()
     data["confusion"]["visible"]["correct"] = -1
     assert run["methods"]["screen"].confusion["visible"]["correct"] >= 0
+
+
+def test_composite_ssim_is_the_mean_of_the_map_over_reflective_pixels(run):
+    from skimage.metrics import structural_similarity
+
+    from ssrtruth.images import tonemap
+
+    reflective, truth = run["gbuffer"].reflective, run["truth"]
+    for method, metrics in run["methods"].items():
+        exposure = metrics.display_transform.exposure
+        reference = tonemap(truth.composite, exposure=exposure).astype(np.float32)
+        for variant in ("ssr", "ssr+pccm"):
+            test = tonemap(run["layers"][method]["composite"][variant], exposure=exposure).astype(np.float32)
+            _, ssim_map = structural_similarity(reference, test, data_range=1.0, channel_axis=-1, full=True)
+            # The module crops to the reflective pixels' box plus 8 px: the 7 x 7 windows there are the
+            # same; float32 filters of other sizes round differently (measured below 1e-6).
+            assert metrics.composite[variant].ssim == pytest.approx(float(ssim_map[reflective].mean()), abs=1e-5)
+            assert metrics.composite[variant].ssim < structural_similarity(reference, test, data_range=1.0,
+                                                                           channel_axis=-1)
+
+
+def test_reports_without_shading_metadata_omit_it(run):
+    data = run["report"].to_dict()
+    del data["shading"]
+    back = Report.from_dict(data)
+    assert back.shading is None and "shading" not in back.to_dict()
 
 
 def test_from_dict_names_what_is_missing(run):
@@ -254,6 +301,8 @@ def test_write_html(run, tmp_path):
             for outcome, count in row.items():
                 assert f"<td>{count} <span" in text, (method, category, outcome)
     assert '<section class="comparison"><h2>Methods compared: screen vs view</h2>' in text
+    for note in (report.ORACLE_NOTE, report.NOISE_FLOOR_NOTE, report.SHADING_NOTE, report.DISPLAY_NOTE):
+        assert str(markupsafe.escape(note)) in text
     assert "<th>view \u2212 screen</th>" in text
     assert "\u2013" in text  # None values (camera far, a version) render as a dash
 
@@ -313,7 +362,8 @@ class _Page(HTMLParser):
 
     def __init__(self):
         super().__init__()
-        self.tables, self.images, self.texts, self._open = 0, [], {"caption": [], "h2": [], "figcaption": []}, None
+        self.tables, self.images, self._open = 0, [], None
+        self.texts = {"caption": [], "h2": [], "figcaption": [], "th": []}
 
     def handle_starttag(self, tag, attrs):
         if tag == "table":
@@ -349,8 +399,17 @@ def test_the_page_in_a_browser(run, written, tmp_path):
     dom = _Page()
     dom.feed(dumped)
     methods = run["report"].methods
-    # The meta table, the two scene tables, five per method and the comparison.
-    assert dom.tables == 1 + 2 + 5 * len(methods) + 1
+    # The meta table, the two scene tables, eight per method and the comparison.
+    assert dom.tables == 1 + 2 + 8 * len(methods) + 1
+    # The confusion's columns: none by reason and in all; the oracle and noise-floor rows.
+    headers = dom.texts["th"]
+    for column in ("correct", "wrong", "none: budget", "none: offscreen", "none: end", "none: thickness",
+                   "none"):
+        assert headers.count(column) == len(methods), column
+    assert "none: reason not recorded" not in headers  # every march records why it ended
+    for row in (*report.ORACLE_LABELS.values(), "noise floor"):
+        assert headers.count(row) >= 2 * len(methods), row  # the per-category and per-class tables
+    assert "shading" in headers and "display transform" in headers
     assert dom.texts["caption"].count("Summary") == len(methods)
     assert "The thesis's comparison, measured on this view" in dom.texts["caption"]
     assert dom.texts["h2"] == ["Scene", *(f"Method: {m}" for m in methods), "Classes per method",

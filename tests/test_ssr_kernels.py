@@ -3,7 +3,8 @@
 The kernels run in float32, the references in float64, so a sample that lands
 within rounding of a pixel border or of ``delta = 0`` may go either way; the
 issue's bounds allow for that: the same hit mask on >= 99.9 % of reflective
-pixels, hit pixels within 1e-3 px, the same step counts.
+pixels, hit pixels within 1e-3 px, the same step counts and the same end
+reasons (:class:`~ssrtruth.vocabulary.EndReason`) on as many.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from ssr_reference import reference_trace
 from ssrtruth.exceptions import InputError
 from ssrtruth.ssr import trace
 from ssrtruth.ssr_params import SSRParams
+from ssrtruth.vocabulary import EndReason
 from tolerances import KERNEL
 
 SMALL = (96, 54)
@@ -38,6 +40,8 @@ CASES = [
     ("table-room", "view", SSRParams(view_step=0.05, max_steps=200)),
     ("atrium", "screen", SSRParams(depth="ndc", thickness=0.002)),
     ("table-room", "screen", SSRParams(binary_steps=0, thickness=0.5)),
+    # the default budget never ends a screen ray; a short one does (70 % of rays)
+    ("atrium", "screen", SSRParams(max_steps=16)),
 ]
 
 
@@ -50,15 +54,21 @@ def test_kernel_matches_reference(request, small_gbuffers, scene, method, params
     reflective = gbuffer.reflective
     same_hit = ours.hit == reference["hit"]
     same_steps = (ours.march_steps == reference["march_steps"]) & (ours.refine_steps == reference["refine_steps"])
+    same_reason = ours.end_reason == reference["end_reason"]
     hit_share = same_hit[reflective].mean()
     steps_share = same_steps[reflective].mean()
-    if hit_share < KERNEL.agreement or steps_share < KERNEL.agreement:
+    reason_share = same_reason[reflective].mean()
+    if hit_share < KERNEL.agreement or steps_share < KERNEL.agreement or reason_share < KERNEL.end_reason_agreement:
         # One folder per case (two cases share scene and method; xdist may run them at once).
         save_failure_images(f"ssr-{request.node.callspec.id}", ours=ours.hit, reference=reference["hit"],
-                            steps_differ=~same_steps & reflective)
+                            steps_differ=~same_steps & reflective, reasons_differ=~same_reason & reflective)
     assert reference["hit"][reflective].mean() > 0.2, "the case should have hits to compare"
     assert hit_share >= KERNEL.agreement, f"hit masks agree on {hit_share:.4f} of reflective pixels"
     assert steps_share >= KERNEL.agreement, f"step counts agree on {steps_share:.4f} of reflective pixels"
+    assert reason_share >= KERNEL.end_reason_agreement, \
+        f"end reasons agree on {reason_share:.4f} of reflective pixels"
+    assert ours.end_reason.dtype == np.int32 and np.all(ours.end_reason[~reflective] == EndReason.NOT_TRACED)
+    assert np.all(ours.march_steps <= params.resolved(gbuffer.camera).max_steps)
     both = ours.hit & reference["hit"]
     pixel_error = np.abs(ours.hit_pixel[both] - reference["hit_pixel"][both]).max(axis=-1)
     within = np.mean(pixel_error <= KERNEL.hit_pixel_px)
@@ -74,6 +84,40 @@ def test_kernel_matches_reference(request, small_gbuffers, scene, method, params
     np.testing.assert_allclose(ours.confidence[both], reference["confidence"][both], atol=confidence_tol)
     assert not ours.hit[~reflective].any()
     assert np.all(np.isnan(ours.hit_pixel[~ours.hit]))
+
+
+#: Random ray directions in the analytic pillar room (tests/test_ssr_reference.py):
+#: every end reason on ~1700 rays, short budgets binding, thickness 0 rejecting
+#: every search.
+RANDOM_CASES = [
+    ("screen", SSRParams()),
+    ("screen", SSRParams(max_steps=10)),
+    ("screen", SSRParams(thickness=0.0)),
+    ("view", SSRParams()),
+    ("view", SSRParams(max_steps=10)),
+]
+
+
+@pytest.mark.mitsuba
+@pytest.mark.parametrize("method, params", RANDOM_CASES, ids=[f"{m}-{i}" for i, (m, _) in enumerate(RANDOM_CASES)])
+def test_kernel_matches_reference_on_every_end_reason(method, params):
+    from test_ssr_reference import random_rays_scene
+
+    gbuffer, _ = random_rays_scene()
+    ours = trace(gbuffer, method=method, params=params)
+    reference = reference_trace(gbuffer, method=method, params=params)
+    reflective = gbuffer.reflective
+    reasons = reference["end_reason"][reflective]
+    # the case exercises what it is for: misses of every kind but the budget
+    # (which only a short one makes happen), and the budget where it is short
+    assert {EndReason.OFFSCREEN, EndReason.END, EndReason.THICKNESS} <= set(np.unique(reasons))
+    assert (EndReason.BUDGET in reasons) == (params.max_steps is not None)
+    for key, measured in (("hit", ours.hit), ("march_steps", ours.march_steps),
+                          ("refine_steps", ours.refine_steps), ("end_reason", ours.end_reason)):
+        bound = KERNEL.end_reason_agreement if key == "end_reason" else KERNEL.agreement
+        share = (measured == reference[key])[reflective].mean()
+        assert share >= bound, f"{key} agrees on {share:.4f} of reflective pixels"
+    assert np.all(ours.march_steps <= params.resolved(gbuffer.camera).max_steps)
 
 
 @pytest.mark.parametrize("method", ["screen", "view"])

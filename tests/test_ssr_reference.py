@@ -5,7 +5,11 @@ the wall, and single pixels given hand-made normals.
 
 Screen-space samples sit ``k + SCREEN_PHASE`` pixels (major axis) from the
 ray's origin; march samples within ``min_hit_distance`` (2 px) of it count as
-in front; background pixels (``valid`` False) have scene depth ``+inf``."""
+in front; background pixels (``valid`` False) have scene depth ``+inf``. A
+miss's ``march_steps`` counts the samples that read depth, not the step that
+only found the end; its ``end_reason`` says which end (budget, s_end, the
+screen's edge, or any of them while behind a rejected surface). The default
+budget is ``max(W, H)`` = 64 steps here."""
 
 from __future__ import annotations
 
@@ -18,11 +22,14 @@ from ssr_reference import reference_pccm_direction, reference_trace
 from ssrtruth.buffers import GBuffer
 from ssrtruth.camera import Camera
 from ssrtruth.ssr_params import NEAR_CLIP_MARGIN, SCREEN_PHASE, SSRParams
+from ssrtruth.vocabulary import EndReason
 
 W, H = 64, 36
 FLOOR_Y, WALL_Z = -1.0, -6.0
 PILLAR_Z, PILLAR_HALF = -4.0, 0.5
 FLOOR, WALL, PILLAR, MIRROR = 0, 1, 2, 3
+#: The reasons a march ends without a hit.
+MISS_REASONS = (EndReason.BUDGET, EndReason.OFFSCREEN, EndReason.END, EndReason.THICKNESS)
 
 
 def make_scene(*, wall_z=WALL_Z, mirror_x=None, pillar=False, near=0.1, far=100.0):
@@ -111,10 +118,11 @@ def ray_depth_at_screen_y(camera, P, R, y):
 
 
 def segment_end_steps(camera, P, R, L):
-    """The screen march's k once s = (k + SCREEN_PHASE) / D first exceeds 1, for
-    a ray that neither hits nor leaves the screen."""
+    """The screen march's step count for a ray that neither hits nor leaves the
+    screen: the samples with s = (k + SCREEN_PHASE) / D <= 1 (the step past
+    s = 1 only finds the end and is not counted)."""
     D = np.abs(camera.view_to_pixel(P + L * R)[..., :2] - camera.view_to_pixel(P)[..., :2]).max(axis=-1)
-    return np.floor(D - SCREEN_PHASE).astype(np.int64) + 1
+    return np.floor(D - SCREEN_PHASE).astype(np.int64)
 
 
 def wall_contact(gbuffer, shape):
@@ -152,6 +160,10 @@ def check_reported_hits(gbuffer, result, R):
     off = ~gbuffer.reflective
     assert not hit[off].any()
     assert np.all(result["march_steps"][off] == 0) and np.all(result["refine_steps"][off] == 0)
+    # every hit ends HIT, every traced miss one of the four miss reasons, the rest 0
+    reason = result["end_reason"]
+    assert np.all(reason[hit] == EndReason.HIT) and np.all(reason[off] == EndReason.NOT_TRACED)
+    assert np.all(np.isin(reason[gbuffer.reflective & ~hit], MISS_REASONS))
 
 
 @pytest.fixture(scope="module")
@@ -167,13 +179,14 @@ def screen_result(scene):
 def test_result_layout(scene, screen_result):
     r = screen_result
     assert set(r) == {"hit", "hit_pixel", "hit_position", "march_steps", "refine_steps", "color",
-                      "confidence"}
+                      "confidence", "end_reason"}
     assert r["hit"].shape == (H, W) and r["hit"].dtype == bool
     assert r["hit_pixel"].shape == (H, W, 2) and r["hit_pixel"].dtype == np.float64
     assert r["hit_position"].shape == (H, W, 3) and r["color"].shape == (H, W, 3)
     assert np.issubdtype(r["march_steps"].dtype, np.integer)
     assert np.issubdtype(r["refine_steps"].dtype, np.integer)
     assert r["confidence"].shape == (H, W)
+    assert r["end_reason"].shape == (H, W) and np.issubdtype(r["end_reason"].dtype, np.integer)
 
 
 def test_screen_floor_reflects_wall_where_the_ray_meets_it(scene, screen_result):
@@ -206,11 +219,14 @@ def test_screen_floor_reflects_wall_where_the_ray_meets_it(scene, screen_result)
     assert np.all(behind[contact] > SSRParams().thickness + 0.2)
     assert np.all(r["refine_steps"][contact] == 8)
     # ... and the march goes on behind the wall, without refining again, to the
-    # end of its segment (the far end projects on-screen)
+    # end of its segment (the far end projects on-screen), where it ends still
+    # behind the wall the search rejected
     end = camera.view_to_pixel(P + camera.far * R)
     assert np.all((end[..., 0] > 0) & (end[..., 0] < W) & (end[..., 1] > 0) & (end[..., 1] < H))
     np.testing.assert_array_equal(r["march_steps"][contact],
                                   segment_end_steps(camera, P, R, camera.far)[contact])
+    assert np.all(r["end_reason"][contact] == EndReason.THICKNESS)
+    assert np.all(r["end_reason"][reached] == EndReason.HIT)
     # without the guard the top row hits the wall at its first sample (the
     # behaviour before min_hit_distance), where the ray meets it
     unguarded = reference_trace(gbuffer, method="screen", params=SSRParams(min_hit_distance=0))
@@ -250,11 +266,21 @@ def test_view_floor_reflects_wall_where_the_ray_meets_it(scene):
     before = np.take_along_axis(samples[..., 2], (first_out - 1)[..., None], axis=-1)[..., 0]
     assert np.all(-before[contact] - (-WALL_Z) > params.thickness)
     assert np.all(r["refine_steps"][contact] == 8)
-    # ... and the march runs on behind the wall to s > L = far (256 steps of
-    # exactly far / 256; the far end projects on-screen)
+    # ... and the march runs on behind the wall until the default budget,
+    # max(W, H) = 64 steps (25 m), runs out, still behind the wall: thickness
+    assert camera.far / step > max(W, H)
+    assert np.all(r["march_steps"][contact] == max(W, H))
+    assert np.all(r["end_reason"][contact] == EndReason.THICKNESS)
+    assert np.all(r["end_reason"][reached] == EndReason.HIT)
+    # with a budget past 256 it runs to s > L = far (256 steps of exactly
+    # far / 256; the far end projects on-screen), still behind the wall
     end = camera.view_to_pixel(P + camera.far * R)
     assert np.all((end[..., 0] > 0) & (end[..., 0] < W) & (end[..., 1] > 0) & (end[..., 1] < H))
-    assert np.all(r["march_steps"][contact] == 257)
+    long = reference_trace(gbuffer, method="view", params=SSRParams(max_steps=512))
+    assert np.all(long["march_steps"][contact] == 256)
+    assert np.all(long["end_reason"][contact] == EndReason.THICKNESS)
+    for key in r:
+        np.testing.assert_array_equal(long[key][reached], r[key][reached])
 
 
 def test_min_hit_distance_keeps_short_view_steps_off_the_floor(scene):
@@ -277,8 +303,9 @@ def test_min_hit_distance_keeps_short_view_steps_off_the_floor(scene):
     assert np.all(bare["march_steps"][own] == 1) and np.all(bare["refine_steps"][own] == 8)
     np.testing.assert_allclose(bare["hit_position"][own][:, 1], FLOOR_Y, atol=1e-3)
     assert np.all(bare["color"][own][:, 2] == FLOOR)
-    # the default 2 px guard: no ray hits the floor, all reach the wall
-    fine = reference_trace(gbuffer, method="view", params=SSRParams(view_step=step))
+    # the default 2 px guard: no ray hits the floor, all reach the wall (given
+    # the budget: up to 6 m / 0.05 m = 120 steps, more than max(W, H) = 64)
+    fine = reference_trace(gbuffer, method="view", params=SSRParams(view_step=step, max_steps=512))
     check_reported_hits(gbuffer, fine, R)
     assert np.array_equal(fine["hit"], reached) and (own & reached).sum() > floor.sum() / 3
     np.testing.assert_allclose(fine["hit_position"][reached], truth[reached], atol=0.005)
@@ -372,6 +399,7 @@ def test_binary_steps_zero_hits_at_the_first_sample_behind(scene, screen_result)
     strict = reference_trace(gbuffer, method="screen", params=SSRParams(binary_steps=0))
     assert not strict["hit"].any() and np.all(strict["refine_steps"] == 0)
     np.testing.assert_array_equal(strict["march_steps"][floor], end_steps[floor])
+    assert np.all(strict["end_reason"][floor] == EndReason.THICKNESS)  # still behind the wall there
     assert np.all(end_steps[reached] > screen_result["march_steps"][reached])
     # ... with a loose one, every ray that meets the wall beyond the guard hits
     # at its first sample behind it; the top row's first sample outside the
@@ -403,12 +431,75 @@ def test_max_steps_stops_the_march(scene, screen_result):
     long = floor & (screen_result["march_steps"] > 3)
     assert short.any() and long.any()
     assert r["hit"][short].all() and not r["hit"][long].any()
-    # the step that exceeded max_steps is counted
-    assert np.all(r["march_steps"][long] == 4)
+    assert np.all(r["end_reason"][short] == EndReason.HIT)
+    # the rays that hit later (in front of the wall for 3 steps, on screen)
+    # stop at the budget after exactly 3 samples: the 4th step only found it
+    unfinished = long & screen_result["hit"]
+    assert unfinished.sum() > 500
+    assert np.all(r["march_steps"][unfinished] == 3) and np.all(r["refine_steps"][unfinished] == 0)
+    assert np.all(r["end_reason"][unfinished] == EndReason.BUDGET)
+    # the top row's search (k = 2) was rejected and its ray is still behind the
+    # wall when the budget runs out: thickness, not budget
+    assert np.all(r["end_reason"][long & ~screen_result["hit"]] == EndReason.THICKNESS)
+    assert np.all(r["march_steps"][long] == 3)
     np.testing.assert_array_equal(r["hit_pixel"][short], screen_result["hit_pixel"][short])
+    check_reported_hits(gbuffer, r, floor_mirror_truth(gbuffer)[1])
 
 
-def test_max_distance_ends_the_view_march(scene):
+def random_rays_scene(seed=3):
+    """The pillar room with every pixel of the floor, the pillar and the mirror
+    reflective, each given a normal that sends its ray in a random direction
+    (uniform on the sphere: away from the camera and towards it, across and
+    off the screen). Returns (gbuffer, R) with R the (H, W, 3) ray directions."""
+    gbuffer, shape = make_scene(wall_z=-10.0, mirror_x=2.0, pillar=True)
+    gbuffer.reflective = shape != WALL
+    rng = np.random.default_rng(seed)
+    R = rng.normal(size=(H, W, 3))
+    R /= np.linalg.norm(R, axis=-1, keepdims=True)
+    P = gbuffer.position.astype(np.float64)
+    for i, j in zip(*np.nonzero(gbuffer.reflective)):
+        gbuffer.normal[i, j] = normal_for(P[i, j], R[i, j])
+    # the reflection of the stored (float32) normal, as the march computes it
+    N = gbuffer.normal.astype(np.float64)
+    V = P / np.linalg.norm(P, axis=-1, keepdims=True)
+    R = V - 2.0 * np.sum(N * V, axis=-1, keepdims=True) * N
+    return gbuffer, R / np.linalg.norm(R, axis=-1, keepdims=True)
+
+
+@pytest.mark.parametrize("method", ["screen", "view"])
+@pytest.mark.parametrize("max_steps", [1, 3, 10, None])
+def test_march_steps_never_exceed_the_budget(method, max_steps):
+    """Whatever the ray, ``march_steps <= max_steps``; a ray that ran out of
+    budget took exactly ``max_steps`` samples; every search is a whole one."""
+    gbuffer, R = random_rays_scene()
+    params = SSRParams(max_steps=max_steps)
+    budget = params.resolved(gbuffer.camera).max_steps
+    r = reference_trace(gbuffer, method=method, params=params)
+    check_reported_hits(gbuffer, r, R)
+    traced = gbuffer.reflective
+    reason, k, b = r["end_reason"], r["march_steps"], r["refine_steps"]
+    assert np.all(k <= budget)
+    assert np.all(k[reason == EndReason.BUDGET] == budget)
+    assert np.all(reason[traced] != EndReason.NOT_TRACED)
+    # refinements come in whole searches; a thickness miss and a hit each
+    # ended after at least one
+    assert np.all(b % params.binary_steps == 0)
+    assert np.all(b[(reason == EndReason.THICKNESS) | (reason == EndReason.HIT)] > 0)
+    # every reason happens here (the rays towards the camera give `end`) once
+    # the budget lets rays get that far; a short one binds
+    seen = set(np.unique(reason[traced]))
+    if max_steps is None or max_steps >= 10:
+        assert {EndReason.HIT, EndReason.OFFSCREEN, EndReason.END, EndReason.THICKNESS} <= seen
+    if max_steps is not None and max_steps <= 10:
+        assert EndReason.BUDGET in seen
+    if method == "screen" and max_steps is None:
+        # one pixel a step from a pixel centre, a screen-space ray leaves the
+        # screen or reaches s = 1 within max(W, H) steps: the default budget
+        # never ends it
+        assert EndReason.BUDGET not in seen
+
+
+def test_max_distance_ends_the_march(scene):
     gbuffer, shape = scene
     r = reference_trace(gbuffer, method="view", params=SSRParams(max_distance=2.0, view_step=0.3))
     _, _, _, t = floor_mirror_truth(gbuffer)
@@ -417,9 +508,38 @@ def test_max_distance_ends_the_view_march(scene):
     near_hits = floor & (t < 1.6) & (gbuffer.position[..., 2] > -5.0)
     assert far_hits.any() and near_hits.any()
     assert not r["hit"][far_hits].any()
-    # steps at 0.3, 0.6, ... 1.8 are sampled; 2.1 > L stops the march at k = 7
-    assert np.all(r["march_steps"][far_hits] == 7)
-    assert r["hit"][near_hits].all()
+    # steps at 0.3, 0.6, ... 1.8 are sampled (6); 2.1 > L stops the march, in
+    # front of everything: the ray reached its end
+    assert np.all(r["march_steps"][far_hits] == 6) and np.all(r["refine_steps"][far_hits] == 0)
+    assert np.all(r["end_reason"][far_hits] == EndReason.END)
+    assert r["hit"][near_hits].all() and np.all(r["end_reason"][near_hits] == EndReason.HIT)
+    # screen: the segment ends at X(2 m), on screen and in front of the wall,
+    # after the samples with s <= 1
+    P, R, _, _ = floor_mirror_truth(gbuffer)
+    camera = gbuffer.camera
+    end = camera.view_to_pixel(P + 2.0 * R)
+    assert np.all((end[..., 0] > 0) & (end[..., 0] < W) & (end[..., 1] > 0) & (end[..., 1] < H))
+    screen = reference_trace(gbuffer, method="screen", params=SSRParams(max_distance=2.0))
+    assert not screen["hit"][far_hits].any() and np.all(screen["end_reason"][far_hits] == EndReason.END)
+    np.testing.assert_array_equal(screen["march_steps"][far_hits],
+                                  segment_end_steps(camera, P, R, 2.0)[far_hits])
+    # a ray hits where its first sample past the wall (k = ceil(crossing - 1/3),
+    # as without max_distance) is one of its samples; the others end in front of
+    # the wall, reason end, those that meet it within 2 m included (their
+    # crossing lies in the last partial step before s = 1); the top row behind
+    # the wall its search was rejected at, or in front (inside the guard) where
+    # its segment is too short for a second sample and no search ran
+    contact, reached, crossing = wall_contact(gbuffer, shape)
+    sampled = np.ceil(crossing - SCREEN_PHASE) <= segment_end_steps(camera, P, R, 2.0)
+    assert np.array_equal(screen["hit"], reached & sampled) and (near_hits & ~sampled).any()
+    miss = floor & ~screen["hit"]
+    assert np.all(screen["end_reason"][miss & ~contact] == EndReason.END)
+    searched = screen["refine_steps"] > 0
+    assert (contact & searched).any() and (contact & ~searched).any()
+    np.testing.assert_array_equal(screen["end_reason"][contact],
+                                  np.where(searched, EndReason.THICKNESS, EndReason.END)[contact])
+    for result in (r, screen):
+        check_reported_hits(gbuffer, result, R)
 
 
 def test_ray_leaving_the_screen_stops_without_hit():
@@ -436,10 +556,11 @@ def test_ray_leaving_the_screen_stops_without_hit():
     screen = reference_trace(gbuffer, method="screen", params=SSRParams())
     assert not screen["hit"].any() and screen["refine_steps"][i, j] == 0
     # one pixel a step along x (the major axis), sample k at x = 40.5 + k + 1/3:
-    # x >= W first at k = 24
+    # x >= W first at k = 24, which only finds the edge: 23 samples
     x0 = camera.project(*P)[0]
     assert x0 == pytest.approx(j + 0.5)
-    assert screen["march_steps"][i, j] == math.ceil(W - x0 - SCREEN_PHASE) == 24
+    assert screen["march_steps"][i, j] == math.ceil(W - x0 - SCREEN_PHASE) - 1 == 23
+    assert screen["end_reason"][i, j] == EndReason.OFFSCREEN
     view = reference_trace(gbuffer, method="view", params=SSRParams(view_step=0.1))
     assert not view["hit"].any() and view["refine_steps"][i, j] == 0
     # x >= W once P.x + s R.x >= -(P.z + s R.z) tan(fov/2) aspect
@@ -447,7 +568,8 @@ def test_ray_leaving_the_screen_stops_without_hit():
     s_edge = (-P[2] * ta - P[0]) / (R[0] + R[2] * ta)
     assert s_edge < (-NEAR_CLIP_MARGIN * camera.near - P[2]) / R[2]  # before the near-plane cut
     assert 0 < camera.project(*(P + s_edge * R))[1] < H  # and not through the top first
-    assert view["march_steps"][i, j] == math.ceil(s_edge / 0.1)
+    assert view["march_steps"][i, j] == math.ceil(s_edge / 0.1) - 1
+    assert view["end_reason"][i, j] == EndReason.OFFSCREEN
     for r in (screen, view):
         check_reported_hits(gbuffer, r, R)
 
@@ -463,11 +585,14 @@ def test_ray_towards_the_camera_is_cut_at_the_near_plane():
     L = (-NEAR_CLIP_MARGIN * 0.1 - P[2]) / R[2]
     view = reference_trace(gbuffer, method="view", params=params)
     assert not view["hit"].any()
-    assert view["march_steps"][i, j] == math.floor(L / 0.25) + 1
+    # samples at 0.25, 0.5, ... <= L; the next is past the shortened end
+    assert view["march_steps"][i, j] == math.floor(L / 0.25)
+    assert view["end_reason"][i, j] == EndReason.END
     # screen: the segment projects to (nearly) one point, D = 1e-6, the first
-    # step already has s > 1
+    # step already has s > 1: no sample at all
     screen = reference_trace(gbuffer, method="screen", params=params)
-    assert not screen["hit"].any() and screen["march_steps"][i, j] == 1
+    assert not screen["hit"].any() and screen["march_steps"][i, j] == 0
+    assert screen["end_reason"][i, j] == EndReason.END
 
 
 def test_ray_starting_inside_the_near_margin_gets_no_steps():
@@ -478,6 +603,9 @@ def test_ray_starting_inside_the_near_margin_gets_no_steps():
     for method in ("screen", "view"):
         r = reference_trace(gbuffer, method=method, params=SSRParams())
         assert not r["hit"].any() and r["march_steps"][i, j] == 0 and r["refine_steps"][i, j] == 0
+        # L <= 0 ends the ray at once: reason end
+        assert r["end_reason"][i, j] == EndReason.END
+        assert np.all(r["end_reason"][~gbuffer.reflective] == EndReason.NOT_TRACED)
 
 
 def make_pillar_ray():
@@ -538,23 +666,79 @@ def test_max_steps_default_and_none(pillar_ray):
     camera = gbuffer.camera
     P = gbuffer.position[i, j].astype(np.float64)
     t_wall = np.linalg.norm(wall - P)
-    assert SSRParams().resolved(camera).max_steps == 512
+    # the default is the thesis's budget, max(W, H), as None
+    assert SSRParams().max_steps is None
+    assert SSRParams().resolved(camera).max_steps == max(W, H) == 64
     assert SSRParams(max_steps=None).resolved(camera).max_steps == max(W, H)
-    # 0.05 m steps need ~170 to reach the wall: None's max(W, H) = 64 budget
-    # runs out (the step past it is counted) ...
+
+    def ray_at(t):
+        """Shape under the ray's point at t metres, and whether it is behind it."""
+        x, y, _ = camera.project(*(P + t * R))
+        row, col = math.floor(y), math.floor(x)
+        return shape[row, col], -(P[2] + t * R[2]) > gbuffer.linear_depth[row, col]
+
+    # 0.05 m steps need ~170 to reach the wall: the default budget runs out
+    # after exactly 64 samples, at 3.2 m, behind the pillar whose search was
+    # rejected: the reason is thickness, not budget
     assert max(W, H) < t_wall / 0.05 < 512
-    r = reference_trace(gbuffer, method="view", params=SSRParams(view_step=0.05, max_steps=None))
-    assert not r["hit"].any() and r["march_steps"][i, j] == max(W, H) + 1
-    # ... the default 512 does not: it hits the wall at the first step past it,
-    # after the search rejected behind the pillar
+    assert ray_at(64 * 0.05) == (PILLAR, True)
     r = reference_trace(gbuffer, method="view", params=SSRParams(view_step=0.05))
-    assert r["hit"][i, j] and r["refine_steps"][i, j] == 16
+    assert not r["hit"].any() and r["march_steps"][i, j] == max(W, H) and r["refine_steps"][i, j] == 8
+    assert r["end_reason"][i, j] == EndReason.THICKNESS
+    # the old fixed budget, 512, does not run out: the ray hits the wall at the
+    # first step past it, after the search rejected behind the pillar
+    r = reference_trace(gbuffer, method="view", params=SSRParams(view_step=0.05, max_steps=512))
+    assert r["hit"][i, j] and r["refine_steps"][i, j] == 16 and r["end_reason"][i, j] == EndReason.HIT
     np.testing.assert_allclose(r["hit_position"][i, j], wall, atol=0.01)
     assert r["march_steps"][i, j] == math.ceil(t_wall / 0.05)
-    # 0.01 m steps need ~850: the default budget runs out too
-    assert t_wall / 0.01 > 513
-    r = reference_trace(gbuffer, method="view", params=SSRParams(view_step=0.01))
-    assert not r["hit"].any() and r["march_steps"][i, j] == 513
+    # 0.01 m steps: a budget of 200 (2 m) runs out in front of everything,
+    # before the pillar: budget, no search
+    assert ray_at(200 * 0.01) == (WALL, False)
+    r = reference_trace(gbuffer, method="view", params=SSRParams(view_step=0.01, max_steps=200))
+    assert not r["hit"].any() and r["march_steps"][i, j] == 200 and r["refine_steps"][i, j] == 0
+    assert r["end_reason"][i, j] == EndReason.BUDGET
+    # ... and 512 (5.12 m) behind the pillar: thickness
+    assert t_wall / 0.01 > 512 and ray_at(512 * 0.01) == (PILLAR, True)
+    r = reference_trace(gbuffer, method="view", params=SSRParams(view_step=0.01, max_steps=512))
+    assert not r["hit"].any() and r["march_steps"][i, j] == 512
+    assert r["end_reason"][i, j] == EndReason.THICKNESS
+
+
+@pytest.mark.parametrize("method", ["screen", "view"])
+def test_thickness_is_the_reason_only_while_behind(pillar_ray, method):
+    """The pillar ray ends THICKNESS where it ends behind a surface whose search
+    was rejected, and by its own end where it is back in front by then."""
+    gbuffer, shape, (i, j), R, wall = pillar_ray
+    camera = gbuffer.camera
+    P = gbuffer.position[i, j].astype(np.float64)
+
+    def ray_at(t):
+        x, y, _ = camera.project(*(P + t * R))
+        row, col = math.floor(y), math.floor(x)
+        return shape[row, col], -(P[2] + t * R[2]) > gbuffer.linear_depth[row, col]
+
+    # thickness 0 rejects every search: one behind the pillar, one behind the
+    # wall, and the march ends (screen: s > 1; view: the 64-step budget) behind
+    # the wall
+    zero = reference_trace(gbuffer, method=method, params=SSRParams(thickness=0.0))
+    check_reported_hits(gbuffer, zero, R)
+    assert not zero["hit"].any() and zero["refine_steps"][i, j] == 16
+    assert zero["end_reason"][i, j] == EndReason.THICKNESS
+    # a ray 4 m long ends behind the pillar, after one rejected search
+    assert ray_at(4.0) == (PILLAR, True)
+    short = reference_trace(gbuffer, method=method, params=SSRParams(max_distance=4.0))
+    assert not short["hit"].any() and short["refine_steps"][i, j] == 8
+    assert short["end_reason"][i, j] == EndReason.THICKNESS
+    # a ray 7 m long is back in front, over the wall, for its last metre, more
+    # than a step of either march (1.5 px; far / 256 = 0.39 m): the same
+    # rejected search, but it reached its end
+    assert all(ray_at(t) == (WALL, False) for t in np.linspace(6.0, 7.0, 21))
+    assert pixel_distance(camera, P + 6.0 * R, P + 7.0 * R) > 1.0 > SSRParams().resolved(camera).view_step
+    longer = reference_trace(gbuffer, method=method, params=SSRParams(max_distance=7.0))
+    assert not longer["hit"].any() and longer["refine_steps"][i, j] == 8
+    assert longer["end_reason"][i, j] == EndReason.END
+    for r in (short, longer):
+        check_reported_hits(gbuffer, r, R)
 
 
 @pytest.mark.parametrize("method", ["screen", "view"])
@@ -596,7 +780,8 @@ def test_ndc_matches_linear_on_a_fronto_parallel_wall(scene, screen_result):
 def test_background_is_never_hit(method, depth):
     """The floor scene with its wall marked background (valid False) but its
     stored depths left as they were: the rays that hit the wall while it is
-    valid run over it, never behind anything, to the ends of their segments."""
+    valid run over it, never behind anything, to the ends of their segments
+    (``view``: of the default budget, max(W, H) = 64 steps of far / 256)."""
     gbuffer, shape = make_scene()
     camera = gbuffer.camera
     params = SSRParams(depth=depth)
@@ -615,8 +800,13 @@ def test_background_is_never_hit(method, depth):
     if method == "screen":
         np.testing.assert_array_equal(r["march_steps"][floor],
                                       segment_end_steps(camera, P, R, camera.far)[floor])
+        assert np.all(r["end_reason"][floor] == EndReason.END)
     else:
-        assert np.all(r["march_steps"][floor] == 257)  # s > L = far after 256 steps
+        assert np.all(r["march_steps"][floor] == max(W, H))
+        assert np.all(r["end_reason"][floor] == EndReason.BUDGET)
+        # with a budget past 256 steps: s > L = far after 256 samples
+        long = reference_trace(gbuffer, method=method, params=SSRParams(depth=depth, max_steps=512))
+        assert np.all(long["march_steps"][floor] == 256) and np.all(long["end_reason"][floor] == EndReason.END)
 
 
 @pytest.mark.parametrize("method", ["screen", "view"])

@@ -18,7 +18,7 @@ instance           area                                 used by
 =================  ===================================  ==============================
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
 @dataclass(frozen=True)
@@ -69,21 +69,66 @@ TOL = Tolerances()
 
 @dataclass(frozen=True)
 class AccuracyMargins:
-    """Margins on the values in tests/accuracy_measured.json (tools/measure_accuracy.py).
+    """Bounds around the references in tests/accuracy_measured.json, by kind of value.
 
-    Shares move by a few tenths of a percent between LLVM builds and kernel
-    changes that do not change the algorithm; these margins catch real
-    regressions (a broken depth test moves correct_share by > 0.1).
+    The references are written by `make accuracy-references`
+    (tools/measure_accuracy.py, which applies the same bounds in its check
+    mode); each value is tagged with its kind there:
+
+    - ``geometry`` (the truth's category shares): one ray per pixel centre, no
+      radiance: only pixel rounding (float32 intersections at silhouettes and at
+      the depth tolerance) moves them. Two-sided absolute band.
+    - ``outcome`` (SSR's correct share of visible, wrong share, misses by
+      reason): geometry only too, but they measure the march; the regression
+      margins the accuracy tests have had since they were written.
+    - ``radiance`` (reflection errors, recovered shares): relative margins.
+    - ``monte-carlo`` (a radiance value that depends on the sampler's seed):
+      a statistical test on the combined standard error.
     """
 
-    # Correct share of visible pixels may drop this much.
+    # Geometry: |new - old| <= this, as a share of the view's reflective pixels.
+    # Pixel rounding only: at 320x180 a view has 10.9k (cornell-mirror corner)
+    # to 33.6k (mirror-sphere front) reflective pixels, so 0.002 is 22-67
+    # pixels changing category (16 times as many at 1280x720). Measured on the
+    # project's CPU machine: bit-identical on a re-run (all 620 values of the
+    # references) and across the 16 seeds of the Monte Carlo case; not yet
+    # measured against the CUDA variant.
+    geometry_abs: float = 0.002
+    # Outcome: the correct share of visible pixels may drop this much (kept
+    # since the tests were written: a broken depth test moves it by > 0.1) ...
     correct_margin: float = 0.02
-    # False-hit share may rise this much (absolute) ...
+    # ... the false-hit share may rise this much (absolute) ...
     wrong_margin: float = 0.01
-    # ... or by this factor, whichever is larger.
+    # ... or by this factor, whichever is larger (kept likewise).
     wrong_factor: float = 1.25
-    # Share of SSR's error a fallback recovers may drop this much.
+    # ... and each share of misses by reason (none: budget / offscreen / end /
+    # thickness, of the reflective pixels) may move this much either way: a
+    # pixel that leaves `correct` lands in one of them, so the same width as
+    # correct_margin.
+    miss_margin: float = 0.02
+    # Radiance: the share of SSR-alone's reflection error a fallback recovers
+    # (1 - E_variant / E_ssr) may drop this much (kept since the tests were
+    # written). It is a ratio of two errors, so this is already a relative
+    # margin: the fallback's error may grow by 5 % of SSR-alone's.
     recovery_margin: float = 0.05
+    # Radiance: a variant's mean absolute reflection error may grow by this
+    # fraction of itself. Measured at 320x180 (screen, every view): changing
+    # the thickness from 0.2 to 0.15 or 0.3 (the same algorithm, another
+    # parameter) moved a variant's MAE by at most 7.5 % (cornell-mirror) while
+    # the correct share moved by at most 0.013, within correct_margin.
+    error_relative: float = 0.10
+    # Monte Carlo: |new - old| <= this many combined standard errors,
+    # sqrt(stderr_old**2 + stderr_new**2) (one render: stderr_new is the
+    # reference's per-render standard deviation `sd`). Two-sided 4 sigma:
+    # 6e-5 false alarms per value for a normal estimate; the standard error
+    # itself is estimated from 16 seeds, and 4 estimated sigmas stay above
+    # 2.7 true ones for 95 % of such estimates (chi, 15 degrees of freedom).
+    monte_carlo_sigmas: float = 4.0
+    # At each view's own film size the default budget is max(W, H): a
+    # `screen` ray tests every pixel at most once, so the budget never ends it
+    # on screen (ssr_params). Share of reflective pixels whose miss is
+    # `none: budget` there: 0 by construction.
+    full_size_budget_share: float = 0.0
     # Share of the atrium's upper-gallery reflections that are off-screen (view
     # nave): measured 0.669 at 320x180 (the camera looks down 10 degrees; the
     # rest is the gallery the camera does see). Margin 0.1.
@@ -146,6 +191,18 @@ class KernelTolerances:
     # common hits with linear depth and 1.15 % with ndc (window depth near 1 has
     # float32 steps of 6e-8, so ties are common), never beyond 0.0039 px.
     hit_pixel_share: float = 0.985
+    # Required share of reflective pixels with the same end reason
+    # (ssrtruth.vocabulary.EndReason): the hit/step bound above, as a reason
+    # differs only where a float32 tie falls the other way (delta = 0 at a
+    # step, a sample on the screen's edge or at s_end). Measured on the nine
+    # CASES of test_ssr_kernels (96x54): 100 % equal in every case, every reason
+    # present (reference shares hit / budget / offscreen / end / thickness, e.g.
+    # mirror-sphere view 0.21 / 0.38 / 0.37 / 0 / 0.05, atrium screen
+    # max_steps=16 0.25 / 0.70 / 0.02 / 0.001 / 0.03); and on the RANDOM_CASES
+    # (1674 random rays, seeds 3-5): 100 %. The one tie seen: view with
+    # thickness 0 (seed 3), 1 ray of 1674 (0.9994) where delta_hi is 0 in
+    # float32: a hit for the kernel, a thickness miss for the reference.
+    end_reason_agreement: float = 0.999
 
 
 KERNEL = KernelTolerances()
@@ -160,8 +217,12 @@ class RasterSSRTolerances:
     SSRParams; the variants there), Mesa 22.3.6 llvmpipe (LLVM 15) against
     Dr.Jit 1.5.0 on the LLVM backend (AVX-512), 2 cores. All 20 cases gave the
     same hit flag and the same march and refinement counts on 100 % of the
-    reflective pixels; 78-90 % of the common hits at the bit-identical screen
-    point; the largest hit-point distance 0.028 px (table-room, view, linear);
+    reflective pixels (re-measured with the default budget max(W, H) and the
+    end reasons: the 20 cases and the 2 of the uniforms test gave the same hit
+    flags, step counts and end reasons on 100 % of the reflective pixels, and
+    the maxima below unchanged); 78-90 % of the common hits at the
+    bit-identical screen point; the largest hit-point distance 0.028 px
+    (table-room, view, linear);
     the largest hit-position distance 0.0016 m (atrium, screen, ndc); confidence
     within 3.6e-4; the same colour on >= 99.99 % of the common hits (atrium,
     view, ndc: one hit 0.014 px from a pixel border).
@@ -176,6 +237,11 @@ class RasterSSRTolerances:
     #: Share of reflective pixels with the same march and refinement counts
     #: (measured: 1.0 in every case; the margin is for a float tie at a step).
     step_share: float = 0.995
+    #: Share of reflective pixels with the same end reason
+    #: (ssrtruth.vocabulary.EndReason): the step bar, since a reason changes
+    #: only with a hit or a step count (measured: 1.0 in all 22 cases, every
+    #: reason present, e.g. budget 0.60 of mirror-sphere's rays with max_steps=64).
+    end_reason_share: float = 0.995
     #: Largest distance (scene units) between the view-space hit positions
     #: (measured: at most 0.0016 on atrium).
     hit_position: float = 0.01
@@ -259,3 +325,34 @@ class MeshTolerances:
 
 
 MESHES = MeshTolerances()
+
+
+@dataclass(frozen=True)
+class NoiseTolerances:
+    """Monte Carlo shading against Mitsuba's own `direct` integrator (test_gt_noise).
+
+    z = (ours - Mitsuba's) / sqrt(se_ours^2 + se_mitsuba^2) per pixel and
+    channel, 64 samples each, 96x54, one non-delta emitter (area panel,
+    constant sky, envmap); measured on the project's 2-core CPU machine.
+    """
+
+    # |mean z| bound. Measured (G-buffer colour and truth, per lighting): -0.04 .. 0.00 over 2600-7200
+    # correlated channel values (1290-2400 pixels), whose mean has a sampling spread of about 0.03.
+    z_mean_abs: float = 0.15
+    # Spread of z. Measured 0.97 .. 1.03 (expected 1.016 for t with 63 degrees of freedom).
+    z_std: tuple = (0.9, 1.12)
+    # Our mean standard error over Mitsuba's at equal samples. Measured 0.99 .. 1.003 with MIS; without it
+    # (emitter sampling only, the estimator before MIS) 2.43 on the constant sky and 1.44 on the envmap.
+    se_ratio: tuple = (0.93, 1.07)
+    # |summed difference| / its conservative standard error (see _check_sum): a 4-sigma bound on equal means.
+    # Measured -0.63 .. 0.71 (ours vs Mitsuba, and MIS vs emitter-only).
+    sum_z_abs: float = 4.0
+    # MIS over emitter-only standard error at equal samples, mean over the truth's hit pixels. Measured:
+    # constant 0.41, envmap 0.70, area 0.97-0.98 (a 2 m x 1.2 m panel 2 m above: emitter sampling is
+    # already near-optimal for diffuse surfaces, and BSDF directions rarely reach the light). MIS traces
+    # one BSDF ray per sample more; at equal rays (emitter-only with 2N samples, one emitter) the ratios
+    # would be about 0.58, 0.99 and 1.38.
+    mis_gain_max: dict = field(default_factory=lambda: {"constant": 0.5, "envmap": 0.8, "area": 1.03})
+
+
+NOISE = NoiseTolerances()

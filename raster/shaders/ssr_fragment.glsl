@@ -1,6 +1,6 @@
 #version 430
 // The SSR pass: the `screen` and `view` marches of ssrtruth.ssr_params, step
-// for step as the Dr.Jit kernel ssrtruth.ssr._march runs them, one fragment
+// for step as the Dr.Jit kernel ssrtruth.kernels.thesis.march runs them, one fragment
 // per pixel (drawn with `fullscreen_vertex`).
 //
 // Compile-time variants (program(..., defines=...)):
@@ -70,7 +70,7 @@ uniform float edge_fade_scale;       // 1 / (edge_fade min(W, H)); 0: no edge fa
 // --------------------------------------------------------------- outputs
 layout(location = 0) out vec4 result;        // hit x, hit y (pixels), hit 0/1, confidence
 layout(location = 1) out vec4 hit_position;  // xyz: view-space point of the ray at the hit
-layout(location = 2) out ivec2 steps;        // march steps, refinement steps
+layout(location = 2) out ivec4 steps;        // march steps, refinement steps, end reason, 0
 layout(location = 3) out vec4 hit_color;     // rgb: colour at pixel (floor(y), floor(x))
 
 // ------------------------------------------------------------ arithmetic
@@ -215,7 +215,7 @@ void main() {
     ivec2 texel = ivec2(gl_FragCoord.xy);
     result = vec4(0.0);
     hit_position = vec4(0.0);
-    steps = ivec2(0);
+    steps = ivec4(0);
     hit_color = vec4(0.0);
 
     vec4 normal_sample = texelFetch(normal_texture, texel, 0);
@@ -225,7 +225,7 @@ void main() {
     P = texelFetch(position_texture, texel, 0).xyz;
     vec3 N = normal_sample.xyz;
 
-    // Set-up: V = P / |P|, R = normalize(V - 2 (N . V) N), as ssr._march.
+    // Set-up: V = P / |P|, R = normalize(V - 2 (N . V) N), as kernels.thesis.march.
     precise vec3 V = normalized(P);
     precise float two_n_dot_v = 2.0 * dot_fused(N, V);
     precise vec3 mirrored = V - two_n_dot_v * N;
@@ -238,7 +238,8 @@ void main() {
         L = min(max_distance, limit);
     }
     if (!(L > 0.0)) {
-        return;  // not usable: no hit, 0 steps
+        steps = ivec4(0, 0, END_REASON_END, 0);
+        return;  // not usable: no hit, 0 steps, ended at once
     }
     origin = project(P);
 
@@ -265,14 +266,17 @@ void main() {
     bool front = true;
     bool hit = false;
     float s_hit = 0.0;
+    int reason = END_REASON_HIT;
     while (true) {
         k += 1;
         precise float s = (float(k) + march_phase) * ds;
         if (k > max_steps || s > s_end) {
+            reason = k > max_steps ? END_REASON_BUDGET : END_REASON_END;
             break;  // exhausted: no hit
         }
         Sample current = sample_at(s);
         if (current.off) {
+            reason = END_REASON_OFFSCREEN;
             break;  // left the screen: no hit
         }
         bool crossing = current.delta >= 0.0 && !near_origin(current.point);
@@ -303,10 +307,12 @@ void main() {
         }
         // Thicker than `thickness`: march on, refining again once back in front.
     }
-    steps = ivec2(k, b);
     if (!hit) {
+        // The last step only found the end and read no depth; behind a rejected surface: thickness.
+        steps = ivec4(k - 1, b, front ? reason : END_REASON_THICKNESS, 0);
         return;
     }
+    steps = ivec4(k, b, END_REASON_HIT, 0);
     vec2 point = point_at(s_hit).xy;
     float confidence = 1.0;
     if (edge_fade_scale > 0.0) {

@@ -134,21 +134,42 @@ def bench_gt(*, scene: str = "atrium", size=(1920, 1080), cubemap_size: int = 25
     return 0
 
 
+def _reason_shares(trace, rays) -> str:
+    """``hit 0.412, budget 0.000, ...``: the share of ``rays`` (a mask) ended by
+    each :class:`~ssrtruth.vocabulary.EndReason`, in code order."""
+    import numpy as np
+
+    from .vocabulary import EndReason
+
+    counts = np.bincount(trace.end_reason[rays], minlength=len(EndReason))
+    total = max(1, int(rays.sum()))
+    return ", ".join(f"{reason.name.lower()} {counts[reason] / total:.3f}"
+                     for reason in EndReason if reason != EndReason.NOT_TRACED)
+
+
 def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> int:
-    """Time the SSR kernels on a scene's default view and print step statistics."""
+    """Time the SSR kernels on a scene's default view; print step statistics and
+    the share of rays each :class:`~ssrtruth.vocabulary.EndReason` ended.
+
+    The last part times the ``screen`` march at three sizes with the old fixed
+    budget of 512 steps and the default ``max(W, H)`` (the thesis's), which
+    grows with the screen; the budget share shows where 512 binds.
+    """
     import numpy as np
 
     from . import backend
     from .gt import load_scene, render_views
     from .ssr import trace
-    from .vocabulary import METHODS
+    from .ssr_params import SSRParams
+    from .vocabulary import EndReason, METHODS
 
     loaded = load_scene(scene)
     width, height = size
     gbuffer, _ = render_views(loaded, size=size)
-    rays = int(gbuffer.reflective.sum())
+    reflective = gbuffer.reflective
+    rays = int(reflective.sum())
     print(f"ssrtruth bench ssr: scene {loaded.name}, view {loaded.default_view}, {width}x{height}, "
-          f"{rays} reflective pixels (rays)")
+          f"{rays} reflective pixels (rays), default budget max(W, H) = {max(width, height)} steps")
     print(f"machine            {_machine()}, variant {backend.variant()}")
     warm_times = {}
     for method in METHODS:
@@ -158,33 +179,35 @@ def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> i
         runs = [trace(gbuffer, method=method).seconds for _ in range(max(1, repeat))]
         warm = statistics.median(runs)
         warm_times[method] = warm
-        steps = result.steps[gbuffer.reflective]
+        steps = result.steps[reflective]
         print(f"{method:7s} warm {warm:.3f} s (cold {cold:.3f} s incl. checks and compile), "
-              f"hits {result.hit[gbuffer.reflective].mean():.3f} of rays")
+              f"hits {result.hit[reflective].mean():.3f} of rays")
         print(f"        steps/ray mean {steps.mean():.1f}, p50 {np.percentile(steps, 50):.0f}, "
               f"p99 {np.percentile(steps, 99):.0f}, max {steps.max()} "
-              f"(march {result.march_steps[gbuffer.reflective].mean():.1f} + "
-              f"refine {result.refine_steps[gbuffer.reflective].mean():.1f})")
+              f"(march {result.march_steps[reflective].mean():.1f} + "
+              f"refine {result.refine_steps[reflective].mean():.1f})")
+        print(f"        ended by   {_reason_shares(result, reflective)} (share of rays)")
         print(f"        {steps.sum() / warm / 1e9:.3f} G steps/s")
     if {"screen", "view"} <= set(warm_times):
         ratio = warm_times["view"] / warm_times["screen"]
         print(f"view/screen time   {ratio:.2f}x (the thesis measured screen-space sampling 2.1-2.5x faster)")
-    print("screen scaling     time per pixel relative to 1280x720, with the default budget of 512 steps "
-          "and the thesis's max(W, H)")
-    from .ssr_params import SSRParams
-
+    print("screen scaling     time per pixel relative to 1280x720, the old fixed budget of 512 steps against "
+          "the default max(W, H) (the thesis's); budget: share of rays it ended")
+    budgets = (("512 (old fixed)", 512), ("max(W,H) (default)", None))  # label, SSRParams.max_steps
     base = {}
     for scaled in ((1280, 720), (1920, 1080), (3840, 2160)):
         g, _ = render_views(loaded, size=scaled)
-        cells = []
-        for label, params in (("512 (default)", SSRParams()), ("max(W,H)", SSRParams(max_steps=None))):
-            trace(g, method="screen", params=params)
+        for row, (label, max_steps) in enumerate(budgets):
+            params = SSRParams(max_steps=max_steps)
+            result = trace(g, method="screen", params=params)
             seconds = statistics.median([trace(g, method="screen", params=params).seconds
                                          for _ in range(max(1, min(repeat, 3)))])
             per_pixel = seconds / (scaled[0] * scaled[1])
             base.setdefault(label, per_pixel)
-            cells.append(f"{label}: {seconds:.3f} s, {per_pixel / base[label]:.2f}x per pixel")
-        print(f"  {scaled[0]}x{scaled[1]:<5d} " + "; ".join(cells))
+            ended = float(np.mean(result.end_reason[g.reflective] == EndReason.BUDGET))
+            size_label = f"{scaled[0]}x{scaled[1]}" if row == 0 else ""
+            print(f"  {size_label:<10s} {label:<19s} {seconds:7.3f} s, {per_pixel / base[label]:.2f}x per pixel, "
+                  f"budget {ended:.3f} ({result.params.max_steps} steps)")
         del g
     return 0
 

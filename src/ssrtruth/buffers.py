@@ -130,6 +130,13 @@ class GBuffer(_Layered):
         The primary ray hit geometry between the near and far planes.
     shape_names : tuple of str
         Shape ids of the scene, indexed by ``shape_id``.
+    color_stderr : (H, W, 3) float32
+        Standard error of ``color`` (linear radiance, per channel) where its
+        shading is Monte Carlo (area lights, lighting environments): the
+        spread of the per-sample estimates over the root of their count. 0
+        where the colour is exact (delta lights only, emission, background);
+        NaN where it could not be estimated (one sample). Default (None):
+        zeros, for sources without Monte Carlo noise (the rasterizer).
     """
 
     camera: Camera
@@ -145,10 +152,12 @@ class GBuffer(_Layered):
     shape_id: np.ndarray
     valid: np.ndarray
     shape_names: tuple[str, ...] = field(default=())
+    color_stderr: np.ndarray | None = None
 
     KIND: ClassVar[str] = "gbuffer"
     LAYERS: ClassVar[tuple[Layer, ...]] = (
         Layer("color", "color", "RGB"),
+        Layer("color_stderr", "color_stderr", "RGB"),
         Layer("position", "position", "XYZ"),
         Layer("normal", "normal", "XYZ"),
         Layer("depth", "depth", "Z"),
@@ -162,6 +171,8 @@ class GBuffer(_Layered):
     )
 
     def __post_init__(self):
+        if self.color_stderr is None:
+            self.color_stderr = np.zeros_like(self.color, dtype=np.float32)
         self._check_shapes(self.camera.height, self.camera.width)
 
     @property
@@ -190,6 +201,10 @@ class Truth(_Layered):
         View-space position of the mirror ray's hit (0 where no hit).
     hit_normal : (H, W, 3) float32
         View-space shading normal at the hit, turned towards the reflecting point.
+    hit_geometric_normal : (H, W, 3) float32
+        View-space geometric (face) normal at the hit, turned towards the
+        reflecting point: the side of the surface the mirror ray arrived on,
+        which decides whether the camera can see that point (0 where no hit).
     hit_distance : (H, W) float32
         Distance from the reflecting point to the hit (inf where no hit).
     hit_shape : (H, W) int32
@@ -198,23 +213,32 @@ class Truth(_Layered):
         Schlick ``F`` with ``cos theta = n . (-d)`` (0 on non-reflective pixels).
     composite : (H, W, 3) float32
         ``(1 - F) base + F reflection`` (``base`` = G-buffer colour).
+    reflection_stderr : (H, W, 3) float32
+        Standard error of ``reflection`` (per channel, same units) where the
+        hit's shading is Monte Carlo, as :attr:`GBuffer.color_stderr`: 0 where
+        it is exact (escaped rays, delta lights only, non-reflective pixels),
+        NaN where it could not be estimated (one sample). Default (None): zeros.
     """
 
     reflection: np.ndarray
     hit: np.ndarray
     hit_position: np.ndarray
     hit_normal: np.ndarray
+    hit_geometric_normal: np.ndarray
     hit_distance: np.ndarray
     hit_shape: np.ndarray
     fresnel: np.ndarray
     composite: np.ndarray
+    reflection_stderr: np.ndarray | None = None
 
     KIND: ClassVar[str] = "truth"
     LAYERS: ClassVar[tuple[Layer, ...]] = (
         Layer("reflection", "truth", "RGB"),
+        Layer("reflection_stderr", "truth_stderr", "RGB"),
         Layer("hit", "hit", "A", "mask"),
         Layer("hit_position", "hit_position", "XYZ"),
         Layer("hit_normal", "hit_normal", "XYZ"),
+        Layer("hit_geometric_normal", "hit_geometric_normal", "XYZ"),
         Layer("hit_distance", "hit_distance", "Z"),
         Layer("hit_shape", "hit_shape", "I", "id"),
         Layer("fresnel", "fresnel", "RGB"),
@@ -222,6 +246,8 @@ class Truth(_Layered):
     )
 
     def __post_init__(self):
+        if self.reflection_stderr is None:
+            self.reflection_stderr = np.zeros_like(self.reflection, dtype=np.float32)
         self._check_shapes(*self.hit.shape)
 
     def escaped(self, gbuffer: GBuffer) -> np.ndarray:
@@ -244,11 +270,16 @@ class Trace(_Layered):
     hit_position : (H, W, 3) float32
         View-space point of the ray at the hit; 0 without one.
     march_steps, refine_steps : (H, W) int32
-        Steps taken (the step that stopped the march included).
+        Depth-buffer samples of the march and of the refinement (the step that
+        only found the march's end, budget, distance or screen edge, is not
+        counted).
     color : (H, W, 3) float32
         G-buffer colour at the hit pixel (the reflection SSR sees); 0 without a hit.
     confidence : (H, W) float32
         Screen-edge fade in [0, 1]; 0 without a hit.
+    end_reason : (H, W) int32
+        Why the march ended, a :class:`ssrtruth.vocabulary.EndReason` code
+        (0 on pixels that were not traced).
     """
 
     method: str
@@ -260,6 +291,7 @@ class Trace(_Layered):
     refine_steps: np.ndarray
     color: np.ndarray
     confidence: np.ndarray
+    end_reason: np.ndarray
     seconds: float = field(default=0.0)
 
     KIND: ClassVar[str] = "ssr"
@@ -271,6 +303,7 @@ class Trace(_Layered):
         Layer("march_steps", "steps", "I", "id"),
         Layer("refine_steps", "refine_steps", "I", "id"),
         Layer("confidence", "confidence", "Y"),
+        Layer("end_reason", "end_reason", "I", "id"),
     )
 
     def __post_init__(self):

@@ -15,7 +15,7 @@ import numpy as np
 
 from .buffers import GBuffer, Truth
 
-__all__ = ["Category", "CategoryTolerance", "truth_categories", "CATEGORY_COLORS"]
+__all__ = ["Category", "CategoryTolerance", "tangent_plane_depth", "truth_categories", "CATEGORY_COLORS"]
 
 
 class Category(IntEnum):
@@ -24,9 +24,9 @@ class Category(IntEnum):
     NOT_REFLECTIVE = 0
     ESCAPED = 1    #: the mirror ray leaves the scene (environment)
     OFFSCREEN = 2  #: it hits geometry outside the view frustum or behind the camera
-    BACKFACE = 3   #: it hits a surface facing away from the camera: never in a G-buffer
+    BACKFACE = 3   #: it hits a surface whose hit side faces away from the camera: never in a G-buffer
     OCCLUDED = 4   #: front-facing, in the frustum, but the G-buffer holds something nearer there
-    VISIBLE = 5    #: the hit point is what the G-buffer shows at its pixel
+    VISIBLE = 5    #: nothing nearer at its pixel: the G-buffer shows the hit's surface there
 
 
 #: One colour per category (sRGB 0-255), shared by every picture and legend.
@@ -42,18 +42,24 @@ CATEGORY_COLORS = {
 
 @dataclass(frozen=True)
 class CategoryTolerance:
-    """How close a hit must be to the G-buffer to count as visible.
+    """How a truth hit is compared with the G-buffer (the one depth rule).
 
     Attributes
     ----------
     depth_relative : float
-        The G-buffer's linear depth at the hit's pixel may be nearer than the
-        hit by this fraction of the hit's depth before the hit counts as
-        occluded (absorbs pixel snapping on sloped surfaces). Default 0.02.
+        A depth agrees with the truth hit's when it lies within this fraction
+        of the hit's *tangent-plane depth along the same pixel ray*
+        (:func:`tangent_plane_depth`): the plane through the hit with its
+        geometric normal, met by the ray through the centre of the pixel the
+        hit projects to. Pixel rounding moves that sample along the plane,
+        not off it, so sloped surfaces need no extra slack; 0.02 absorbs
+        curvature within half a pixel and float32 depth. The same fraction
+        bounds the depth difference between SSR's hit and the truth's
+        (:class:`ssrtruth.classes.ErrorTolerance`). Default 0.02.
     facing_cosine : float
-        A hit is back-facing when ``n . (hit - eye) / |hit - eye| > facing_cosine``
-        (``n`` turned towards the mirror point). Default 0: exactly edge-on
-        surfaces count as front-facing.
+        A hit is back-facing when ``n_g . (hit - eye) / |hit - eye| > facing_cosine``,
+        ``n_g`` the hit's geometric normal turned towards the reflecting point.
+        Default 0: exactly edge-on surfaces count as front-facing.
     """
 
     depth_relative: float = 0.02
@@ -64,8 +70,41 @@ class CategoryTolerance:
             raise ValueError(f"depth_relative {self.depth_relative}: must be in [0, 1)")
 
 
+def tangent_plane_depth(camera, point: np.ndarray, normal: np.ndarray, px, py) -> np.ndarray:
+    """Linear depth at which the ray through screen point ``(px, py)`` meets the
+    plane through ``point`` with ``normal``.
+
+    Parameters
+    ----------
+    camera : Camera
+    point, normal : (..., 3) float array
+        View-space point and (any-length) plane normal.
+    px, py : (...) float array
+        Screen coordinates in pixels (pixel centres at ``j + 0.5``).
+
+    Returns
+    -------
+    (...) float64 array: ``-z`` of the intersection (scene units); ``inf``
+    where the ray is parallel to the plane or meets it behind the eye.
+    """
+    direction = camera.view_ray_directions(px, py)
+    point = np.asarray(point, dtype=np.float64)
+    normal = np.asarray(normal, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.sum(normal * point, axis=-1) / np.sum(normal * direction, axis=-1)
+        depth = -t * direction[..., 2]
+    return np.where(np.isfinite(depth) & (t > 0), depth, np.inf)
+
+
 def truth_categories(gbuffer: GBuffer, truth: Truth, *, tolerance: CategoryTolerance | None = None) -> np.ndarray:
     """The ground-truth category of every pixel.
+
+    A reflective pixel's truth hit is ``escaped`` (no hit), ``offscreen``
+    (outside the frustum, or behind the camera), ``backface`` (its geometric
+    normal, on the side the mirror ray arrived, faces away from the camera),
+    ``occluded`` (the G-buffer's depth at the hit's pixel is nearer than the
+    hit's tangent-plane depth along that pixel's centre ray, by more than
+    ``tolerance.depth_relative``), else ``visible``.
 
     Parameters
     ----------
@@ -88,7 +127,7 @@ def truth_categories(gbuffer: GBuffer, truth: Truth, *, tolerance: CategoryToler
 
     hit = reflective & truth.hit
     p = truth.hit_position[hit].astype(np.float64)
-    n = truth.hit_normal[hit].astype(np.float64)
+    n = truth.hit_geometric_normal[hit].astype(np.float64)
     category = np.full(p.shape[0], Category.VISIBLE, dtype=np.uint8)
     with np.errstate(divide="ignore", invalid="ignore"):
         pixel = camera.view_to_pixel(p)
@@ -102,7 +141,10 @@ def truth_categories(gbuffer: GBuffer, truth: Truth, *, tolerance: CategoryToler
     col = np.clip(np.floor(np.nan_to_num(pixel[:, 0])), 0, camera.width - 1).astype(np.int64)
     row = np.clip(np.floor(np.nan_to_num(pixel[:, 1])), 0, camera.height - 1).astype(np.int64)
     stored = np.where(gbuffer.valid[row, col], gbuffer.linear_depth[row, col], np.inf)
-    occluded = inside & ~facing_away & (stored < -p[:, 2] * (1.0 - tolerance.depth_relative))
+    plane = tangent_plane_depth(camera, p, n, col + 0.5, row + 0.5)
+    # Edge-on planes never meet the pixel's ray: compare with the hit's own depth there.
+    plane = np.where(np.isfinite(plane), plane, -p[:, 2])
+    occluded = inside & ~facing_away & (stored < plane * (1.0 - tolerance.depth_relative))
     category[occluded] = Category.OCCLUDED
     category[backface] = Category.BACKFACE
     category[offscreen] = Category.OFFSCREEN

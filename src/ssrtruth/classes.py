@@ -18,21 +18,46 @@ import numpy as np
 from .buffers import GBuffer, Trace, Truth
 from .categories import CATEGORY_COLORS, Category, CategoryTolerance, truth_categories
 from .exceptions import InputError
+from .vocabulary import EndReason
 
-__all__ = ["Outcome", "ErrorTolerance", "ClassMap", "classify", "class_code", "CLASS_CODES", "class_color",
+__all__ = ["Outcome", "MISSES", "ErrorTolerance", "ClassMap", "classify", "class_code", "CLASS_CODES", "class_color",
            "OUTCOME_NAMES", "CATEGORY_NAMES"]
 
 
 class Outcome(IntEnum):
-    """SSR's outcome on a reflective pixel (stable codes)."""
+    """SSR's outcome on a reflective pixel (stable codes).
 
-    NONE = 0     #: no hit
-    CORRECT = 1  #: its hit agrees with the truth's hit (pixels, depth, and the surface faces the same way)
-    WRONG = 2    #: it reports a hit that does not agree: thickness / false intersection
+    ``none`` (no hit) is split by why the march ended
+    (:class:`ssrtruth.vocabulary.EndReason`); plain :attr:`NONE` is a miss
+    whose trace records no reason (an imported result without one).
+    """
 
+    NONE = 0       #: no hit, reason not recorded
+    CORRECT = 1    #: its hit is the truth's hit, on a pixel where the G-buffer shows it (category visible)
+    WRONG = 2      #: it reports a hit that is not the truth's: thickness / false intersection
+    BUDGET = 3     #: no hit: the step budget ran out on screen
+    OFFSCREEN = 4  #: no hit: the ray left the screen
+    END = 5        #: no hit: the ray reached its maximum distance (or the near plane)
+    THICKNESS = 6  #: no hit: it ended behind a surface thicker than the thickness: passed behind everything
+
+    @property
+    def is_miss(self) -> bool:
+        """No hit (``none``, for whatever reason)."""
+        return self not in (Outcome.CORRECT, Outcome.WRONG)
+
+
+#: The outcomes that are ``none``, by reason, in code order.
+MISSES = tuple(o for o in Outcome if o.is_miss)
+#: Outcome of a miss by the march's :class:`~ssrtruth.vocabulary.EndReason` code.
+_MISS_BY_END_REASON = {int(EndReason.BUDGET): Outcome.BUDGET, int(EndReason.OFFSCREEN): Outcome.OFFSCREEN,
+                       int(EndReason.END): Outcome.END, int(EndReason.THICKNESS): Outcome.THICKNESS}
 
 CATEGORY_NAMES = {c: c.name.lower() for c in Category if c != Category.NOT_REFLECTIVE}
-OUTCOME_NAMES = {o: o.name.lower() for o in Outcome}
+#: ``none`` split by reason reads ``none: budget`` ... in tables, legends and report.json.
+#: The miss without a recorded reason is ``none: unknown``, so that plain ``none``
+#: can name every miss together in the report's totals.
+OUTCOME_NAMES = {o: ("none: " + ("unknown" if o == Outcome.NONE else o.name.lower()) if o.is_miss
+                     else o.name.lower()) for o in Outcome}
 
 
 def class_code(category, outcome):
@@ -49,17 +74,23 @@ CLASS_CODES = {int(10 * c + o): (CATEGORY_NAMES[c], OUTCOME_NAMES[o]) for c in C
 
 
 def class_color(code: int) -> tuple[int, int, int]:
-    """One sRGB colour per class: the category's colour, full for correct, darkened
-    for none, mixed with red for wrong; grey for non-reflective pixels."""
+    """One sRGB colour per class: the category's colour, full for correct, mixed
+    with red for wrong, darkened for none (towards a tint of its own per reason);
+    grey for non-reflective pixels."""
     if code == 0:
         return CATEGORY_COLORS[Category.NOT_REFLECTIVE]
     base = np.array(CATEGORY_COLORS[Category(code // 10)], dtype=np.float64)
     outcome = Outcome(code % 10)
-    if outcome == Outcome.NONE:
-        base = base * 0.45
-    elif outcome == Outcome.WRONG:
+    if outcome == Outcome.WRONG:
         base = base * 0.4 + np.array([255.0, 0.0, 40.0]) * 0.6
+    elif outcome != Outcome.CORRECT:
+        base = base * 0.45 * 0.6 + np.array(_MISS_TINTS[outcome]) * 0.4
     return tuple(int(round(v)) for v in base)
+
+
+#: Dark tints that tell the reasons of ``none`` apart in class maps.
+_MISS_TINTS = {Outcome.NONE: (0, 0, 0), Outcome.BUDGET: (140, 120, 0), Outcome.OFFSCREEN: (90, 90, 90),
+               Outcome.END: (0, 40, 140), Outcome.THICKNESS: (120, 0, 120)}
 
 
 @dataclass(frozen=True)
@@ -73,28 +104,26 @@ class ErrorTolerance:
         projection of the truth's hit. Default 2 (a one-pixel march lands
         within a pixel of the true crossing; one more for the bisection's
         last interval and silhouettes).
-    depth_relative : float
-        Largest difference of linear depth between the two hits, as a fraction
-        of the truth's. Default 0.05.
     normal_cosine : float
         Smallest cosine between the G-buffer normal at SSR's hit pixel and the
         truth's hit normal: the surface SSR fetched must face the same way
         (on a thin slab the near side lies within the depth tolerance of the
         far side, or an edge face next to the hit). Default 0.5 (60 degrees).
     category : CategoryTolerance
-        How the truth's categories are decided.
+        How the truth's categories are decided; its ``depth_relative`` is
+        also the largest relative depth difference between SSR's hit and the
+        truth's (one depth tolerance for both decisions).
     """
 
     pixels: float = 2.0
-    depth_relative: float = 0.05
     normal_cosine: float = 0.5
     category: CategoryTolerance = field(default_factory=CategoryTolerance)
 
     def __post_init__(self):
         if not self.pixels > 0:
             raise InputError(f"tolerance pixels {self.pixels}: must be > 0")
-        if not 0 < self.depth_relative < 1:
-            raise InputError(f"tolerance depth_relative {self.depth_relative}: must be in (0, 1)")
+        if not -1 <= self.normal_cosine <= 1:
+            raise InputError(f"tolerance normal_cosine {self.normal_cosine}: must be in [-1, 1]")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -120,6 +149,16 @@ def classify(gbuffer: GBuffer, truth: Truth, trace: Trace, camera=None, *,
              tolerance: ErrorTolerance | None = None) -> ClassMap:
     """The class of every pixel: the truth's category and SSR's outcome.
 
+    SSR is ``correct`` where the truth's category is ``visible`` (a method
+    cannot be right where the G-buffer does not hold the answer) and its hit
+    agrees with the truth's: within ``tolerance.pixels`` of the truth hit's
+    projection, at a linear depth within ``tolerance.category.depth_relative``
+    of the truth hit's (the tolerance the category uses), on a G-buffer
+    surface facing the truth hit's way. Both hits are points on surfaces, so
+    their depths are compared directly; a tangent plane extrapolated over two
+    pixels would misjudge curved surfaces seen at grazing angles. Any other hit is
+    ``wrong``; a miss is ``none``, split by the march's end reason.
+
     Parameters
     ----------
     gbuffer, truth, trace
@@ -139,18 +178,21 @@ def classify(gbuffer: GBuffer, truth: Truth, trace: Trace, camera=None, *,
     with np.errstate(invalid="ignore", divide="ignore"):
         projected = camera.view_to_pixel(truth.hit_position.astype(np.float64))
     distance = np.linalg.norm(trace.hit_pixel.astype(np.float64) - projected[..., :2], axis=-1)
-    truth_depth = -truth.hit_position[..., 2].astype(np.float64)
     ssr_depth = -trace.hit_position[..., 2].astype(np.float64)
-    on_screen = (category != Category.ESCAPED) & (category != Category.OFFSCREEN) & truth.hit
+    truth_depth = -truth.hit_position[..., 2].astype(np.float64)
+    visible = (category == Category.VISIBLE) & truth.hit
+    x, y = np.nan_to_num(trace.hit_pixel[..., 0]), np.nan_to_num(trace.hit_pixel[..., 1])
     # The surface SSR fetched must face the same way as the one the truth hit:
     # on a thin slab (a table top) the near side sits within the depth
     # tolerance of the far side, but it is another surface with another colour.
     h, w = reflective.shape
-    fetch_row = np.clip(np.floor(np.nan_to_num(trace.hit_pixel[..., 1])), 0, h - 1).astype(np.int64)
-    fetch_col = np.clip(np.floor(np.nan_to_num(trace.hit_pixel[..., 0])), 0, w - 1).astype(np.int64)
+    fetch_row = np.clip(np.floor(y), 0, h - 1).astype(np.int64)
+    fetch_col = np.clip(np.floor(x), 0, w - 1).astype(np.int64)
     same_side = np.sum(gbuffer.normal[fetch_row, fetch_col] * truth.hit_normal, axis=-1) >= tolerance.normal_cosine
-    agrees = on_screen & same_side & (distance <= tolerance.pixels) & \
-        (np.abs(ssr_depth - truth_depth) <= tolerance.depth_relative * truth_depth)
+    same_depth = np.abs(ssr_depth - truth_depth) <= tolerance.category.depth_relative * truth_depth
+    agrees = visible & same_side & (distance <= tolerance.pixels) & same_depth
+    for reason, miss in _MISS_BY_END_REASON.items():
+        outcome[reflective & ~ssr_hit & (trace.end_reason == reason)] = miss
     outcome[ssr_hit] = Outcome.WRONG
     outcome[ssr_hit & agrees] = Outcome.CORRECT
     outcome[~reflective] = Outcome.NONE

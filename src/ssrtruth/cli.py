@@ -134,7 +134,8 @@ def _cmd_run(args) -> int:
 
     html, report = run(args.scene, view=args.view, size=_size(args), methods=args.method, mirror=args.mirror,
                        output=args.output or DEFAULT_OUTPUT, perceptual=not args.fast, camera=_camera_choice(args),
-                       mirror_floor=args.mirror_floor, gbuffer_source=args.gbuffer, depth_bits=args.depth_bits)
+                       mirror_floor=args.mirror_floor, gbuffer_source=args.gbuffer, depth_bits=args.depth_bits,
+                       samples=args.samples)
     _print_summary(report)
     print(f"report: {html}")
     return 0
@@ -192,6 +193,17 @@ def _mesh_options(p) -> None:
     p.add_argument("--fov", type=float, help="mesh files: vertical field of view in degrees (default 45)")
 
 
+def _samples_option(p) -> None:
+    """--samples of render and run; the library validates it (1-4096) and owns the default."""
+    from .gt import DEFAULT_SAMPLES
+
+    p.add_argument("--samples", type=int, default=None,
+                   help="Monte Carlo samples per shaded point for area lights and lighting environments, each an "
+                        "emitter and a BSDF direction combined by MIS; point, spot and directional lights are exact "
+                        f"(default {DEFAULT_SAMPLES}; the standard error is stored beside every Monte Carlo "
+                        "radiance)")
+
+
 def _camera_choice(args):
     from .gt.meshes import CameraChoice
 
@@ -230,8 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     _mesh_options(p)
     p.add_argument("--cubemap-size", type=int, default=256, help="cubemap face size in texels (default 256)")
     p.add_argument("--probe", help="cubemap probe X,Y,Z in world space (default: above the reflective surfaces)")
-    p.add_argument("--samples", type=int, default=16,
-                   help="Monte Carlo samples for area lights and lighting environments (default 16)")
+    _samples_option(p)
     p.add_argument("-o", "--output", required=True, help="output directory")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_cmd_render)
@@ -244,7 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("directory", help="output directory of `ssrtruth render`")
     p.add_argument("--method", choices=METHOD_NAMES, default="screen")
     p.add_argument("--max-steps", type=_max_steps, default=defaults.max_steps,
-                   help=f"march steps per ray (default {defaults.max_steps}; 'auto': max(W, H), the thesis's budget)")
+                   help="march steps per ray (default auto: max(W, H), the thesis's budget, which never ends a "
+                        "screen-space ray on screen)")
     p.add_argument("--binary-steps", type=int, default=defaults.binary_steps, help="refinement steps")
     p.add_argument("--thickness", type=float, default=defaults.thickness,
                    help="accepted depth difference, metres (window depth with --depth ndc)")
@@ -276,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="G-buffer SSR traces: Mitsuba's exact one (default) or the moderngl rasterizer's")
     p.add_argument("--depth-bits", type=int, choices=(16, 24, 32), default=24,
                    help="with --gbuffer raster: depth-buffer precision (default 24)")
+    _samples_option(p)
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_run)
 

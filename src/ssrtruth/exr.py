@@ -98,8 +98,12 @@ def _check_finite(source, named: dict) -> None:
             bad = ~np.isfinite(value)
             if name == "hit_distance":
                 bad &= ~np.isposinf(value)  # inf means "escaped"
+            if name.endswith("_stderr"):
+                bad &= ~np.isnan(value)  # NaN means "not estimated" (one Monte Carlo sample)
+                bad |= value < 0
             if bad.any():
-                raise InputError(f"{source}: layer {name!r} has {int(bad.sum())} NaN/Inf values")
+                raise InputError(f"{source}: layer {name!r} has {int(bad.sum())} NaN/Inf "
+                                 f"{'or negative ' if name.endswith('_stderr') else ''}values")
 
 
 def _camera(attributes, path) -> Camera:

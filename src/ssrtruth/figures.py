@@ -18,18 +18,23 @@ import os
 
 import numpy as np
 
-from .classes import CLASS_CODES, class_color
+from .classes import CLASS_CODES, MISSES, OUTCOME_NAMES, Outcome, class_color
 from .images import tonemap
 from .metrics import MethodMetrics
 from .vocabulary import variant_label
 
 __all__ = ["class_legend_entries", "class_map_image", "save_class_map", "shared_error_scale", "save_error_heatmap",
-           "save_panels", "class_bar_chart_png", "format_share", "ERROR_LABEL", "NOT_REFLECTIVE_NAME"]
+           "save_panels", "class_bar_chart_png", "format_share", "outcome_label", "ERROR_LABEL", "NOT_REFLECTIVE_NAME",
+           "OUTCOME_ORDER"]
 
-#: Colour-bar label of every error heatmap.
-ERROR_LABEL = "mean |reflection \u2212 truth| (linear radiance)"
+#: Colour-bar label of every error heatmap: what is shown and how the scale was set.
+ERROR_LABEL = ("mean |reflection \u2212 truth|, linear radiance\n"
+               "scale: 99th percentile of all maps, brighter saturates")
 #: Legend name of class code 0.
 NOT_REFLECTIVE_NAME = "not reflective"
+#: SSR's outcomes in the order legends and tables show them: the hits, each
+#: reason of ``none``, then ``none`` without a recorded reason.
+OUTCOME_ORDER = (Outcome.CORRECT, Outcome.WRONG, *(o for o in MISSES if o != Outcome.NONE), Outcome.NONE)
 #: Colour of non-reflective pixels in heatmaps (masked, neutral).
 _MASKED_COLOR = "#d9d9d9"
 
@@ -51,11 +56,21 @@ def _codes(classes) -> np.ndarray:
     return code.astype(np.int64)
 
 
+def outcome_label(outcome: Outcome) -> str:
+    """How legends and tables name an outcome: its name (``"none: budget"``), and
+    ``"none: reason not recorded"`` for :attr:`~ssrtruth.classes.Outcome.NONE`."""
+    return "none: reason not recorded" if outcome == Outcome.NONE else OUTCOME_NAMES[Outcome(outcome)]
+
+
 def _class_name(code: int) -> str:
     if code == 0:
         return NOT_REFLECTIVE_NAME
-    category, outcome = CLASS_CODES[code]
-    return f"{category} / {outcome}"
+    return f"{CLASS_CODES[code][0]} / {outcome_label(Outcome(code % 10))}"
+
+
+def _display_rank(code: int) -> tuple[int, int]:
+    """Sort key of class codes: by category, then outcomes in :data:`OUTCOME_ORDER`; code 0 first."""
+    return (code // 10, OUTCOME_ORDER.index(Outcome(code % 10))) if code else (0, -1)
 
 
 def _rgb01(code: int) -> tuple[float, float, float]:
@@ -72,16 +87,19 @@ def format_share(share: float) -> str:
     return f"{p:.1f} %"
 
 
-def _present_codes(code: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _present_codes(code: np.ndarray) -> tuple[list[int], list[int]]:
+    """The class codes present and their pixel counts, in display order (:func:`_display_rank`)."""
     values, counts = np.unique(code, return_counts=True)
     unknown = [int(v) for v in values if int(v) != 0 and int(v) not in CLASS_CODES]
     if unknown:
         raise ValueError(f"class map: unknown class codes {unknown} (see ssrtruth.classes.CLASS_CODES)")
-    return values, counts
+    pairs = sorted(zip(values.tolist(), counts.tolist()), key=lambda pair: _display_rank(pair[0]))
+    return [v for v, _ in pairs], [n for _, n in pairs]
 
 
 def class_legend_entries(classes) -> list[str]:
-    """Legend lines of a class map, for the classes present only, by class code.
+    """Legend lines of a class map, for the classes present only, by category and
+    then outcome (:data:`OUTCOME_ORDER`: the reasons of ``none`` one by one).
 
     Parameters
     ----------
@@ -93,8 +111,9 @@ def class_legend_entries(classes) -> list[str]:
     -------
     list of str
         ``"category / outcome (N px, P %)"`` per class present, ``P`` the share
-        of all the image's pixels (the entries add up to 100 %); code 0 is
-        ``"not reflective (N px, P %)"``.
+        of all the image's pixels (the entries add up to 100 %), the outcome as
+        :func:`outcome_label` names it (``"visible / none: budget"``); code 0
+        is ``"not reflective (N px, P %)"``, first.
     """
     code = _codes(classes)
     values, counts = _present_codes(code)
@@ -250,9 +269,11 @@ def save_error_heatmap(path, error, reflective, *, vmax: float, title: str) -> N
     reflective : (H, W) bool array
         Non-reflective pixels (and non-finite errors) are masked, light grey.
     vmax : float
-        Top of the fixed 0..vmax scale (pass one :func:`shared_error_scale`
-        to every heatmap of a report); larger errors saturate, and the colour
-        bar then has an arrow.
+        Top of the fixed linear 0..vmax scale (pass one
+        :func:`shared_error_scale`, the 99th percentile of all maps, to every
+        heatmap of a report, so a few bright pixels do not set it); larger
+        errors saturate, and the colour bar then has an arrow. The bar's label
+        (:data:`ERROR_LABEL`) says so.
     title : str
     """
     plt = _pyplot()
@@ -264,7 +285,7 @@ def save_error_heatmap(path, error, reflective, *, vmax: float, title: str) -> N
         image = _heatmap_axes(ax, error, reflective, vmax)
         ax.set_title(title)
         bar = fig.colorbar(image, ax=ax, extend=_extend(error, reflective, vmax), shrink=0.9)
-        bar.set_label(ERROR_LABEL)
+        bar.set_label(ERROR_LABEL, fontsize="small")
         # bbox_inches="tight" instead of the constrained layout engine: same
         # picture, a third of the time.
         fig.savefig(os.fspath(path), format="png", dpi=110, bbox_inches="tight")
@@ -322,7 +343,8 @@ def save_panels(path, *, truth, variants: dict, error, reflective, exposure: flo
         image = _heatmap_axes(axes[-1], error, reflective, vmax)
         axes[-1].set_title(f"error of {variant_label(first)}")
         bar = fig.colorbar(image, ax=axes[-1], extend=_extend(error, reflective, vmax), shrink=0.85)
-        bar.set_label("mean |reflection \u2212 truth|", fontsize="small")
+        bar.set_label("mean |reflection \u2212 truth|, linear;\n99th-percentile scale, brighter saturates",
+                      fontsize="small")
         fig.savefig(os.fspath(path), format="png", dpi=100)
     finally:
         plt.close(fig)
@@ -367,7 +389,7 @@ def class_bar_chart_png(metrics_by_method: dict) -> bytes:
 
     methods = list(metrics_by_method)
     shares = {m: _class_shares(metrics_by_method[m]) for m in methods}
-    codes = [c for c in sorted(CLASS_CODES) if any(shares[m].get(c, 0.0) > 0 for m in methods)]
+    codes = [c for c in sorted(CLASS_CODES, key=_display_rank) if any(shares[m].get(c, 0.0) > 0 for m in methods)]
     fig, ax = plt.subplots(figsize=(2.0 + 1.3 * max(len(methods), 1), 4.5))
     try:
         x = np.arange(len(methods))

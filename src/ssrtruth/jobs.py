@@ -67,6 +67,13 @@ def load_view(scene: str | os.PathLike | None = None, *, view: str | None = None
     return LoadedView(scene=loaded, view=view, camera=camera_for(loaded, view, size))
 
 
+def _shading_options(samples: int | None):
+    """Shading with ``samples`` Monte Carlo samples (None: the default), validated before any work."""
+    from .gt import DEFAULT_SAMPLES, ShadingOptions, check_samples
+
+    return ShadingOptions(samples=DEFAULT_SAMPLES if samples is None else check_samples(samples))
+
+
 def _check_cubemap_size(cubemap_size: int) -> None:
     if isinstance(cubemap_size, bool) or not isinstance(cubemap_size, int) or not 1 <= cubemap_size <= 4096:
         raise InputError.for_parameter("cubemap_size", cubemap_size, "must be an integer between 1 and 4096")
@@ -84,13 +91,15 @@ def _announce_replacements(directory, names) -> None:
 
 def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None = None, *,
                      view: str | None = None, size=None, mirror: Sequence[str] | None = None, probe=None,
-                     cubemap_size: int = 256, samples: int = 16, camera=None,
+                     cubemap_size: int = 256, samples: int | None = None, camera=None,
                      mirror_floor: bool = False) -> RenderedView:
     """Render a view's G-buffer, mirror truth and cubemap into ``output`` (``ssrtruth render``).
 
     Parameters are those of :func:`load_view` and :func:`ssrtruth.gt.render`;
     ``samples`` is the Monte Carlo sample count of area lights and lighting
-    environments.
+    environments (1-4096; default :data:`ssrtruth.gt.render.DEFAULT_SAMPLES`). The
+    outputs' metadata records ``shading = {"samples": N, "environment_lighting":
+    bool}`` (whether the environment lit surfaces or only escaped rays saw it).
 
     Returns
     -------
@@ -99,18 +108,19 @@ def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None 
     """
     from . import backend
     from .atomic import prepare_output_dir
-    from .gt import ShadingOptions, render
+    from .gt import render
     from .outputs import GROUND_TRUTH_FILES, ground_truth_metadata, write_ground_truth
 
+    options = _shading_options(samples)
     prepare_output_dir(output, create=False)  # fail before the long work, not after
     _check_cubemap_size(cubemap_size)
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
     log.info(f"variant {backend.variant()}, view {chosen.view!r}, {chosen.camera.width}x{chosen.camera.height}")
     gbuffer, truth, cubemap = render(chosen.scene, view=chosen.view, size=size, mirror=mirror, probe=probe,
-                                     cubemap_size=cubemap_size, shading=ShadingOptions(samples=samples))
+                                     cubemap_size=cubemap_size, shading=options)
     log.info(f"writing {output}")
     metadata = ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror, truth=truth,
-                                     shading={"samples": samples,
+                                     shading={"samples": options.samples,
                                               "environment_lighting": chosen.scene.environment_lighting})
     _announce_replacements(output, GROUND_TRUTH_FILES)
     written = write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata)
@@ -194,7 +204,8 @@ def trace_directory(directory: str | os.PathLike, *, method: str = "screen", par
     gbuffer, meta = exr.load_gbuffer(directory / "gbuffer.exr")
     cubemap, cube_meta = exr.load_cubemap(directory / "cubemap.exr")
     _check_same_render(directory, {k: meta.get(k) for k in ("scene", "view")}, {"cubemap.exr": cube_meta})
-    metadata = {key: meta[key] for key in ("scene", "scene_file", "view", "mirror", "preview_exposure") if key in meta}
+    metadata = {key: meta[key] for key in ("scene", "scene_file", "view", "mirror", "preview_exposure", "shading")
+                if key in meta}
     return _trace_and_write(directory, gbuffer, cubemap, metadata, method=method, params=params, fallback=fallback,
                             blend=blend, blur=blur)
 
@@ -321,8 +332,13 @@ def _raster_gbuffer(loaded: LoadedView, size, exact, cubemap, *, mirror, depth_b
 def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size=None,
         methods: Sequence[str] = ("screen", "view"), mirror: Sequence[str] | None = None,
         output: str | os.PathLike = DEFAULT_OUTPUT, params=None, perceptual: bool = True, camera=None,
-        mirror_floor: bool = False, gbuffer_source: str = "mitsuba", depth_bits: int = 24):
+        mirror_floor: bool = False, gbuffer_source: str = "mitsuba", depth_bits: int = 24,
+        samples: int | None = None):
     """Render, trace every method, compare and write the report (``ssrtruth run``).
+
+    ``samples`` is the Monte Carlo sample count of area lights and lighting
+    environments, as in :func:`render_directory` (recorded in the metadata
+    under ``shading``).
 
     ``gbuffer_source="raster"`` traces the moderngl rasterizer's G-buffer
     (quantized to ``depth_bits``, positions reconstructed from depth) instead
@@ -343,11 +359,14 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
     methods = check_methods(methods)
     if gbuffer_source not in GBUFFER_SOURCES:
         raise InputError.for_parameter("gbuffer_source", gbuffer_source, f"must be {' or '.join(GBUFFER_SOURCES)}")
+    options = _shading_options(samples)
     prepare_output_dir(output, create=False)
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
     log.info(f"rendering the ground truth of view {chosen.view!r} ({chosen.camera.width}x{chosen.camera.height})")
-    gbuffer, truth, cubemap = render(chosen.scene, view=chosen.view, size=size, mirror=mirror)
-    metadata = ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror, truth=truth)
+    gbuffer, truth, cubemap = render(chosen.scene, view=chosen.view, size=size, mirror=mirror, shading=options)
+    metadata = ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror, truth=truth,
+                                     shading={"samples": options.samples,
+                                              "environment_lighting": chosen.scene.environment_lighting})
     if gbuffer_source == "raster":
         gbuffer, source = _raster_gbuffer(chosen, size, gbuffer, cubemap, mirror=mirror, depth_bits=depth_bits)
         metadata["gbuffer_source"] = source

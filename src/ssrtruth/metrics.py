@@ -10,14 +10,21 @@ inside (keyed by category, outcome, variant or method name) are not frozen:
 treat them as read-only.
 
 Units, everywhere: reflection errors are linear radiance (the renderer's
-units, per RGB channel); PSNR is in dB; shares are fractions in [0, 1]; pixel
-counts are pixels of the image at the report's size; steps are depth-buffer
-samples per ray; seconds are wall-clock seconds.
+units, per RGB channel) unless their name says ``display`` (then they are
+values of the display transform, :class:`DisplayTransform`, in [0, 1]); PSNR
+is in dB; shares are fractions in [0, 1]; pixel counts are pixels of the image
+at the report's size; steps are depth-buffer samples per ray; seconds are
+wall-clock seconds.
 
 Names used as keys: categories are :data:`ssrtruth.classes.CATEGORY_NAMES`
-(``escaped`` ... ``visible``), outcomes :data:`ssrtruth.classes.OUTCOME_NAMES`
-(``none``, ``correct``, ``wrong``), variants :data:`ssrtruth.vocabulary.VARIANTS`
-and methods :data:`ssrtruth.vocabulary.METHODS`.
+(``escaped`` ... ``visible``); outcomes :data:`ssrtruth.classes.OUTCOME_NAMES`
+(``correct``, ``wrong``, and the misses: ``none: budget``, ``none: offscreen``,
+``none: end``, ``none: thickness``, and ``none`` for a miss whose trace records
+no reason); :data:`NONE_TOTAL` (``none``) is the total of the misses,
+only in :attr:`PixelCounts.outcome` and :attr:`PixelShares.outcome`; variants
+are :data:`ssrtruth.vocabulary.VARIANTS` followed, in ``reflection_error``
+only, by the oracles :data:`ssrtruth.errors.ORACLES` (``oracle``,
+``oracle-3x3``); methods are :data:`ssrtruth.vocabulary.METHODS`.
 """
 
 from __future__ import annotations
@@ -26,8 +33,14 @@ import copy
 from dataclasses import dataclass
 from typing import Mapping
 
-__all__ = ["ErrorStats", "VariantError", "ImageMetrics", "StepStats", "PixelCounts", "PixelShares",
-           "MethodMetrics", "ShapeRoughness", "RoughnessSummary", "SceneSummary", "CameraSummary", "Report"]
+__all__ = ["NONE_TOTAL", "ErrorStats", "VariantError", "ImageMetrics", "NoiseFloor", "DisplayTransform",
+           "StepStats", "PixelCounts", "PixelShares", "MethodMetrics", "ShapeRoughness", "RoughnessSummary",
+           "SceneSummary", "CameraSummary", "ShadingSummary", "Report"]
+
+#: Key of the total of SSR's misses (every ``none`` outcome, whatever the
+#: reason) in :attr:`PixelCounts.outcome` and :attr:`PixelShares.outcome`.
+#: Every miss together (the miss without a recorded reason is ``"none: unknown"``).
+NONE_TOTAL = "none"
 
 
 def _fields(data, keys: tuple[str, ...], what: str) -> Mapping:
@@ -44,48 +57,74 @@ def _fields(data, keys: tuple[str, ...], what: str) -> Mapping:
 class ErrorStats:
     """Reflection error over a set of reflective pixels.
 
+    Every mean is over the pixels' three channels; every value is None
+    without pixels.
+
     Attributes
     ----------
     pixels : int
         How many pixels the statistics are over.
     mae : float or None
-        Mean absolute error over the pixels' three channels (linear radiance);
-        None without pixels.
+        Mean of ``|reflection - truth|`` (linear radiance).
     rmse : float or None
-        Root-mean-square error over the pixels' three channels (linear
-        radiance); None without pixels.
+        Root-mean-square of ``reflection - truth`` (linear radiance).
     psnr : float or None
         ``10 log10(data_range**2 / MSE)`` in dB (scikit-image's definition),
         ``data_range`` the largest truth reflection on the view's reflective
-        pixels; None without pixels or where the error is exactly 0.
+        pixels; None also where the error is exactly 0.
+    fresnel_mae : float or None
+        Mean of ``F |reflection - truth|`` (linear radiance), ``F`` the
+        truth's Schlick Fresnel (:attr:`ssrtruth.buffers.Truth.fresnel`): the
+        part of the error that reaches the screen, equal to the linear
+        composite's mean absolute error.
+    display_mae : float or None
+        Mean of ``|D(reflection) - D(truth)|``, ``D`` the display transform
+        (:class:`DisplayTransform`: exposure, clip to [0, 1], sRGB), in
+        display values in [0, 1].
+    display_composite_mae : float or None
+        Mean of ``|D(composite) - D(truth composite)|``, the composites
+        ``(1 - F) base + F reflection``, in display values in [0, 1].
     """
 
     pixels: int
     mae: float | None
     rmse: float | None
     psnr: float | None
+    fresnel_mae: float | None
+    display_mae: float | None
+    display_composite_mae: float | None
 
     def to_dict(self) -> dict:
-        return {"pixels": self.pixels, "mae": self.mae, "rmse": self.rmse, "psnr": self.psnr}
+        return {"pixels": self.pixels, "mae": self.mae, "rmse": self.rmse, "psnr": self.psnr,
+                "fresnel_mae": self.fresnel_mae, "display_mae": self.display_mae,
+                "display_composite_mae": self.display_composite_mae}
 
     @classmethod
     def from_dict(cls, data: Mapping) -> ErrorStats:
-        _fields(data, ("pixels", "mae", "rmse", "psnr"), "error statistics")
-        return cls(pixels=data["pixels"], mae=data["mae"], rmse=data["rmse"], psnr=data["psnr"])
+        keys = ("pixels", "mae", "rmse", "psnr", "fresnel_mae", "display_mae", "display_composite_mae")
+        _fields(data, keys, "error statistics")
+        return cls(**{key: data[key] for key in keys})
 
 
 @dataclass(frozen=True, kw_only=True)
 class VariantError:
-    """Reflection error of one variant: overall, per truth category, per class.
+    """Reflection error of one variant (or oracle): overall, per truth category, per class.
+
+    An oracle (:data:`ssrtruth.errors.ORACLES`) exists only on the pixels
+    whose truth hit projects into the image: every statistic of an oracle is
+    over those pixels, so its ``all`` counts fewer pixels than the reflective
+    ones, and its ``escaped`` and ``offscreen`` statistics have no pixels
+    (``pixels`` 0, values None: "no oracle").
 
     Attributes
     ----------
     all : ErrorStats
-        Over every reflective pixel.
+        Over every reflective pixel (an oracle: every pixel where it exists).
     category : dict of str to ErrorStats
         Per truth category, over its pixels (every outcome).
     cells : dict of str to dict of str to ErrorStats
-        Per truth category, then per SSR outcome: one class each.
+        Per truth category, then per SSR outcome (every name of
+        :data:`~ssrtruth.classes.OUTCOME_NAMES`): one class each.
     """
 
     all: ErrorStats
@@ -109,21 +148,30 @@ class VariantError:
 
 @dataclass(frozen=True, kw_only=True)
 class ImageMetrics:
-    """A variant's composite against the truth's composite, whole image.
+    """A variant's composite against the truth's composite, on the reflective pixels.
+
+    All three are computed on the composites as displayed
+    (:class:`DisplayTransform`: exposure, clip to [0, 1], sRGB) and over the
+    reflective pixels only: elsewhere every composite is the G-buffer colour,
+    equal to the truth's, and would inflate whole-image scores.
 
     Attributes
     ----------
     psnr : float or None
-        PSNR of the linear composites in dB, the truth composite's largest
-        value as the data range; None where the two are equal.
+        ``10 log10(1 / MSE)`` in dB, the MSE over the reflective pixels'
+        three channels of the displayed composites (data range 1, so
+        comparable across scenes); None where they are equal there or
+        without reflective pixels.
     ssim : float or None
-        SSIM of the linear composites (scikit-image, channels averaged),
-        unitless, 1 for equal images; None when not computed (``perceptual``
-        off, or an image side under 7 pixels).
+        Mean over the reflective pixels (and channels) of scikit-image's SSIM
+        map (``structural_similarity(..., full=True)``, 7 x 7 window,
+        ``data_range=1``) of the displayed composites; unitless, 1 for equal
+        images; None when not computed (``perceptual`` off, an image side
+        under 7 pixels, or no reflective pixels).
     flip : float or None
         Mean FLIP error (NVIDIA, LDR) over the reflective pixels of the
-        composites as displayed (the previews' exposure, sRGB), in [0, 1],
-        lower is better; None when not computed or without reflective pixels.
+        displayed composites, in [0, 1], lower is better; None when not
+        computed or without reflective pixels.
     """
 
     psnr: float | None
@@ -137,6 +185,83 @@ class ImageMetrics:
     def from_dict(cls, data: Mapping) -> ImageMetrics:
         _fields(data, ("psnr", "ssim", "flip"), "image metrics")
         return cls(psnr=data["psnr"], ssim=data["ssim"], flip=data["flip"])
+
+
+@dataclass(frozen=True, kw_only=True)
+class NoiseFloor:
+    """The reflection error that Monte Carlo noise alone would leave, per truth category and class.
+
+    The expected absolute error of an estimate that is exact but for the
+    renderer's noise (linear radiance, per RGB channel, like
+    :attr:`ErrorStats.mae`), from the per-pixel standard errors of the
+    Monte Carlo radiance (:attr:`ssrtruth.buffers.Truth.reflection_stderr`,
+    :attr:`ssrtruth.buffers.GBuffer.color_stderr`; 0 where shading is
+    deterministic, i.e. point, spot and directional lights). Per pixel and
+    channel it is the mean absolute value of a normal of that standard
+    deviation, ``sqrt(2 / pi) * sigma``, with
+
+    - ``sigma = sqrt(s_truth**2 + s_gbuffer**2)`` where the oracle exists
+      (the truth against the G-buffer colour at the truth hit's own pixel,
+      the two estimates independent);
+    - ``sigma = s_truth`` elsewhere (escaped and off-screen truths: an exact
+      estimate against the noisy truth; the cubemap's own noise is not
+      counted).
+
+    Every value is that mean over the pixels' channels; None without pixels,
+    or where a standard error is unknown (NaN: one sample per pixel).
+
+    Attributes
+    ----------
+    all : float or None
+        Over every reflective pixel.
+    category : dict of str to float or None
+        Per truth category.
+    cells : dict of str to dict of str to float or None
+        Per truth category, then per SSR outcome.
+    """
+
+    all: float | None
+    category: dict[str, float | None]
+    cells: dict[str, dict[str, float | None]]
+
+    def to_dict(self) -> dict:
+        return {"all": self.all, "category": dict(self.category),
+                "cells": {name: dict(row) for name, row in self.cells.items()}}
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> NoiseFloor:
+        _fields(data, ("all", "category", "cells"), "noise floor")
+        return cls(all=data["all"], category=dict(data["category"]),
+                   cells={name: dict(row) for name, row in data["cells"].items()})
+
+
+@dataclass(frozen=True, kw_only=True)
+class DisplayTransform:
+    """How linear radiance became the display values that ``display`` errors,
+    PSNR, SSIM and FLIP are computed on: ``encoding(clip(exposure * radiance))``
+    (:func:`ssrtruth.images.tonemap`).
+
+    Attributes
+    ----------
+    exposure : float
+        Scale applied to linear radiance (the render previews' exposure).
+    encoding : str
+        Transfer function after the clip: ``"sRGB"`` (IEC 61966-2-1).
+    clip : tuple of float
+        ``(low, high)`` the exposed radiance is clipped to: ``(0.0, 1.0)``.
+    """
+
+    exposure: float
+    encoding: str = "sRGB"
+    clip: tuple[float, float] = (0.0, 1.0)
+
+    def to_dict(self) -> dict:
+        return {"exposure": self.exposure, "encoding": self.encoding, "clip": list(self.clip)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> DisplayTransform:
+        _fields(data, ("exposure", "encoding", "clip"), "display transform")
+        return cls(exposure=data["exposure"], encoding=data["encoding"], clip=tuple(data["clip"]))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -177,7 +302,9 @@ class PixelCounts:
     category : dict of str to int
         Pixels per truth category (they add up to ``reflective``).
     outcome : dict of str to int
-        Reflective pixels per SSR outcome (they add up to ``reflective``).
+        Reflective pixels per SSR outcome (those add up to ``reflective``),
+        then :data:`NONE_TOTAL`: the pixels of every ``none`` outcome
+        together (SSR found no hit, for whatever reason).
     """
 
     reflective: int
@@ -200,7 +327,8 @@ class PixelShares:
     Attributes
     ----------
     category, outcome : dict of str to float
-        Share per truth category and per SSR outcome, in [0, 1].
+        Share per truth category and per SSR outcome, in [0, 1]; ``outcome``
+        ends with :data:`NONE_TOTAL`, the share of every ``none`` together.
     """
 
     category: dict[str, float]
@@ -234,17 +362,30 @@ class MethodMetrics:
         The blend mode of SSR and fallback (:data:`ssrtruth.vocabulary.BLENDS`).
     blur : float
         Blur of the fallback, as the trace's metadata gave it.
+    display_transform : DisplayTransform
+        The transform of every ``display`` error and of ``composite``.
     counts : PixelCounts
     shares : PixelShares
     confusion : dict of str to dict of str to int
-        Reflective pixels per truth category, then per SSR outcome.
+        Reflective pixels per truth category, then per SSR outcome (every
+        name of :data:`~ssrtruth.classes.OUTCOME_NAMES`; each row adds up to
+        its category's count).
     correct_share_of_visible : float or None
         Share of the pixels whose truth is visible on screen that SSR got
         right; None without such pixels.
     wrong_share : float
         Share of the reflective pixels where SSR reported a wrong hit.
     reflection_error : dict of str to VariantError
-        Per variant, in :data:`~ssrtruth.vocabulary.VARIANTS` order.
+        Per variant, in :data:`~ssrtruth.vocabulary.VARIANTS` order, then per
+        oracle (:data:`ssrtruth.errors.ORACLES`): ``oracle``, the G-buffer
+        colour at the pixel the truth's hit projects to, and ``oracle-3x3``,
+        of that pixel's 3 x 3 neighbourhood the one of the truth hit's shape
+        whose colour is closest to the truth (the nearest pixel where none
+        is): what a perfect screen-space tracer would still get. The 3 x 3
+        choice looks at the truth, so it is optimistic: under Monte Carlo
+        noise it can fall below :attr:`noise_floor`.
+    noise_floor : NoiseFloor
+        The error Monte Carlo noise alone leaves.
     recovered : dict of str to dict of str to float or None
         Per fallback variant (:data:`~ssrtruth.vocabulary.FALLBACK_VARIANTS`),
         then per truth category and ``all``: the share of SSR-alone's absolute
@@ -262,12 +403,14 @@ class MethodMetrics:
     tolerance: dict
     blend: str
     blur: float
+    display_transform: DisplayTransform
     counts: PixelCounts
     shares: PixelShares
     confusion: dict[str, dict[str, int]]
     correct_share_of_visible: float | None
     wrong_share: float
     reflection_error: dict[str, VariantError]
+    noise_floor: NoiseFloor
     recovered: dict[str, dict[str, float | None]]
     composite: dict[str, ImageMetrics]
     steps: StepStats
@@ -281,12 +424,14 @@ class MethodMetrics:
             "tolerance": copy.deepcopy(self.tolerance),
             "blend": self.blend,
             "blur": self.blur,
+            "display_transform": self.display_transform.to_dict(),
             "counts": self.counts.to_dict(),
             "shares": self.shares.to_dict(),
             "confusion": {name: dict(row) for name, row in self.confusion.items()},
             "correct_share_of_visible": self.correct_share_of_visible,
             "wrong_share": self.wrong_share,
             "reflection_error": {name: error.to_dict() for name, error in self.reflection_error.items()},
+            "noise_floor": self.noise_floor.to_dict(),
             "recovered": {name: dict(row) for name, row in self.recovered.items()},
             "composite": {name: image.to_dict() for name, image in self.composite.items()},
             "steps": self.steps.to_dict(),
@@ -295,21 +440,23 @@ class MethodMetrics:
 
     @classmethod
     def from_dict(cls, data: Mapping) -> MethodMetrics:
-        _fields(data, ("method", "params", "tolerance", "blend", "blur", "counts", "shares", "confusion",
-                       "correct_share_of_visible", "wrong_share", "reflection_error", "recovered", "composite",
-                       "steps", "seconds"), "method metrics")
+        _fields(data, ("method", "params", "tolerance", "blend", "blur", "display_transform", "counts", "shares",
+                       "confusion", "correct_share_of_visible", "wrong_share", "reflection_error", "noise_floor",
+                       "recovered", "composite", "steps", "seconds"), "method metrics")
         return cls(
             method=data["method"],
             params=copy.deepcopy(dict(data["params"])),
             tolerance=copy.deepcopy(dict(data["tolerance"])),
             blend=data["blend"],
             blur=data["blur"],
+            display_transform=DisplayTransform.from_dict(data["display_transform"]),
             counts=PixelCounts.from_dict(data["counts"]),
             shares=PixelShares.from_dict(data["shares"]),
             confusion={name: dict(row) for name, row in data["confusion"].items()},
             correct_share_of_visible=data["correct_share_of_visible"],
             wrong_share=data["wrong_share"],
             reflection_error={name: VariantError.from_dict(error) for name, error in data["reflection_error"].items()},
+            noise_floor=NoiseFloor.from_dict(data["noise_floor"]),
             recovered={name: dict(row) for name, row in data["recovered"].items()},
             composite={name: ImageMetrics.from_dict(image) for name, image in data["composite"].items()},
             steps=StepStats.from_dict(data["steps"]),
@@ -453,6 +600,33 @@ class CameraSummary:
 
 
 @dataclass(frozen=True, kw_only=True)
+class ShadingSummary:
+    """How the render's shading function sampled light (the ground truth's ``shading`` metadata).
+
+    Attributes
+    ----------
+    samples : int
+        Monte Carlo samples per pixel for each non-delta emitter (area lights
+        and, with ``environment_lighting``, environments); point, spot and
+        directional lights are exact.
+    environment_lighting : bool
+        Environments light surfaces (Monte Carlo, so noisy); otherwise they
+        are only seen by the rays that escape.
+    """
+
+    samples: int
+    environment_lighting: bool
+
+    def to_dict(self) -> dict:
+        return {"samples": self.samples, "environment_lighting": self.environment_lighting}
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> ShadingSummary:
+        _fields(data, ("samples", "environment_lighting"), "shading")
+        return cls(samples=int(data["samples"]), environment_lighting=bool(data["environment_lighting"]))
+
+
+@dataclass(frozen=True, kw_only=True)
 class Report:
     """One view's report: the scene, the camera and every method's metrics (``report.json``).
 
@@ -471,12 +645,15 @@ class Report:
         Versions of ssrtruth and its stack (:func:`ssrtruth.outputs.versions`).
     created : str
         When the report was computed, ISO 8601 in UTC.
+    display_transform : DisplayTransform
+        The one display transform of every method's ``display`` errors and
+        composite metrics (each method's metrics repeat it).
     methods : dict of str to MethodMetrics
         Per SSR method, in the order they were compared.
     roughness : RoughnessSummary
     error_scale : float
         Top of the one colour scale of every error heatmap (linear radiance;
-        :func:`ssrtruth.figures.shared_error_scale`).
+        the 99th percentile of all the maps, :func:`ssrtruth.figures.shared_error_scale`).
     files : list of str
         The files the report is written as, sorted
         (:func:`ssrtruth.outputs.report_files`).
@@ -488,6 +665,10 @@ class Report:
         Set where SSR traced the rasterizer's G-buffer instead of Mitsuba's:
         ``renderer``, ``depth_bits`` and a ``note`` (``report.json`` has no
         ``gbuffer_source`` otherwise).
+    shading : ShadingSummary or None
+        Monte Carlo samples and environment lighting of the render; None
+        where the ground truth's metadata does not tell (``report.json`` then
+        has no ``shading``).
     """
 
     scene: str | None
@@ -498,12 +679,14 @@ class Report:
     mirror: list[str]
     versions: dict[str, str]
     created: str
+    display_transform: DisplayTransform
     methods: dict[str, MethodMetrics]
     roughness: RoughnessSummary
     error_scale: float
     files: list[str]
     defaults: list[str] | None = None
     gbuffer_source: dict | None = None
+    shading: ShadingSummary | None = None
 
     def __post_init__(self):
         if len(self.size) != 2:
@@ -513,9 +696,12 @@ class Report:
         """``report.json``: every key in the file's order, optional ones only where set."""
         out = {"scene": self.scene, "view": self.view, "scene_file": self.scene_file, "size": list(self.size),
                "camera": self.camera.to_dict(), "mirror": list(self.mirror), "versions": dict(self.versions),
-               "created": self.created,
-               "methods": {name: metrics.to_dict() for name, metrics in self.methods.items()},
-               "roughness": self.roughness.to_dict()}
+               "created": self.created}
+        if self.shading is not None:
+            out["shading"] = self.shading.to_dict()
+        out["display_transform"] = self.display_transform.to_dict()
+        out["methods"] = {name: metrics.to_dict() for name, metrics in self.methods.items()}
+        out["roughness"] = self.roughness.to_dict()
         if self.defaults is not None:
             out["defaults"] = list(self.defaults)
         if self.gbuffer_source is not None:
@@ -527,13 +713,15 @@ class Report:
     @classmethod
     def from_dict(cls, data: Mapping) -> Report:
         """Read ``report.json`` back (ValueError naming the part that is missing or not a mapping)."""
-        _fields(data, ("scene", "view", "scene_file", "size", "camera", "mirror", "versions", "created", "methods",
-                       "roughness", "error_scale", "files"), "report")
-        defaults, source = data.get("defaults"), data.get("gbuffer_source")
+        _fields(data, ("scene", "view", "scene_file", "size", "camera", "mirror", "versions", "created",
+                       "display_transform", "methods", "roughness", "error_scale", "files"), "report")
+        defaults, source, shading = data.get("defaults"), data.get("gbuffer_source"), data.get("shading")
         return cls(scene=data["scene"], view=data["view"], scene_file=data["scene_file"], size=tuple(data["size"]),
                    camera=CameraSummary.from_dict(data["camera"]), mirror=list(data["mirror"]),
                    versions=dict(data["versions"]), created=data["created"],
+                   display_transform=DisplayTransform.from_dict(data["display_transform"]),
                    methods={name: MethodMetrics.from_dict(metrics) for name, metrics in data["methods"].items()},
                    roughness=RoughnessSummary.from_dict(data["roughness"]), error_scale=data["error_scale"],
                    files=list(data["files"]), defaults=None if defaults is None else list(defaults),
-                   gbuffer_source=None if source is None else copy.deepcopy(dict(source)))
+                   gbuffer_source=None if source is None else copy.deepcopy(dict(source)),
+                   shading=None if shading is None else ShadingSummary.from_dict(shading))

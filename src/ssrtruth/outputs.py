@@ -18,10 +18,12 @@ __all__ = ["write_ground_truth", "write_trace", "write_raster", "write_report", 
 
 #: What ``ssrtruth render`` writes, file -> what it holds.
 GROUND_TRUTH_FILES = {
-    "gbuffer.exr": "G-buffer layers color, position, normal, depth, linear_depth, albedo, reflective, "
-                   "roughness, r0, shape, valid; camera and scene metadata",
-    "truth.exr": "mirror-ray truth layers truth (reflected radiance), hit, hit_position, hit_normal, "
-                 "hit_distance, hit_shape, fresnel, composite",
+    "gbuffer.exr": "G-buffer layers color, color_stderr (its Monte Carlo standard error), position, normal, "
+                   "depth, linear_depth, albedo, reflective, roughness, r0, shape, valid; camera, scene and "
+                   "shading (samples, environment_lighting) metadata",
+    "truth.exr": "mirror-ray truth layers truth (reflected radiance), truth_stderr (its Monte Carlo standard "
+                 "error), hit, hit_position, hit_normal, hit_geometric_normal, hit_distance, hit_shape, fresnel, "
+                 "composite",
     "cubemap.exr": "six cubemap faces px nx py ny pz nz (OpenGL order), probe and proxy box",
     "color.png": "G-buffer colour (base shading), tone-mapped",
     "normal.png": "view-space normals as n * 0.5 + 0.5",
@@ -49,12 +51,26 @@ def versions() -> dict:
     return out
 
 
-def ground_truth_metadata(scene, view: str, *, mirror=None, truth: Truth | None = None, **extra) -> dict:
+def ground_truth_metadata(scene, view: str, *, mirror=None, truth: Truth | None = None, shading: dict | None = None,
+                          **extra) -> dict:
     """The metadata every output of a render carries: scene, view, mirrors (the
-    user's and the loader's), the loader's defaults and the preview exposure."""
+    user's and the loader's), the loader's defaults, the preview exposure and
+    the shading.
+
+    Parameters
+    ----------
+    shading : dict, optional
+        ``{"samples": int, "environment_lighting": bool}``: Monte Carlo samples
+        per shaded point (area lights, lighting environments) and whether the
+        environment lit surfaces (or only escaped rays saw it). Stored under
+        ``"shading"``; omitted when None (e.g. the rasterizer's outputs).
+    """
     meta = {"scene": scene.name, "scene_file": str(scene.source), "view": view,
             "mirror": list(mirror or []) + list(getattr(scene, "mirror", ())),
             "defaults": list(getattr(scene, "defaults", ()))}
+    if shading is not None:
+        meta["shading"] = {"samples": int(shading["samples"]),
+                           "environment_lighting": bool(shading["environment_lighting"])}
     if truth is not None:
         meta["preview_exposure"] = images.auto_exposure(truth.composite)
     meta.update(extra)
@@ -200,10 +216,13 @@ def report_files(methods) -> dict:
     for method in methods:
         files[f"classes-{method}.png"] = f"class map (truth category x SSR outcome) of {method}, with legend"
         files[f"panels-{method}.png"] = " | ".join(["truth", *(v.label for v in ssr_variants), "error"])
-        files[f"errors-{method}.exr"] = "layers class.I, category.I, outcome.I and error-<variant>.Y"
+        files[f"errors-{method}.exr"] = ("layers class.I, category.I, outcome.I, error-<variant>.Y and "
+                                         "error-oracle.Y, error-oracle-3x3.Y (mean absolute reflection error, "
+                                         "linear radiance; the oracles' 0 where they have nothing)")
         for variant in VARIANTS.values():
             files[f"error-{method}-{variant.file_suffix}.png"] = (
-                f"reflection error of {variant.name}, colour bar, one scale for the whole report")
+                f"reflection error of {variant.name}, colour bar, one scale for the whole report "
+                "(99th percentile of all its maps)")
     return files
 
 
@@ -220,6 +239,7 @@ def write_report(directory: str | os.PathLike, scored) -> Path:
 
     from . import figures
     from .classes import CLASS_CODES
+    from .errors import ORACLES
     from .exr import write_exr
     from .report import write_html
 
@@ -252,6 +272,7 @@ def write_report(directory: str | os.PathLike, scored) -> Path:
             channels = {"class.I": classes.code.astype(np.uint32), "category.I": classes.category.astype(np.uint32),
                         "outcome.I": classes.outcome.astype(np.uint32)}
             channels.update({f"error-{v.file_suffix}.Y": layers["error"][name] for name, v in VARIANTS.items()})
+            channels.update({f"error-{name}.Y": layers["error"][name] for name in ORACLES})
             write_exr(out.path(f"errors-{method}.exr"), channels,
                       {"kind": "errors", "scene": str(report.scene), "view": str(report.view),
                        "method": method, "camera": camera.to_json(),

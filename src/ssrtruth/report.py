@@ -18,12 +18,14 @@ from typing import NamedTuple
 import numpy as np
 
 from .buffers import GBuffer, Truth
-from .classes import CATEGORY_NAMES, OUTCOME_NAMES
-from .figures import class_bar_chart_png, format_share, shared_error_scale
-from .metrics import CameraSummary, Report, RoughnessSummary, SceneSummary, ShapeRoughness
+from .classes import CATEGORY_NAMES, MISSES, OUTCOME_NAMES, Outcome
+from .figures import OUTCOME_ORDER, class_bar_chart_png, format_share, outcome_label, shared_error_scale
+from .metrics import (NONE_TOTAL, CameraSummary, DisplayTransform, Report, RoughnessSummary, SceneSummary,
+                      ShadingSummary, ShapeRoughness)
 from .vocabulary import FALLBACK_VARIANTS, METHODS, VARIANTS, variant_label, variant_with_fallback
 
-__all__ = ["ScoredView", "build_report", "scene_summary", "write_html", "MISSING", "GLOSSY_TRUTH_NOTE"]
+__all__ = ["ScoredView", "build_report", "scene_summary", "write_html", "MISSING", "GLOSSY_TRUTH_NOTE",
+           "ORACLE_NOTE", "NOISE_FLOOR_NOTE", "SHADING_NOTE", "DISPLAY_NOTE", "ORACLE_LABELS"]
 
 #: What a missing value (None, NaN) renders as.
 MISSING = "\u2013"
@@ -32,6 +34,32 @@ GLOSSY_TRUTH_NOTE = ("The truth stays the exact mirror ray r = d \u2212 2 (n\u00
                      "pixel, glossy ones included: a glossy surface's roughness is recorded (the BSDF's alpha) "
                      "but its blur is not integrated, neither in the truth nor in SSR, so both are compared "
                      "as perfect mirrors there.")
+#: What the oracle rows are, said beside every error table.
+ORACLE_NOTE = ("The oracle rows are the floor of any screen-space method, what a perfect tracer would still get: "
+               "the G-buffer colour at the pixel the truth's mirror hit projects to (nearest pixel), or, of that "
+               "pixel's 3\u00d73 neighbourhood, the pixel of the hit's shape whose colour is closest to the truth; "
+               "the oracle exists only where the hit is on screen, so escaped and off-screen pixels have no oracle "
+               "and its \u2018all\u2019 is over the other pixels (the 3\u00d73 choice looks at the truth, so under "
+               "Monte Carlo noise it can fall below the noise floor).")
+#: What the noise floor is.
+NOISE_FLOOR_NOTE = ("The noise floor is the mean absolute error Monte Carlo noise alone would leave: per pixel and "
+                    "channel \u221a(2/\u03c0)\u00b7\u221a(s_truth\u00b2 + s_G-buffer\u00b2), the mean |x| of a "
+                    "normal whose standard deviation combines the standard errors of the truth and of the G-buffer "
+                    "colour at the hit's pixel (the truth's alone where there is no oracle); it is 0 where only "
+                    "point, spot and directional lights shine.")
+#: What the samples and the environment switch mean.
+SHADING_NOTE = ("Area lights, and lighting environments when environment lighting is on, are sampled by Monte "
+                "Carlo with this many samples per pixel, so their radiance carries noise (the noise floor); with "
+                "environment lighting off the environment is only seen by escaped rays, and point, spot and "
+                "directional lights are always exact.")
+#: What the display transform is (the exposure is written beside it).
+DISPLAY_NOTE = ("Displayed errors, PSNR, SSIM and FLIP compare the images as shown: linear radiance times the "
+                "exposure, clipped to [0, 1], sRGB-encoded; PSNR and SSIM are over the reflective pixels only "
+                "(elsewhere every composite equals the truth's), with data range 1, so they compare across scenes.")
+#: Row labels of the oracles (:data:`ssrtruth.errors.ORACLES`).
+ORACLE_LABELS = {"oracle": "oracle (nearest pixel)", "oracle-3x3": "oracle (3\u00d73, same shape)"}
+#: Truth categories where no oracle exists.
+_NO_ORACLE = ("escaped", "offscreen")
 #: At most this many shapes are listed in the reflective-surfaces table.
 _SHAPES_LISTED = 12
 
@@ -49,7 +77,8 @@ class ScoredView:
     gbuffer : GBuffer
     truth : Truth
     exposure : float
-        Tone-map exposure of the render's previews, shared by the pictures.
+        Tone-map exposure of the render's previews, shared by the pictures
+        and the report's display transform.
     """
 
     report: Report
@@ -77,8 +106,9 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True) -> ScoredVi
     -------
     ScoredView
         Its ``report`` names the files :func:`ssrtruth.outputs.write_report`
-        writes it as (``files``) and the one colour scale of their error
-        heatmaps (``error_scale``).
+        writes it as (``files``), the one colour scale of their error
+        heatmaps (``error_scale``), the display transform of every method
+        (the previews' exposure) and the render's ``shading`` metadata.
     """
     import datetime
 
@@ -97,6 +127,7 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True) -> ScoredVi
                                   blur=float(trace_meta.get("blur", 0.0)), exposure=exposure,
                                   shared=shared, perceptual=perceptual)
     summary = scene_summary(gbuffer, meta)
+    shading = meta.get("shading")
     report = Report(
         scene=meta.get("scene"), view=meta.get("view"), scene_file=meta.get("scene_file"),
         size=(camera.width, camera.height),
@@ -106,6 +137,7 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True) -> ScoredVi
         mirror=summary.mirror,
         versions=versions(),
         created=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        display_transform=DisplayTransform(exposure=exposure),
         methods={m: r[0] for m, r in results.items()},
         roughness=summary.roughness,
         defaults=summary.defaults,
@@ -113,6 +145,7 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True) -> ScoredVi
         error_scale=shared_error_scale(
             {f"{m}/{v}": r[2]["error"][v] for m, r in results.items() for v in VARIANTS}, gbuffer.reflective),
         files=sorted(report_files(results)),
+        shading=None if shading is None else ShadingSummary.from_dict(shading),
     )
     return ScoredView(report=report, results=results, gbuffer=gbuffer, truth=truth, exposure=exposure)
 
@@ -186,8 +219,8 @@ _COMPARISON = (
     _Measure("steps mean", ("steps", "mean"), "steps", "lower"),
     _Measure("steps p99", ("steps", "p99"), "steps", "lower"),
     _Measure("seconds (trace)", ("seconds",), "seconds", "lower"),
-    _Measure(f"composite PSNR, {variant_label(_COMPARED_VARIANT)} (dB)", ("composite", _COMPARED_VARIANT, "psnr"),
-             "psnr", "higher"),
+    _Measure(f"composite PSNR on reflective pixels, displayed, {variant_label(_COMPARED_VARIANT)} (dB)",
+             ("composite", _COMPARED_VARIANT, "psnr"), "psnr", "higher"),
     _Measure(f"composite FLIP, {variant_label(_COMPARED_VARIANT)}", ("composite", _COMPARED_VARIANT, "flip"),
              "flip", "lower"),
 )
@@ -223,7 +256,10 @@ def write_html(path, report: Report | dict, images: dict) -> None:
     :func:`ssrtruth.figures.class_bar_chart_png`; the table comparing the SSR
     methods appears when at least two have metrics; the "Scene" section (with
     :data:`GLOSSY_TRUTH_NOTE`) when the report has ``defaults``,
-    ``roughness`` or ``gbuffer_source``.
+    ``roughness`` or ``gbuffer_source``. The header states the shading
+    (:data:`SHADING_NOTE`) and the display transform (:data:`DISPLAY_NOTE`);
+    each method's error tables have oracle rows (:data:`ORACLE_NOTE`) and a
+    noise-floor row (:data:`NOISE_FLOOR_NOTE`).
     """
     data = report.to_dict() if isinstance(report, Report) else report
     methods = data.get("methods") or {}
@@ -234,8 +270,9 @@ def write_html(path, report: Report | dict, images: dict) -> None:
     chart = _data_uri(class_bar_chart_png(methods), "class bar chart") if methods else None
     page = _environment().get_template("report.html.j2").render(
         report=data, methods=methods, compared=_compared(methods), measures=_COMPARISON, chart=chart,
-        images=pictures, categories=list(CATEGORY_NAMES.values()), outcomes=list(OUTCOME_NAMES.values()),
-        missing=MISSING, glossy_truth_note=GLOSSY_TRUTH_NOTE)
+        images=pictures, categories=list(CATEGORY_NAMES.values()), no_oracle=_NO_ORACLE, missing=MISSING,
+        notes={"glossy": GLOSSY_TRUTH_NOTE, "oracle": ORACLE_NOTE, "noise": NOISE_FLOOR_NOTE,
+               "shading": SHADING_NOTE, "display": DISPLAY_NOTE})
     with open(path, "w", encoding="utf-8") as handle:
         handle.write(page)
 
@@ -250,9 +287,10 @@ def _environment():
                                      keep_trailing_newline=True)
     environment.filters.update(text=_text, number=_number, percent=_percent, seconds=_seconds,
                                share_of=_share_of, measure=_measure, change=_change, method_label=_method_label,
-                               variant_label=variant_label, parameters=_parameters)
-    environment.globals.update(lookup=_lookup, variants=_variants, fallback_variants=_fallback_variants,
-                               confusion_totals=_confusion_totals)
+                               variant_label=_estimate_label, parameters=_parameters)
+    environment.globals.update(lookup=_lookup, variants=_variants, oracles=_oracles,
+                               fallback_variants=_fallback_variants, confusion_table=_confusion_table,
+                               classes_present=_classes_present)
     return environment
 
 
@@ -333,6 +371,11 @@ def _change(first, second, kind: str) -> str:
     return format(difference, _CHANGE_FORMATS[kind])
 
 
+def _estimate_label(name: str) -> str:
+    """Row label of a variant or an oracle."""
+    return ORACLE_LABELS.get(name) or variant_label(name)
+
+
 def _method_label(name: str) -> str:
     method = METHODS.get(name)
     return method.label if method else str(name)
@@ -371,9 +414,15 @@ def _lookup(mapping, path):
 
 
 def _variants(metrics: dict) -> list[str]:
-    """The variants a method's metrics have, in vocabulary order (unknown ones after, sorted)."""
-    present = set(metrics.get("reflection_error") or {}) | set(metrics.get("composite") or {})
+    """The variants a method's metrics have, in vocabulary order (unknown ones after, sorted); no oracle."""
+    present = (set(metrics.get("reflection_error") or {}) | set(metrics.get("composite") or {})) - set(ORACLE_LABELS)
     return [v for v in VARIANTS if v in present] + sorted(present - set(VARIANTS))
+
+
+def _oracles(metrics: dict) -> list[str]:
+    """The oracles a method's ``reflection_error`` has, in :data:`ORACLE_LABELS` order."""
+    present = metrics.get("reflection_error") or {}
+    return [name for name in ORACLE_LABELS if name in present]
 
 
 def _fallback_variants(recovered) -> list[str]:
@@ -382,16 +431,47 @@ def _fallback_variants(recovered) -> list[str]:
     return [v for v in FALLBACK_VARIANTS if v in recovered] + sorted(set(recovered) - set(FALLBACK_VARIANTS))
 
 
-def _confusion_totals(confusion) -> tuple[dict, dict]:
-    """Row totals (per category name; None for an empty row) and column totals (per outcome name)."""
+def _confusion_table(confusion) -> dict:
+    """The confusion table's cells: ``columns`` (header labels), ``rows`` ((category, counts, total); counts
+    and total None for a missing row) and ``totals`` (per column).
+
+    Columns: correct, wrong, each reason of ``none``, ``none`` without a
+    recorded reason only where some pixel has it, and :data:`NONE_TOTAL`
+    (every ``none`` together).
+    """
     confusion = confusion if isinstance(confusion, dict) else {}
-    outcomes = list(OUTCOME_NAMES.values())
-    rows = {}
+    misses = [OUTCOME_NAMES[o] for o in MISSES]
+    unrecorded = OUTCOME_NAMES[Outcome.NONE]
+    shown = [o for o in OUTCOME_ORDER
+             if o != Outcome.NONE or any(_count((confusion.get(c) or {}).get(unrecorded)) for c in confusion)]
+    columns = [(outcome_label(o), [OUTCOME_NAMES[o]]) for o in shown] + [(NONE_TOTAL, misses)]
+    rows = []
     for category in CATEGORY_NAMES.values():
-        row = confusion.get(category) or {}
-        rows[category] = sum(int(row.get(o) or 0) for o in outcomes) if row else None
-    columns = {o: sum(int((confusion.get(c) or {}).get(o) or 0) for c in CATEGORY_NAMES.values()) for o in outcomes}
-    return rows, columns
+        row = confusion.get(category)
+        if isinstance(row, dict) and row:
+            rows.append((category, [sum(_count(row.get(k)) for k in keys) for _, keys in columns],
+                         sum(_count(row.get(o)) for o in OUTCOME_NAMES.values())))
+        else:
+            rows.append((category, [None] * len(columns), None))
+    totals = [sum(counts[i] or 0 for _, counts, _ in rows) for i in range(len(columns))]
+    return {"columns": [label for label, _ in columns], "rows": rows, "totals": totals}
+
+
+def _count(value) -> int:
+    return int(value) if isinstance(value, Real) and not _missing(value) else 0
+
+
+def _classes_present(confusion) -> list[tuple[str, str, str, int]]:
+    """(label, category, outcome, pixels) of the classes with pixels, by category, outcomes in display order."""
+    confusion = confusion if isinstance(confusion, dict) else {}
+    out = []
+    for category in CATEGORY_NAMES.values():
+        row = confusion.get(category) if isinstance(confusion.get(category), dict) else {}
+        for outcome in OUTCOME_ORDER:
+            count = _count(row.get(OUTCOME_NAMES[outcome]))
+            if count:
+                out.append((f"{category} / {outcome_label(outcome)}", category, OUTCOME_NAMES[outcome], count))
+    return out
 
 
 def _compared(methods: dict) -> list[tuple[str, dict]]:

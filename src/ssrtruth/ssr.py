@@ -92,4 +92,5 @@ def trace(gbuffer: GBuffer, camera: Camera | None = None, *, method: str = "scre
     return Trace(method=method, params=params, hit=out["hit"].reshape(h, w),
                  hit_pixel=out["hit_pixel"].reshape(h, w, 2), hit_position=out["hit_position"].reshape(h, w, 3),
                  march_steps=out["march_steps"].reshape(h, w), refine_steps=out["refine_steps"].reshape(h, w),
-                 color=out["color"].reshape(h, w, 3), confidence=out["confidence"].reshape(h, w), seconds=seconds)
+                 color=out["color"].reshape(h, w, 3), confidence=out["confidence"].reshape(h, w),
+                 end_reason=out["end_reason"].reshape(h, w), seconds=seconds)

@@ -52,8 +52,9 @@ The march (both methods; one state machine)
     k = 0 (march steps), b = 0 (refinement steps), hit = False, front = True
     loop:
         k += 1; s = (k + phase) ds                             # phase: SCREEN_PHASE (screen), 0 (view)
-        if k > max_steps or s > s_end: stop (no hit)         # s_end = 1 (screen) or L (view)
-        sample s; if off-screen: stop (no hit)
+        if k > max_steps: stop (no hit, reason budget)
+        if s > s_end: stop (no hit, reason end)                # s_end = 1 (screen) or L (view)
+        sample s; if off-screen: stop (no hit, reason offscreen)
         if delta(s) < 0 or near_origin(s): front = True; continue   # in front of the surface
         if not front: continue                                  # still behind the same surface
         if delta(s) >= 0:                                       # crossed behind the surface
@@ -63,9 +64,16 @@ The march (both methods; one state machine)
                 b += 1; mid = (lo + hi) / 2; sample mid
                 if off-screen(mid) or delta(mid) >= 0: hi, delta_hi = mid, delta(mid)   # off-screen: delta = +inf
                 else: lo = mid
-            if delta_hi <= thickness: hit at s_hit = hi; stop
+            if delta_hi <= thickness: hit at s_hit = hi; stop (reason hit)
             # else: the ray passed behind something thicker than `thickness`:
             # march on from s, refining again only after it is back in front
+    if no hit and not front: reason thickness   # ended behind a rejected surface: passed behind everything
+    if no hit: k -= 1                           # the last step only found the end; it read no depth
+
+A ray with ``L <= 0`` ends at once: 0 steps, reason ``end``. The reasons are
+:class:`ssrtruth.vocabulary.EndReason`; the report splits SSR's ``none`` by
+them. ``k`` and ``b`` count depth-buffer samples: the march's and the
+refinement's.
 
 ``near_origin(s)``: the march sample's screen point lies less than
 ``min_hit_distance`` pixels from the origin's screen point ``(x0, y0)`` (for
@@ -106,9 +114,11 @@ class SSRParams:
     ----------
     max_steps : int or None
         Most march steps per ray (pixels for ``screen``, ``view_step``s for
-        ``view``). Default 512 (engines use 64-96 coarser steps; 512 one-pixel
-        steps cross most of a 1080p screen); ``None``: ``max(W, H)``, the
-        thesis's budget (every pixel of a screen-space ray tested at most once).
+        ``view``). Default ``None``: ``max(W, H)``, the thesis's budget (every
+        pixel of a screen-space ray tested at most once, so the budget never
+        ends a ``screen`` ray on screen). Engines use 64-96 coarser steps; a
+        fixed budget of one-pixel steps binds at high resolutions (512 left 55 %
+        of atrium's rays unfinished at 1920x1080).
     binary_steps : int
         Refinement steps once the ray is behind the depth buffer (O3DE uses 16,
         the thesis halves the step until the threshold is met). Default 8.
@@ -133,7 +143,7 @@ class SSRParams:
         start a hit (self-intersection guard, FidelityFX's 2 px). Default 2.
     """
 
-    max_steps: int | None = 512
+    max_steps: int | None = None
     binary_steps: int = 8
     thickness: float = 0.2
     view_step: float | None = None

@@ -8,8 +8,13 @@ The report or metrics may be a :class:`~ssrtruth.metrics.Report` or
 :class:`~ssrtruth.metrics.MethodMetrics`, or their ``to_dict()`` (what
 ``report.json`` holds). Metric names are dotted paths into a method's
 metrics (``report.json``'s ``methods.<method>``), e.g. ``wrong_share``,
-``shares.category.offscreen``, ``confusion.visible.correct``,
-``reflection_error.ssr+cm.category.escaped.mae``, ``composite.ssr+pccm.flip``.
+``shares.category.offscreen``, ``shares.outcome.none``,
+``confusion.visible.correct``, ``confusion.visible.none: budget``,
+``reflection_error.ssr+cm.category.escaped.mae``,
+``reflection_error.oracle.cells.visible.correct.mae``,
+``reflection_error.ssr.category.visible.display_mae``,
+``noise_floor.category.visible``, ``composite.ssr+pccm.flip``. Names with
+spaces and colons are written as they are; only dots separate the parts.
 """
 
 from __future__ import annotations

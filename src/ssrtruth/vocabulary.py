@@ -18,11 +18,12 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass, field
+from enum import IntEnum
 from typing import Callable, Iterable, Mapping
 
 from .exceptions import InputError
 
-__all__ = ["Method", "Fallback", "Blend", "Variant", "METHODS", "FALLBACKS", "BLENDS", "VARIANTS",
+__all__ = ["Method", "Fallback", "Blend", "Variant", "EndReason", "END_REASON_NAMES", "METHODS", "FALLBACKS", "BLENDS", "VARIANTS",
            "METHOD_NAMES", "FALLBACK_NAMES", "BLEND_NAMES", "VARIANT_NAMES", "FALLBACK_VARIANTS",
            "check_method", "check_methods", "check_fallback", "check_blend", "check_variant",
            "variant_with_fallback", "variant_label"]
@@ -114,6 +115,25 @@ class Variant:
     def file_suffix(self) -> str:
         """The name as it appears in file and EXR layer names (``"ssr-pccm"``): no ``+``."""
         return self.name.replace("+", "-")
+
+
+class EndReason(IntEnum):
+    """Why an SSR march ended (stable codes: the ``end_reason.I`` EXR layer, the GLSL pass).
+
+    A ray that found no hit ended for one of the last four reasons; the
+    report splits SSR's outcome ``none`` by them.
+    """
+
+    NOT_TRACED = 0  #: not a reflective pixel
+    HIT = 1         #: the march found a hit
+    BUDGET = 2      #: ``max_steps`` march steps taken, still on screen
+    OFFSCREEN = 3   #: the ray left the screen (the frustum's sides)
+    END = 4         #: the ray reached its end: ``max_distance``, or the near plane for rays towards the camera
+    THICKNESS = 5   #: it ended (any of the above) while behind a surface thicker than ``thickness``
+
+
+#: Names of the reasons a march ends without a hit, in :class:`EndReason` order.
+END_REASON_NAMES = {reason: reason.name.lower() for reason in EndReason if reason > EndReason.HIT}
 
 
 def _table(entries: Iterable) -> dict:

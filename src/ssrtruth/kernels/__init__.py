@@ -29,6 +29,7 @@ OUTPUTS = {
     "refine_steps": (1, np.int32, 0),
     "color": (3, np.float32, 0.0),
     "confidence": (1, np.float32, 0.0),
+    "end_reason": (1, np.int32, 0),  # ssrtruth.vocabulary.EndReason; 0: not traced
 }
 
 
@@ -53,12 +54,14 @@ def empty_outputs(pixels: int) -> dict:
 
 
 def scatter_outputs(xp, dr, index_of_ray, pixels: int, *, hit, x, y, position, march_steps, refine_steps, color,
-                    confidence) -> dict:
+                    confidence, end_reason) -> dict:
     """Scatter per-ray results (Dr.Jit arrays, one lane per ray) into full-size outputs.
 
     ``index_of_ray`` (UInt32) is each ray's pixel index; ``x, y`` the hit's
     screen point (NaN is written where there is no hit), ``position`` its
-    view-space point (0 without a hit). Returns flat numpy arrays of :data:`OUTPUTS`.
+    view-space point (0 without a hit), ``end_reason`` an
+    :class:`~ssrtruth.vocabulary.EndReason` code. Returns flat numpy arrays of
+    :data:`OUTPUTS`.
     """
     Float, Int32, Bool = xp.Float, xp.Int32, xp.Bool
     nan = float("nan")
@@ -70,6 +73,7 @@ def scatter_outputs(xp, dr, index_of_ray, pixels: int, *, hit, x, y, position, m
         "refine_steps": (Int32, Int32(refine_steps)),
         "color": (Float, color),
         "confidence": (Float, confidence),
+        "end_reason": (Int32, Int32(end_reason)),
     }
     # Materialise every target before the first scatter.
     results = {key: dr.full(kind, OUTPUTS[key][2], pixels * OUTPUTS[key][0]) for key, (kind, _) in values.items()}

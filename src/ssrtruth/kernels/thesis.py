@@ -16,6 +16,7 @@ import numpy as np
 from ssrtruth.buffers import GBuffer
 from ssrtruth.optics import reflect
 from ssrtruth.ssr_params import NEAR_CLIP_MARGIN, SCREEN_PHASE, SSRParams
+from ssrtruth.vocabulary import EndReason
 
 from . import edge_confidence, empty_outputs, scatter_outputs
 
@@ -137,13 +138,16 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str) -> dict:
         lo, hi, delta_hi, _, b = dr.while_loop((s - ds, s, delta, dr.zeros(UInt32, n), b), cond, body)
         return hi, delta_hi, b
 
-    def cond(k, b, front, hit, s_hit, done):
+    reasons = {reason: UInt32(int(reason)) for reason in EndReason}
+
+    def cond(k, b, front, hit, s_hit, reason, done):
         return ~done
 
-    def body(k, b, front, hit, s_hit, done):
+    def body(k, b, front, hit, s_hit, reason, done):
         k = k + 1
         s = (Float(k) + phase) * ds
-        exhausted = (k > max_steps) | (s > s_end)
+        budget = k > max_steps
+        exhausted = budget | (s > s_end)
         off, delta, near_origin = sample(s, ~exhausted)
         on_screen = ~exhausted & ~off
         # Refine only where the ray goes from in front of the depth buffer to behind it.
@@ -152,10 +156,19 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str) -> dict:
         front = dr.select(on_screen, ~crossing, front)
         hi, delta_hi, b = refine(enter, s, delta, b)
         accept = enter & (delta_hi <= thickness)
-        return k, b, front, hit | accept, dr.select(accept, hi, s_hit), exhausted | off | accept
+        ended = dr.select(budget, reasons[EndReason.BUDGET],
+                          dr.select(exhausted, reasons[EndReason.END], reasons[EndReason.OFFSCREEN]))
+        reason = dr.select(accept, reasons[EndReason.HIT], dr.select(exhausted | off, ended, reason))
+        return k, b, front, hit | accept, dr.select(accept, hi, s_hit), reason, exhausted | off | accept
 
-    state = (dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(Bool, True, n), dr.zeros(Bool, n), zero, ~usable)
-    k, b, front, hit, s_hit, done = dr.while_loop(state, cond, body)
+    initial_reason = dr.select(usable, reasons[EndReason.NOT_TRACED], reasons[EndReason.END])
+    state = (dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(Bool, True, n), dr.zeros(Bool, n), zero,
+             initial_reason, ~usable)
+    k, b, front, hit, s_hit, reason, done = dr.while_loop(state, cond, body)
+    # Still behind the surface a rejected refinement found: it passed behind everything.
+    reason = dr.select(~hit & ~front, reasons[EndReason.THICKNESS], reason)
+    # A miss's last step only detected the end (budget, s_end, off-screen) and read no depth.
+    k = dr.select(hit, k, dr.maximum(k, 1) - 1)
     x, y, _ = point(s_hit)
     q = position(s_hit)
     fetch = UInt32(dr.floor(y)) * w + UInt32(dr.floor(x))
@@ -163,6 +176,6 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str) -> dict:
     fade_scale = dr.opaque(Float, 1.0 / (params.edge_fade * min(w, h))) if params.edge_fade > 0 else None
     confidence = dr.select(hit, edge_confidence(x, y, w, h, params.edge_fade, scale=fade_scale), 0.0)
     # The loop runs in one kernel; the scatters below only copy its results.
-    dr.eval(hit, k, b, x, y, q, color, confidence)
+    dr.eval(hit, k, b, x, y, q, color, confidence, reason)
     return scatter_outputs(xp, dr, index_of_ray, pixels, hit=hit, x=x, y=y, position=q, march_steps=k,
-                           refine_steps=b, color=color, confidence=confidence)
+                           refine_steps=b, color=color, confidence=confidence, end_reason=reason)
