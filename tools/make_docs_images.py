@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ssrtruth.classes import classify
 from ssrtruth import gt, images
+from ssrtruth.classes import classify
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "images"
 
