@@ -1,7 +1,8 @@
 # Two commands do all the set-up on a fresh machine:
 #   make run    install everything, then run the main job (render, trace, compare, report) on the default scene
 #   make test   install everything, then run the test suite (pytest-xdist, one worker per core)
-# and `make test-fast` runs the numpy-only tests (no Mitsuba, no GL, no assets, nothing slow; < 30 s).
+# and `make test-fast` runs the numpy-only tests (no Mitsuba, no GL, no assets, nothing slow; < 30 s),
+# `make test-fuzz` the 10,000-case property-based fuzz run (hypothesis; a few minutes).
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
@@ -12,7 +13,7 @@ STAMP  := $(VENV)/.ssrtruth-installed
 TEST_WORKERS ?= auto
 FAST_MARKERS := not slow and not gl and not mitsuba and not assets
 
-.PHONY: setup run test test-fast bench clean docs-images accuracy-references
+.PHONY: setup run test test-fast test-fuzz bench clean docs-images accuracy-references
 
 setup: $(STAMP)
 
@@ -27,7 +28,10 @@ run: setup
 	$(VENV)/bin/ssrtruth run -o $(OUT)
 
 test: setup
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup -m "not fuzz"
+
+test-fuzz: setup
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup -m fuzz
 
 test-fast: setup
 	$(PY) -m pytest -p no:xdist -m "$(FAST_MARKERS)"

@@ -3,12 +3,15 @@
 Reflective surfaces come from the materials: BSDFs with a delta or glossy
 reflection lobe (``bsdf.flags()``), their roughness from the BSDF's ``alpha``
 and R0 from its index of refraction; ``mirror`` globs make any shape a perfect
-mirror (R0 = 1, roughness 0), as the thesis did with its floor planes.
+mirror (R0 = 1, roughness 0), as the thesis did with its floor planes: a glob
+matches shape names and BSDF (material) ids, so one matching a BSDF id makes
+every shape with that BSDF a mirror.
 """
 
 from __future__ import annotations
 
 import fnmatch
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,7 +19,7 @@ import numpy as np
 from ssrtruth.exceptions import InputError
 from ssrtruth.optics import r0_from_conductor, r0_from_ior
 
-__all__ = ["Material", "classify_bsdf", "shape_materials", "DEFAULT_R0"]
+__all__ = ["Material", "classify_bsdf", "shape_materials", "bsdf_id", "bsdf_kind", "DEFAULT_R0"]
 
 #: R0 of an index of refraction of 1.5, used where a reflective BSDF exposes none.
 DEFAULT_R0 = float(r0_from_ior(1.5))
@@ -86,6 +89,29 @@ def classify_bsdf(bsdf) -> Material:
 MIRROR = Material(True, 0.0, (1.0, 1.0, 1.0), "mirror", "mirror override")
 
 
+def bsdf_id(shape) -> str:
+    """The id of a shape's BSDF (``""`` where it has none or the BSDF is unnamed)."""
+    bsdf = shape.bsdf()
+    return (bsdf.id() or "") if bsdf is not None else ""
+
+
+def bsdf_kind(bsdf) -> str:
+    """A BSDF's plugin class, the wrapped one for ``twosided`` (``"SmoothDiffuse"``, ``"RoughConductor"``)."""
+    if bsdf is None:
+        return "none"
+    text = str(bsdf)
+    kind = text.split("[", 1)[0].strip()
+    if kind == "TwoSided":
+        inner = re.search(r"brdf\[0\]\s*=\s*(\w+)\[", text)
+        if inner:
+            return inner.group(1)
+    return kind
+
+
+def _shown(items, limit: int = 12) -> str:
+    return ", ".join(items[:limit]) + (" ..." if len(items) > limit else "")
+
+
 def shape_materials(shapes, names, mirror=None) -> list[Material]:
     """Materials of every shape, with ``mirror`` overrides applied.
 
@@ -95,19 +121,25 @@ def shape_materials(shapes, names, mirror=None) -> list[Material]:
     names : sequence of str
         Their ids (same order).
     mirror : sequence of str, optional
-        Shape ids or ``fnmatch`` globs to turn into perfect mirrors.
+        Shape names, BSDF (material) ids or ``fnmatch`` globs of either to
+        turn into perfect mirrors: a pattern matching a BSDF id makes every
+        shape with that BSDF a mirror.
 
     Raises
     ------
     InputError
-        If a pattern matches no shape.
+        If a pattern matches no shape and no material; the message lists both.
     """
     patterns = list(mirror or ())
+    materials = [bsdf_id(shape) for shape in shapes] if patterns else []
     overridden = set()
     for pattern in patterns:
         matches = [i for i, n in enumerate(names) if fnmatch.fnmatchcase(n, pattern)]
+        matches += [i for i, m in enumerate(materials) if m and fnmatch.fnmatchcase(m, pattern)]
         if not matches:
-            shown = ", ".join(names[:12]) + (" ..." if len(names) > 12 else "")
-            raise InputError.for_parameter("mirror", pattern, f"matches no shape (shapes: {shown})")
+            distinct = list(dict.fromkeys(m for m in materials if m))
+            known = (f"materials: {_shown(distinct)}" if distinct else "the shapes' BSDFs have no ids")
+            raise InputError.for_parameter("mirror", pattern, f"matches no shape (shapes: {_shown(list(names))}) "
+                                                              f"and no material ({known})")
         overridden.update(matches)
     return [MIRROR if i in overridden else classify_bsdf(shape.bsdf()) for i, shape in enumerate(shapes)]

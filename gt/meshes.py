@@ -29,7 +29,8 @@ from ssrtruth.images import srgb_decode
 from .obj import read_obj
 from .sensor import sensor_to_world
 
-__all__ = ["MESH_SUFFIXES", "load_mesh_file", "place_room_camera", "CameraChoice", "MeshScene"]
+__all__ = ["MESH_SUFFIXES", "load_mesh_file", "place_room_camera", "CameraChoice", "MeshScene", "unique_name",
+           "find_floor", "FloorChoice"]
 
 MESH_SUFFIXES = (".obj", ".ply", ".gltf", ".glb")
 #: Film of the camera added to mesh files, (width, height) pixels.
@@ -55,7 +56,9 @@ class MeshScene:
     room_lights: tuple = ()                         #: (ceiling height for lights, headlight lift) in a room
 
 
-def _name(raw: str, taken: set) -> str:
+def unique_name(raw: str, taken: set) -> str:
+    """``raw`` as a Mitsuba-safe id (``"."`` and other odd characters become ``-``), made unique among ``taken``
+    with a ``-2``, ``-3`` ... suffix, and added to it."""
     base = re.sub(r"[^A-Za-z0-9_-]+", "-", raw).strip("-") or "shape"  # "." is a path delimiter in Mitsuba
     name, k = base, 2
     while name in taken:
@@ -202,6 +205,24 @@ def _read_parts(path: Path) -> list[_Part]:
                              "says") from None
         raise InputError(f"scene {path}: cannot be read as {suffix[1:].upper()} ({detail})") from None
     gltf = suffix in (".gltf", ".glb")
+    try:
+        parts = _trimesh_parts(loaded, gltf=gltf)
+    except InputError:
+        raise
+    except (TypeError, ValueError, AttributeError, IndexError, KeyError) as exc:
+        # Values of the wrong type that trimesh passes on (a material's texture ``false``, a node tree
+        # without a path from the root): the file is malformed, said in one line.
+        raise InputError(f"scene {path}: cannot be read as {suffix[1:].upper()} (malformed: {_one_line(exc)})") \
+            from None
+    if not parts:
+        raise InputError(f"scene {path}: contains no triangles")
+    return parts
+
+
+def _trimesh_parts(loaded, *, gltf: bool) -> list[_Part]:
+    """The objects of a trimesh scene, placed with their scene-graph transforms."""
+    import trimesh
+
     parts = []
     for name, mesh in loaded.geometry.items():
         if not isinstance(mesh, trimesh.Trimesh) or not len(mesh.faces):
@@ -221,8 +242,6 @@ def _read_parts(path: Path) -> list[_Part]:
                 normals = file_normals @ np.linalg.inv(np.asarray(matrix)[:3, :3])  # inverse transpose, row vectors
             parts.append(_Part(node, vertices, np.asarray(mesh.faces, np.int64), bsdf, normals=normals,
                                texcoords=texcoords))
-    if not parts:
-        raise InputError(f"scene {path}: contains no triangles")
     return parts
 
 
@@ -246,7 +265,10 @@ def _check_gltf_files(path: Path) -> None:
     if not isinstance(document, dict):
         raise InputError(f"scene {path}: not a glTF file (its JSON is not an object)")
     for kind in ("buffers", "images"):
-        for entry in document.get(kind) or []:
+        entries = document.get(kind)
+        if entries is not None and not isinstance(entries, list):
+            raise InputError(f"scene {path}: not a valid glTF file (its {kind!r} is not an array)")
+        for entry in entries or []:
             uri = entry.get("uri") if isinstance(entry, dict) else None
             if not isinstance(uri, str) or uri.startswith("data:"):
                 continue
@@ -276,8 +298,10 @@ def _checked_normals(path: Path, part: _Part) -> np.ndarray | None:
     return normals / length[:, None]
 
 
-def _mitsuba_mesh(name: str, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None, bsdf: dict,
+def _mitsuba_mesh(name: str, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None, bsdf,
                   texcoords: np.ndarray | None = None):
+    """An ``mi.Mesh``; ``bsdf`` a dict (made two-sided) or a loaded ``mi.BSDF`` (set as it is: a Mitsuba XML
+    shape's own)."""
     import mitsuba as mi
 
     mesh = mi.Mesh(name, vertex_count=len(vertices), face_count=len(faces), has_vertex_normals=normals is not None,
@@ -293,8 +317,10 @@ def _mitsuba_mesh(name: str, vertices: np.ndarray, faces: np.ndarray, normals: n
         flipped = np.column_stack([texcoords[:, 0], 1.0 - texcoords[:, 1]])
         params["vertex_texcoords"] = mi.Float(np.ascontiguousarray(flipped, dtype=np.float32).ravel())
     params.update()
-    # Users' meshes often mix face windings: every material is two-sided.
-    mesh.set_bsdf(mi.load_dict({"type": "twosided", "bsdf": bsdf}))
+    if isinstance(bsdf, dict):
+        # Users' meshes often mix face windings: every material is two-sided.
+        bsdf = mi.load_dict({"type": "twosided", "bsdf": bsdf})
+    mesh.set_bsdf(bsdf)
     return mesh
 
 
@@ -396,11 +422,12 @@ def _closed_room(objects: list[_Object], lo: np.ndarray, hi: np.ndarray) -> bool
     return inward_area > 0.5 * wall_area
 
 
-def _split_room_floor(objects: list[_Object], lo: np.ndarray, hi: np.ndarray, taken: set) -> list[str]:
-    """Split the room's floor (its upward faces at the most covered level in
-    the bottom 5 % of the bounds) out of the objects that hold it, as shapes
-    named ``floor``; their names, empty where it covers under a quarter of the
-    bounds' footprint."""
+def _split_floor(objects: list[_Object], lo: np.ndarray, hi: np.ndarray, taken: set) -> list[str]:
+    """Split the floor (the upward faces at the most covered level in the
+    bottom 5 % of the bounds: a room's own floor, or a floor that is part of
+    one big mesh) out of the objects that hold it, as shapes named ``floor``;
+    their names, empty where it covers under a quarter of the bounds'
+    footprint."""
     height = hi[1] - lo[1]
     candidates = []
     for index, o in enumerate(objects):
@@ -409,6 +436,8 @@ def _split_room_floor(objects: list[_Object], lo: np.ndarray, hi: np.ndarray, ta
         # the down-facing soles of furniture at that level are no floor.
         low = (o.face_normals[:, 1] > 0.9) & (centroid_y <= lo[1] + 0.05 * height)
         candidates.append((index, centroid_y, low))
+    if not candidates:
+        return []
     heights = np.concatenate([y[low] for _, y, low in candidates])
     weights = np.concatenate([objects[i].areas[low] for i, _, low in candidates])
     if not heights.size:
@@ -427,7 +456,7 @@ def _split_room_floor(objects: list[_Object], lo: np.ndarray, hi: np.ndarray, ta
     for i, mask in masks:
         if not mask.any():
             continue
-        floor = objects[i].subset(mask, _name("floor", taken))
+        floor = objects[i].subset(mask, unique_name("floor", taken))
         if mask.all():
             objects[i] = floor
         else:
@@ -435,6 +464,39 @@ def _split_room_floor(objects: list[_Object], lo: np.ndarray, hi: np.ndarray, ta
             objects.append(floor)
         names.append(floor.name)
     return names
+
+
+@dataclass(frozen=True)
+class FloorChoice:
+    """What :func:`find_floor` found: the floor's shape names and how (``"object"``: a whole flat shape;
+    ``"split"``: faces split out of the objects, which :func:`find_floor` has replaced; ``""``: none)."""
+
+    names: tuple = ()
+    how: str = ""
+
+
+def find_floor(objects: list[_Object], lo, hi, taken: set, *, flat_shapes=()) -> FloorChoice:
+    """The largest floor near the bottom of the bounds ``lo``-``hi``: a flat
+    object (a closed object's base is no floor) or one of ``flat_shapes``
+    (``(area, name)`` of flat horizontal shapes that are no ``_Object``, such
+    as a Mitsuba rectangle) whose horizontal area near the bottom covers a
+    quarter of the bounds' footprint; else the upward faces at the floor level,
+    split out of the objects that hold them (:func:`_split_floor`; ``objects``
+    is changed in place). Used by mesh files and Mitsuba XML scenes alike."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    extent = hi - lo
+    floors = list(flat_shapes)
+    for o in objects:
+        flat = np.ptp(o.vertices[:, 1]) <= 1e-2 * max(float(np.ptp(o.vertices, axis=0).max()), 1e-30)
+        if flat:
+            horizontal = np.abs(o.face_normals[:, 1]) > 0.9
+            low = o.vertices[o.faces][:, :, 1].mean(axis=1) <= lo[1] + 0.05 * extent[1]
+            floors.append((float(o.areas[horizontal & low].sum()), o.name))
+    area, floor = max(floors, default=(0.0, None))
+    if floor is not None and area >= 0.25 * extent[0] * extent[2]:
+        return FloorChoice((floor,), "object")
+    split = _split_floor(objects, lo, hi, taken)
+    return FloorChoice(tuple(split), "split" if split else "")
 
 
 def load_mesh_file(path: Path, *, camera: CameraChoice | None = None, mirror_floor: bool = False) -> MeshScene:
@@ -456,27 +518,18 @@ def load_mesh_file(path: Path, *, camera: CameraChoice | None = None, mirror_flo
     room = _closed_room(objects, lo, hi)
     taken: set = set()
     for o in objects:
-        o.name = _name(o.name, taken)
+        o.name = unique_name(o.name, taken)
     defaults, mirror_names, added_floor = [], [], None
     if mirror_floor:
         # The largest horizontal surface near the bottom of the bounds: a flat
-        # object (a closed object's base is no floor), or a room's own floor.
-        floors = []
-        for o in objects:
-            flat = np.ptp(o.vertices[:, 1]) <= 1e-2 * max(float(np.ptp(o.vertices, axis=0).max()), 1e-30)
-            if flat:
-                horizontal = np.abs(o.face_normals[:, 1]) > 0.9
-                low = o.vertices[o.faces][:, :, 1].mean(axis=1) <= lo[1] + 0.05 * extent[1]
-                floors.append((float(o.areas[horizontal & low].sum()), o.name))
-        area, floor = max(floors, default=(0.0, None))
-        if floor is not None and area >= 0.25 * extent[0] * extent[2]:
-            mirror_names = [floor]
-        elif room:
-            mirror_names = _split_room_floor(objects, lo, hi, taken)
-            if mirror_names:
-                defaults.append(f"floor: the room's floor faces, split out of the file's object as {mirror_names}")
+        # object, or a room's own floor (or a floor inside one big mesh), split out.
+        choice = find_floor(objects, lo, hi, taken)
+        mirror_names = list(choice.names)
+        if choice.how == "split":
+            what = "the room's floor faces" if room else "the upward faces at the floor level"
+            defaults.append(f"floor: {what}, split out of the file's object as {mirror_names}")
         if not mirror_names:
-            added_floor = _name("floor", taken)
+            added_floor = unique_name("floor", taken)
             mirror_names = [added_floor]
             defaults.append(f"floor: added a {5 * radius:.3g}-unit plane under the bounds (the file has none)")
         shown = mirror_names[0] if len(mirror_names) == 1 else mirror_names

@@ -71,7 +71,8 @@ def read_mtl(path: Path) -> dict[str, ObjMaterial]:
         elif current is None:
             continue
         elif key in ("kd", "ks") and args:
-            values = _floats(args, path, line_number, 3) if len(args) >= 3 else [float(args[0])] * 3
+            count = 3 if len(args) >= 3 else 1  # one value: grey
+            values = _floats(args, path, line_number, count) * (3 // count)
             setattr(current, key, tuple(float(np.clip(v, 0.0, 1.0)) for v in values))
         elif key == "ns" and args:
             current.ns = _floats(args, path, line_number, 1)[0]

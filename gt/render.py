@@ -316,7 +316,7 @@ def camera_for(scene: Scene, view: str | None = None, size: tuple[int, int] | No
     sensor = scene.sensor(view)
     if size is not None:
         size = check_size(*size, name="size")
-    camera = camera_from_sensor(sensor, size=size)
+    camera = camera_from_sensor(sensor, size=size, source=getattr(scene, "source", None))
     bbox = scene.mitsuba.bbox()
     lo, hi = np.array(bbox.min, dtype=np.float64), np.array(bbox.max, dtype=np.float64)
     if np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi >= lo):

@@ -325,5 +325,7 @@ def environment_faces(environment, resolution: int) -> np.ndarray:
     si = dr.zeros(mi.SurfaceInteraction3f, len(directions))
     si.wi = -mi.Vector3f(directions[:, 0], directions[:, 1], directions[:, 2])
     value = environment.eval(si)
-    out = np.stack([np.asarray(value[c]) for c in range(3)], axis=-1)
+    # A constant emitter evaluates to one value for every direction (width 1): broadcast it.
+    out = np.stack([np.broadcast_to(np.asarray(value[c], dtype=np.float32).ravel(), (len(directions),))
+                    for c in range(3)], axis=-1)
     return out.reshape(6, resolution, resolution, 3).astype(np.float32)

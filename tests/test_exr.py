@@ -51,6 +51,22 @@ def test_cubemap_round_trip_bit_exactly(tmp_path, rendered):
     np.testing.assert_array_equal(c2.proxy_min, cubemap.proxy_min)
 
 
+def test_cubemap_and_truth_headers_carry_the_view_camera_and_shape_names(tmp_path, rendered):
+    gbuffer, truth, cubemap = rendered
+    exr.save_cubemap(tmp_path / "c.exr", cubemap, metadata={"scene": "test", "view": "front"},
+                     camera=gbuffer.camera, shape_names=gbuffer.shape_names)
+    exr.save_truth(tmp_path / "t.exr", truth, gbuffer.camera, metadata={"scene": "test"},
+                   shape_names=gbuffer.shape_names)
+    for name in ("c.exr", "t.exr"):
+        _, header = exr.read_exr(tmp_path / name)
+        assert exr.Camera.from_json(header["camera"]) == gbuffer.camera, name
+        assert "worldToCamera" in header and "worldToNDC" in header, name
+        assert header["shape_names"] == '["' + '", "'.join(gbuffer.shape_names) + '"]', name
+    c2, meta = exr.load_cubemap(tmp_path / "c.exr")
+    assert meta["kind"] == "cubemap" and meta["shape_names"] == list(gbuffer.shape_names)
+    np.testing.assert_array_equal(bits(c2.faces), bits(cubemap.faces))
+
+
 def test_layers_are_named_for_viewers(tmp_path, rendered):
     import OpenEXR
 

@@ -197,11 +197,12 @@ def test_camera_options_for_mesh_files(gt, tmp_path, capsys):
         gt.load_scene(tmp_path / "tri.obj", camera=CameraChoice(look_from=(1, 1, 1), look_at=(1, 1, 1)))
     code = main(["render", str(tmp_path / "tri.obj"), "--fov", "200", "-o", str(tmp_path / "out")])
     assert code == 2 and "--fov 200" in capsys.readouterr().err
-    # Mitsuba XML scenes keep their own sensors: the mesh-file options are refused there.
+    # Mitsuba XML scenes keep their own sensors: the camera options are refused there (--mirror-floor
+    # works on them: tests/test_shapes_table.py).
     from scene_files import write_scene
 
-    code = main(["render", str(write_scene(tmp_path)), "--mirror-floor", "-o", str(tmp_path / "out2")])
-    assert code == 2 and "--mirror-floor: applies to mesh files only" in capsys.readouterr().err
+    code = main(["render", str(write_scene(tmp_path)), "--fov", "30", "-o", str(tmp_path / "out2")])
+    assert code == 2 and "--look-from/--look-at/--fov: applies to mesh files only" in capsys.readouterr().err
 
 
 TINY_PLY = ("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
@@ -285,3 +286,21 @@ def test_closed_box_is_a_room_only_when_its_faces_point_in(gt, tmp_path, inward)
         assert gbuffer.reflective.mean() > 0.1 and truth.hit[gbuffer.reflective].all()
     else:  # an object: a plane is added under it
         assert any(d.startswith("floor: added") for d in scene.defaults)
+
+
+@pytest.mark.parametrize("files, fragment", [
+    ({"bad.gltf": '{"asset": {"version": "2.0"}, "buffers": true}'},
+     "not a valid glTF file (its 'buffers' is not an array)"),
+    ({"bad.obj": "mtllib bad.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl m\nf 1 2 3\n", "bad.mtl": "newmtl m\nKd junk\n"},
+     "bad.mtl: line 2: expected 1 numbers"),
+])
+def test_malformed_values_are_one_line_errors(gt, tmp_path, capsys, files, fragment):
+    """Found by tests/test_fuzz_meshes.py: a JSON value of the wrong type, a colour that is no number."""
+    from ssrtruth.cli import main
+
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    scene = tmp_path / next(iter(files))
+    code = main(["render", str(scene), "-q", "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and fragment in err and err.count("\n") == 1, err

@@ -35,6 +35,8 @@ def test_raster_command_writes_buffers_results_and_timings(gl_context, capsys, t
     np.testing.assert_allclose(stored, np.round(stored), atol=2e-3)  # a real 16-bit depth buffer
     trace, trace_meta, channels = exr.load_trace(out / "raster-ssr-screen.exr")
     assert trace.hit.any() and trace_meta["method"] == "screen"
+    assert "seconds" not in trace_meta  # timings live in raster-timings.json: reruns keep the EXRs identical
+    assert trace_meta["shape_names"] == list(gbuffer.shape_names) == meta["shape_names"]
     assert "composite-ssr-pccm.R" in channels and "reflection.R" in channels
 
 

@@ -43,7 +43,7 @@ def run(gt):
     inputs = RenderDirectory(directory=Path("."), gbuffer=gbuffer, truth=truth, cubemap=cubemap, traces=traces,
                              metadata=ground_truth_metadata(loaded, "front", truth=truth, shading=SHADING))
     scored = report.build_report(inputs)
-    return {"gbuffer": gbuffer, "truth": truth, "scored": scored, "report": scored.report,
+    return {"gbuffer": gbuffer, "truth": truth, "cubemap": cubemap, "scored": scored, "report": scored.report,
             "methods": {m: r[0] for m, r in scored.results.items()},
             "classes": {m: r[1] for m, r in scored.results.items()},
             "layers": {m: r[2] for m, r in scored.results.items()}}
@@ -183,13 +183,18 @@ def test_report_json_is_the_reports_to_dict_and_reads_back(run, written):
     scored_report = run["report"]
     text = (written / "report.json").read_text()
     data = json.loads(text)
-    assert list(data) == ["scene", "view", "scene_file", "size", "camera", "mirror", "versions", "created", "shading",
-                          "display_transform", "methods", "roughness", "defaults", "error_scale", "files"]
+    assert list(data) == ["scene", "view", "scene_file", "size", "camera", "mirror", "versions", "created", "warnings",
+                          "shading", "cubemap", "display_transform", "methods", "roughness", "defaults", "error_scale",
+                          "files"]
     assert list(data["methods"]["screen"]) == [
         "method", "params", "tolerance", "blend", "blur", "display_transform", "counts", "shares", "confusion",
         "correct_share_of_visible", "wrong_share", "reflection_error", "noise_floor", "recovered", "composite",
         "steps", "seconds"]
     assert data["shading"] == SHADING
+    cubemap = run["cubemap"]
+    assert data["cubemap"] == {"size": 8, "probe": cubemap.probe.tolist(), "proxy_min": cubemap.proxy_min.tolist(),
+                               "proxy_max": cubemap.proxy_max.tolist()}
+    assert data["warnings"] == report.setting_warnings(run["gbuffer"], cubemap, scored_report.methods)
     exposure = run["scored"].exposure
     assert data["display_transform"] == {"exposure": exposure, "encoding": "sRGB", "clip": [0.0, 1.0]}
     assert scored_report.display_transform == DisplayTransform(exposure=exposure)
@@ -236,6 +241,56 @@ def test_composite_ssim_is_the_mean_of_the_map_over_reflective_pixels(run):
             assert metrics.composite[variant].ssim == pytest.approx(float(ssim_map[reflective].mean()), abs=1e-5)
             assert metrics.composite[variant].ssim < structural_similarity(reference, test, data_range=1.0,
                                                                            channel_axis=-1)
+
+
+def test_reports_of_older_files_read_without_warnings_cubemap_or_fallback(run):
+    data = run["report"].to_dict()
+    del data["warnings"], data["cubemap"]
+    back = Report.from_dict(data)
+    assert back.warnings == [] and back.cubemap is None and "cubemap" not in back.to_dict()
+    assert back.to_dict()["warnings"] == []
+    assert all(m.fallback is None and "fallback" not in m.to_dict() for m in back.methods.values())
+
+
+def test_the_trace_s_fallback_reaches_the_metrics_and_the_page(run, tmp_path):
+    from ssrtruth.jobs import RenderDirectory
+
+    inputs = RenderDirectory(directory=Path("."), gbuffer=run["gbuffer"], truth=run["truth"], cubemap=run["cubemap"],
+                             traces={"screen": (_trace_of(run), {"blend": "binary", "blur": 0.5,
+                                                                 "fallback": "none"})},
+                             metadata={"scene": "mirror-sphere", "view": "front"})
+    scored = report.build_report(inputs, perceptual=False)
+    metrics = scored.report.methods["screen"]
+    assert (metrics.fallback, metrics.blend, metrics.blur) == ("none", "binary", 0.5)
+    data = metrics.to_dict()
+    assert list(data)[:6] == ["method", "params", "tolerance", "blend", "blur", "fallback"]
+    assert MethodMetrics.from_dict(json.loads(json.dumps(data))) == metrics
+    out = tmp_path / "report.html"
+    report.write_html(out, scored.report, {})
+    text = out.read_text(encoding="utf-8")
+    assert "fallback = none; blend = binary; blur = 0.5" in text
+    assert '<tr><th scope="row">cubemap</th><td>8 texels per face, probe (' in text
+
+
+def _trace_of(run):
+    from ssrtruth import ssr
+
+    return ssr.trace(run["gbuffer"], method="screen")
+
+
+def test_warnings_come_first_on_the_page(run, tmp_path):
+    lines = ["screen: the step budget (--max-steps 4) ended 90.0 % of rays on screen; raise it or use auto",
+             "a <b>hostile</b> & warning"]
+    out = tmp_path / "report.html"
+    report.write_html(out, dataclasses.replace(run["report"], warnings=lines), {})
+    text = out.read_text(encoding="utf-8")
+    box = text.index('<section class="warnings" role="alert"><h2>Warnings</h2>')
+    assert text.index("<h1>") < box < text.index('<table class="meta">')
+    for line in lines:
+        assert f"<li>{markupsafe.escape(line)}</li>" in text
+    out_none = tmp_path / "none.html"
+    report.write_html(out_none, dataclasses.replace(run["report"], warnings=[]), {})
+    assert 'class="warnings"' not in out_none.read_text(encoding="utf-8")
 
 
 def test_reports_without_shading_metadata_omit_it(run):
@@ -412,7 +467,8 @@ def test_the_page_in_a_browser(run, written, tmp_path):
     assert "shading" in headers and "display transform" in headers
     assert dom.texts["caption"].count("Summary") == len(methods)
     assert "The thesis's comparison, measured on this view" in dom.texts["caption"]
-    assert dom.texts["h2"] == ["Scene", *(f"Method: {m}" for m in methods), "Classes per method",
+    warned = ["Warnings"] if run["report"].warnings else []
+    assert dom.texts["h2"] == [*warned, "Scene", *(f"Method: {m}" for m in methods), "Classes per method",
                                "Methods compared: screen vs view", "Images"]
     captions = [f"classes ({m})" for m in methods]
     assert all(c in dom.texts["figcaption"] for c in captions)

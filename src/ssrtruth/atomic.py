@@ -56,7 +56,9 @@ class OutputSet:
     Inside the block :meth:`path` hands out hidden temporary names in the same
     directory (so the final rename is atomic). On success they are renamed to
     their final names; on any exception they are removed and no final file is
-    touched.
+    touched. An ``OSError`` while writing (a full disk: ``ENOSPC``) is raised
+    again naming the final file (``filename``) instead of its temporary, with
+    every temporary removed.
     """
 
     def __init__(self, directory: str | os.PathLike):
@@ -76,7 +78,24 @@ class OutputSet:
     def __enter__(self) -> "OutputSet":
         return self
 
+    def _final_name(self, exc: OSError) -> Path | None:
+        """The output an OSError was about: its temporary's final name, else the file being written (the last)."""
+        if exc.filename is not None:
+            for tmp, final in self._pending:
+                if os.fspath(exc.filename) == os.fspath(tmp):
+                    return final
+        return self._pending[-1][1] if self._pending else None
+
     def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is not None and issubclass(exc_type, OSError) and not self.written:
+            # Disk full, quota, I/O error while writing: one line naming the output, not its temporary.
+            final = self._final_name(exc)
+            for tmp, _ in self._pending:
+                tmp.unlink(missing_ok=True)
+            self._pending.clear()
+            problem = exc.strerror or str(exc) or type(exc).__name__
+            raise OSError(exc.errno, f"{problem} while writing it; nothing was written",
+                          os.fspath(final) if final is not None else os.fspath(self.directory)) from None
         try:
             if exc_type is None:
                 blocked = [final for _, final in self._pending if final.exists() and not final.is_file()]

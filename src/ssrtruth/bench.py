@@ -30,6 +30,7 @@ def bench(what: str, *, scene: str | None = None, size=None, cubemap_size: int =
     """
     if what not in BENCHES:
         raise ValueError(f"bench {what!r}: unknown (choose {', '.join(BENCHES)})")
+    _check_count("repeat", repeat)
     if what == "run":
         return bench_run(scene=scene, size=size or (1280, 720), repeat=min(repeat, 3))
     size = size or (1920, 1080)
@@ -40,6 +41,16 @@ def bench(what: str, *, scene: str | None = None, size=None, cubemap_size: int =
     if what == "ssr":
         return bench_ssr(scene=scene or "atrium", size=size, repeat=repeat)
     return bench_gt(scene=scene or "atrium", size=size, cubemap_size=cubemap_size, repeat=repeat)
+
+
+def _check_count(name: str, value) -> None:
+    """Refuse a repeat or frame count below 1 (it used to become 1 silently)."""
+    import numbers
+
+    from .exceptions import InputError
+
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise InputError.for_parameter(name, value, "must be an integer >= 1")
 
 
 def _status_kib(field: str) -> int:
@@ -84,6 +95,7 @@ def _machine() -> str:
 
 def bench_gt(*, scene: str = "atrium", size=(1920, 1080), cubemap_size: int = 256, repeat: int = 5) -> int:
     """Time G-buffer + mirror truth + cubemap and print rays/s and peak memory."""
+    _check_count("repeat", repeat)
     from . import backend
     from .gt import RenderStats, load_scene, render
 
@@ -104,7 +116,7 @@ def bench_gt(*, scene: str = "atrium", size=(1920, 1080), cubemap_size: int = 25
     warm, peaks = [], []
     import drjit as dr
 
-    for _ in range(max(1, repeat)):
+    for _ in range(repeat):
         # Return Dr.Jit's cached blocks to the system, so the peak counts every
         # allocation of the run rather than reusing the previous run's memory.
         dr.flush_malloc_cache()
@@ -155,6 +167,7 @@ def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> i
     budget of 512 steps and the default ``max(W, H)`` (the thesis's), which
     grows with the screen; the budget share shows where 512 binds.
     """
+    _check_count("repeat", repeat)
     import numpy as np
 
     from . import backend
@@ -176,7 +189,7 @@ def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> i
         start = time.perf_counter()
         result = trace(gbuffer, method=method)
         cold = time.perf_counter() - start
-        runs = [trace(gbuffer, method=method).seconds for _ in range(max(1, repeat))]
+        runs = [trace(gbuffer, method=method).seconds for _ in range(repeat)]
         warm = statistics.median(runs)
         warm_times[method] = warm
         steps = result.steps[reflective]
@@ -201,7 +214,7 @@ def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> i
             params = SSRParams(max_steps=max_steps)
             result = trace(g, method="screen", params=params)
             seconds = statistics.median([trace(g, method="screen", params=params).seconds
-                                         for _ in range(max(1, min(repeat, 3)))])
+                                         for _ in range(min(repeat, 3))])
             per_pixel = seconds / (scaled[0] * scaled[1])
             base.setdefault(label, per_pixel)
             ended = float(np.mean(result.end_reason[g.reflective] == EndReason.BUDGET))
@@ -214,6 +227,7 @@ def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> i
 
 def bench_run(*, scene: str | None = None, size=(1280, 720), repeat: int = 2) -> int:
     """Time `ssrtruth run` (render, trace both methods, compare, report) and `compare` alone."""
+    _check_count("repeat", repeat)
     import subprocess
     import sys
     import tempfile
@@ -232,7 +246,7 @@ def bench_run(*, scene: str | None = None, size=(1280, 720), repeat: int = 2) ->
         timings = {}
         for label, perceptual in (("full", True), ("fast", False)):
             runs, compares = [], []
-            for _ in range(max(1, repeat)):
+            for _ in range(repeat):
                 start = time.perf_counter()
                 run(scene, size=size, output=f"{folder}/warm", perceptual=perceptual)
                 runs.append(time.perf_counter() - start)
@@ -292,6 +306,7 @@ def bench_scenes(*, path: str | None = None, size=(1920, 1080)) -> int:
 def bench_raster(*, scenes=("atrium", "table-room"), size=(1920, 1080), frames: int = 5) -> int:
     """Frame time by pass of the moderngl pipeline, screen vs view, and the GLSL
     SSR pass next to the Dr.Jit kernel on the same (rasterized) G-buffer."""
+    _check_count("frames", frames)
     from . import backend
     from .gt import load_scene, render_cubemap
     from .raster import create_context

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
+import re
 import sys
 import time
 
@@ -36,8 +38,8 @@ def parse_vector(text: str, *, name: str) -> tuple[float, float, float]:
         values = tuple(float(v) for v in text.split(","))
     except ValueError:
         values = ()
-    if len(values) != 3:
-        raise InputError(f"{name} {text!r}: expected X,Y,Z")
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise InputError(f"{name} {text!r}: expected X,Y,Z, three finite numbers")
     return values
 
 
@@ -58,6 +60,8 @@ class _ElapsedFormatter(logging.Formatter):
         self.start = time.perf_counter()
 
     def format(self, record) -> str:
+        if record.levelno >= logging.WARNING:  # a warning reads as the CLI's other warnings
+            return f"ssrtruth: warning: {record.getMessage()}"
         return f"[{time.perf_counter() - self.start:6.1f} s] {record.getMessage()}"
 
 
@@ -73,15 +77,40 @@ def _log_progress(quiet: bool) -> logging.Handler:
 
 
 def _cmd_scenes(args) -> int:
-    from .gt import bundled_scenes, default_scene_name, load_scene
+    from .gt import bundled_scenes, default_scene_name, load_scene, scene_shapes
 
-    default = default_scene_name()
-    for name, info in bundled_scenes().items():
-        views = list(load_scene(name).views) if args.views else None
-        marker = " (default)" if name == default else ""
-        print(f"{name}{marker}: {info.description}")
-        if views is not None:
-            print(f"    views: {', '.join(views)} (default {info.default_view})")
+    if args.scene is None:
+        if args.mirror or args.mirror_floor:
+            raise InputError(f"{'--mirror' if args.mirror else '--mirror-floor'}: needs a SCENE to list the shapes of")
+        default = default_scene_name()
+        for name, info in bundled_scenes().items():
+            views = list(load_scene(name).views) if args.views else None
+            marker = " (default)" if name == default else ""
+            print(f"{name}{marker}: {info.description}")
+            if views is not None:
+                print(f"    views: {', '.join(views)} (default {info.default_view})")
+        return 0
+    scene = load_scene(args.scene, mirror_floor=args.mirror_floor)
+    rows = scene_shapes(scene, mirror=args.mirror)
+    triangles = sum(row.triangles or 0 for row in rows)
+    views = ", ".join(f"{v} (default)" if v == scene.default_view else v for v in scene.views)
+    print(f"{scene.name} ({scene.source}): {len(rows)} shapes, {triangles:,} triangles; views: {views}")
+    table = [("shape", "material", "triangles", "area", "reflective")]
+    for row in rows:
+        reflective = "no"
+        if row.reflective:
+            reflective = f"yes, roughness {row.roughness:.3g}"
+            if row.source == "mirror override":
+                reflective += " (mirror override)"
+        table.append((row.name, row.material or f"({row.bsdf})",
+                      f"{row.triangles:,}" if row.triangles is not None else row.kind, f"{row.area:.4g}", reflective))
+    widths = [max(len(line[k]) for line in table) for k in range(4)]
+    for line in table:
+        print(f"{line[0]:<{widths[0]}}  {line[1]:<{widths[1]}}  {line[2]:>{widths[2]}}  {line[3]:>{widths[3]}}  "
+              f"{line[4]}".rstrip())
+    for line in scene.defaults:
+        if line.startswith(("floor:", "mirror:")):
+            print(line)
     return 0
 
 
@@ -95,21 +124,29 @@ def _cmd_render(args) -> int:
     from .jobs import render_directory
 
     rendered = render_directory(args.output, args.scene, view=args.view, size=_size(args), mirror=args.mirror,
-                                probe=parse_vector(args.probe, name="--probe") if args.probe else None,
-                                cubemap_size=args.cubemap_size, samples=args.samples, camera=_camera_choice(args),
-                                mirror_floor=args.mirror_floor)
+                                probe=_probe(args), cubemap_size=args.cubemap_size, samples=args.samples,
+                                camera=_camera_choice(args), mirror_floor=args.mirror_floor)
     return _print_paths(rendered.written)
+
+
+def _probe(args):
+    return parse_vector(args.probe, name="--probe") if args.probe else None
+
+
+def _ssr_params(args):
+    """The SSRParams of the options :func:`_ssr_options` added (validated there: a bad one names its flag)."""
+    from .ssr_params import SSRParams
+
+    return SSRParams(max_steps=args.max_steps, binary_steps=args.binary_steps, thickness=args.thickness,
+                     view_step=args.view_step, max_distance=args.max_distance, depth=args.depth,
+                     edge_fade=args.edge_fade)
 
 
 def _cmd_trace(args) -> int:
     from .jobs import trace_directory
-    from .ssr_params import SSRParams
 
-    params = SSRParams(max_steps=args.max_steps, binary_steps=args.binary_steps, thickness=args.thickness,
-                       view_step=args.view_step, max_distance=args.max_distance, depth=args.depth,
-                       edge_fade=args.edge_fade)
-    return _print_paths(trace_directory(args.directory, method=args.method, params=params, fallback=args.fallback,
-                                        blend=args.blend, blur=args.blur))
+    return _print_paths(trace_directory(args.directory, method=args.method, params=_ssr_params(args),
+                                        fallback=args.fallback, blend=args.blend, blur=args.blur))
 
 
 def _cmd_compare(args) -> int:
@@ -117,8 +154,15 @@ def _cmd_compare(args) -> int:
 
     html, report = compare_directory(args.directory, args.method, perceptual=not args.fast)
     _print_summary(report)
+    _print_warnings(report)
     print(html)
     return 0
+
+
+def _print_warnings(report) -> None:
+    """The report's warnings (settings that bind), one ``ssrtruth: warning:`` line each on stderr."""
+    for line in report.warnings:
+        _one_line_warning(line, UserWarning, "", 0)
 
 
 def _print_summary(report) -> None:
@@ -135,8 +179,10 @@ def _cmd_run(args) -> int:
     html, report = run(args.scene, view=args.view, size=_size(args), methods=args.method, mirror=args.mirror,
                        output=args.output or DEFAULT_OUTPUT, perceptual=not args.fast, camera=_camera_choice(args),
                        mirror_floor=args.mirror_floor, gbuffer_source=args.gbuffer, depth_bits=args.depth_bits,
-                       samples=args.samples)
+                       samples=args.samples, params=_ssr_params(args), fallback=args.fallback, blend=args.blend,
+                       blur=args.blur, cubemap_size=args.cubemap_size, probe=_probe(args))
     _print_summary(report)
+    _print_warnings(report)
     print(f"report: {html}")
     return 0
 
@@ -177,20 +223,81 @@ def _scene_options(p) -> None:
 
     p.add_argument("scene", nargs="?",
                    help="bundled scene, Mitsuba XML or mesh file (default: the default bundled scene)")
-    p.add_argument("--view")
-    p.add_argument("--size", help="WIDTHxHEIGHT")
+    _view_options(p)
     p.add_argument("--method", default="screen,view",
                    help=f"comma-separated SSR methods of {', '.join(METHOD_NAMES)} (default screen,view)")
-    p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB")
+    _mirror_option(p)
     _mesh_options(p)
+
+
+def _view_options(p) -> None:
+    """--view and --size (render, run, raster)."""
+    p.add_argument("--view", help="sensor id (default: the scene's default view)")
+    p.add_argument("--size", metavar="WIDTHxHEIGHT", help="image size, e.g. 1280x720 (default: the sensor's film "
+                                                          "size; the vertical field of view is kept)")
+
+
+def _mirror_option(p) -> None:
+    p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB",
+                   help="make these shapes (ids or fnmatch globs) perfect mirrors (default: none; reflective "
+                        "surfaces come from the materials)")
+
+
+def _cubemap_options(p, *, size: int = 256) -> None:
+    """The fallback cubemap's size and probe (render and run; raster has only the size)."""
+    p.add_argument("--cubemap-size", type=int, default=size, metavar="N",
+                   help="cubemap face size in texels (default %(default)s)")
+    p.add_argument("--probe", metavar="X,Y,Z",
+                   help="cubemap probe in world space (default: above the reflective surfaces, halfway to the "
+                        "scene's bounds)")
+
+
+def _ssr_options(p) -> None:
+    """The SSR march's parameters (trace and run); :class:`SSRParams` owns the defaults."""
+    from .ssr_params import DEPTH_MODES, SSRParams
+
+    defaults = SSRParams()
+    p.add_argument("--max-steps", type=_max_steps, default=defaults.max_steps, metavar="N|auto",
+                   help="march steps per ray (default auto: max(W, H), the thesis's budget, which never ends a "
+                        "screen-space ray on screen)")
+    p.add_argument("--binary-steps", type=int, default=defaults.binary_steps, metavar="N",
+                   help="refinement steps once the ray is behind the depth buffer (default %(default)s)")
+    p.add_argument("--thickness", type=float, default=defaults.thickness, metavar="T",
+                   help="accepted depth difference, metres (window depth with --depth ndc) (default %(default)s)")
+    p.add_argument("--view-step", type=float, metavar="S", help="view-method step in metres (default far / 256)")
+    p.add_argument("--max-distance", type=float, metavar="D", help="longest ray in metres (default: far)")
+    p.add_argument("--depth", choices=DEPTH_MODES, default=defaults.depth,
+                   help="depth comparison: linear depth or window depth (default %(default)s)")
+    p.add_argument("--edge-fade", type=float, default=defaults.edge_fade, metavar="F",
+                   help="screen-edge fade width, fraction of min(W, H) (default %(default)s)")
+
+
+def _resolve_options(p) -> None:
+    """What the written reflection layer falls back to, and how (trace and run)."""
+    from .vocabulary import BLEND_NAMES, FALLBACK_NAMES
+
+    p.add_argument("--fallback", choices=FALLBACK_NAMES, default="pccm",
+                   help="what the reflection layer falls back to (composites of every variant are written; "
+                        "default %(default)s)")
+    p.add_argument("--blend", choices=BLEND_NAMES, default="fade",
+                   help="how SSR and the fallback combine (default %(default)s)")
+    p.add_argument("--blur", type=float, default=0.0, metavar="PX_PER_M",
+                   help="distance blur, pixels per metre of ray (default 0: off)")
+
+
+def _quiet_option(p) -> None:
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines (default: off; warnings and "
+                                                              "errors are still printed)")
 
 
 def _mesh_options(p) -> None:
     p.add_argument("--mirror-floor", action="store_true",
-                   help="mesh files: the largest floor becomes a perfect mirror (one is added if there is none)")
+                   help="the largest floor becomes a perfect mirror: a flat shape, or the floor faces split out "
+                        "of the mesh holding them; mesh files get a plane where they have none (default: off)")
     p.add_argument("--look-from", metavar="X,Y,Z", help="mesh files: camera position (default: framing the bounds)")
     p.add_argument("--look-at", metavar="X,Y,Z", help="mesh files: camera target (default: the bounds' centre)")
-    p.add_argument("--fov", type=float, help="mesh files: vertical field of view in degrees (default 45)")
+    p.add_argument("--fov", type=float, metavar="DEG",
+                   help="mesh files: vertical field of view in degrees (default 45)")
 
 
 def _samples_option(p) -> None:
@@ -202,6 +309,10 @@ def _samples_option(p) -> None:
                         "emitter and a BSDF direction combined by MIS; point, spot and directional lights are exact "
                         f"(default {DEFAULT_SAMPLES}; the standard error is stored beside every Monte Carlo "
                         "radiance)")
+
+
+def _fast_option(p) -> None:
+    p.add_argument("--fast", action="store_true", help="skip SSIM and FLIP, the slowest metrics (default: off)")
 
 
 def _camera_choice(args):
@@ -225,85 +336,87 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+    from .jobs import DEFAULT_OUTPUT
+
     parser = _Parser(prog="ssrtruth", description="Ray-traced ground truth for screen-space "
                                      "reflections: where and why SSR fails.")
+    parser.add_argument("--version", action="version", version=f"ssrtruth {__version__}",
+                        help="print the version and exit")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("scenes", help="list the bundled scenes")
-    p.add_argument("--no-views", dest="views", action="store_false", help="do not load scenes to list views")
+    p = sub.add_parser("scenes", help="list the bundled scenes, or the shapes of one scene")
+    p.add_argument("scene", nargs="?", metavar="SCENE",
+                   help="bundled scene, Mitsuba XML or mesh file: list its shapes (name, material, triangles, area, "
+                        "reflective and roughness) (default: list the bundled scenes)")
+    p.add_argument("--no-views", dest="views", action="store_false",
+                   help="without SCENE: do not load the bundled scenes to list their views (default: listed)")
+    p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB",
+                   help="with SCENE: show these shapes or materials (BSDF ids; globs) as perfect mirrors "
+                        "(default: none)")
+    p.add_argument("--mirror-floor", action="store_true",
+                   help="with SCENE: show the largest floor as a perfect mirror, as render and run would make it "
+                        "(default: off)")
     p.set_defaults(func=_cmd_scenes)
 
     p = sub.add_parser("render", help="render G-buffer, mirror truth and cubemap of a view")
     p.add_argument("scene", nargs="?", help="bundled scene name (see `ssrtruth scenes`) or Mitsuba XML file "
                    "(default: the default bundled scene)")
-    p.add_argument("--view", help="sensor id (default: the scene's default view)")
-    p.add_argument("--size", help="WIDTHxHEIGHT (default: the sensor's film size)")
-    p.add_argument("--mirror", nargs="+", metavar="ID_OR_GLOB", help="make these shapes perfect mirrors")
+    _view_options(p)
+    _mirror_option(p)
     _mesh_options(p)
-    p.add_argument("--cubemap-size", type=int, default=256, help="cubemap face size in texels (default 256)")
-    p.add_argument("--probe", help="cubemap probe X,Y,Z in world space (default: above the reflective surfaces)")
+    _cubemap_options(p)
     _samples_option(p)
-    p.add_argument("-o", "--output", required=True, help="output directory")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    p.add_argument("-o", "--output", required=True, help="output directory (required)")
+    _quiet_option(p)
     p.set_defaults(func=_cmd_render)
 
-    from .ssr_params import DEPTH_MODES, SSRParams
-    from .vocabulary import BLEND_NAMES, FALLBACK_NAMES, METHOD_NAMES, VARIANT_NAMES
+    from .vocabulary import METHOD_NAMES, VARIANT_NAMES
 
-    defaults = SSRParams()
     p = sub.add_parser("trace", help="trace a render's G-buffer with an SSR method")
     p.add_argument("directory", help="output directory of `ssrtruth render`")
-    p.add_argument("--method", choices=METHOD_NAMES, default="screen")
-    p.add_argument("--max-steps", type=_max_steps, default=defaults.max_steps,
-                   help="march steps per ray (default auto: max(W, H), the thesis's budget, which never ends a "
-                        "screen-space ray on screen)")
-    p.add_argument("--binary-steps", type=int, default=defaults.binary_steps, help="refinement steps")
-    p.add_argument("--thickness", type=float, default=defaults.thickness,
-                   help="accepted depth difference, metres (window depth with --depth ndc)")
-    p.add_argument("--view-step", type=float, help="view-method step in metres (default far / 256)")
-    p.add_argument("--max-distance", type=float, help="longest ray in metres (default: far)")
-    p.add_argument("--depth", choices=DEPTH_MODES, default=defaults.depth, help="depth comparison")
-    p.add_argument("--edge-fade", type=float, default=defaults.edge_fade,
-                   help="screen-edge fade width, fraction of min(W, H)")
-    p.add_argument("--fallback", choices=FALLBACK_NAMES, default="pccm",
-                   help="what the reflection layer falls back to (composites of every variant are written)")
-    p.add_argument("--blend", choices=BLEND_NAMES, default="fade")
-    p.add_argument("--blur", type=float, default=0.0, help="distance blur, pixels per metre of ray (0: off)")
-    p.add_argument("-q", "--quiet", action="store_true")
+    p.add_argument("--method", choices=METHOD_NAMES, default="screen", help="SSR method (default %(default)s)")
+    _ssr_options(p)
+    _resolve_options(p)
+    _quiet_option(p)
     p.set_defaults(func=_cmd_trace)
 
     p = sub.add_parser("compare", help="classify SSR's failures against the truth and write the report")
     p.add_argument("directory", help="output directory of `ssrtruth render` and `ssrtruth trace`")
     p.add_argument("--method", help=f"comma-separated methods of {', '.join(METHOD_NAMES)} "
                                     "(default: every ssr-<method>.exr found)")
-    p.add_argument("--fast", action="store_true", help="skip SSIM and FLIP, the slowest metrics")
-    p.add_argument("-q", "--quiet", action="store_true")
+    _fast_option(p)
+    _quiet_option(p)
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("run", help="render, trace, compare and report in one go")
     _scene_options(p)
-    p.add_argument("-o", "--output", help="output directory (default ./ssrtruth-out)")
-    p.add_argument("--fast", action="store_true", help="skip SSIM and FLIP, the slowest metrics")
-    p.add_argument("--gbuffer", choices=("mitsuba", "raster"), default="mitsuba",
-                   help="G-buffer SSR traces: Mitsuba's exact one (default) or the moderngl rasterizer's")
-    p.add_argument("--depth-bits", type=int, choices=(16, 24, 32), default=24,
-                   help="with --gbuffer raster: depth-buffer precision (default 24)")
+    _cubemap_options(p)
     _samples_option(p)
-    p.add_argument("-q", "--quiet", action="store_true")
+    _ssr_options(p)
+    _resolve_options(p)
+    p.add_argument("-o", "--output", help=f"output directory (default ./{DEFAULT_OUTPUT})")
+    _fast_option(p)
+    p.add_argument("--gbuffer", choices=("mitsuba", "raster"), default="mitsuba",
+                   help="G-buffer SSR traces: Mitsuba's exact one or the moderngl rasterizer's (default %(default)s)")
+    p.add_argument("--depth-bits", type=int, choices=(16, 24, 32), default=24,
+                   help="with --gbuffer raster: depth-buffer precision (default %(default)s)")
+    _quiet_option(p)
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("raster", help="run the moderngl pipeline (G-buffer, GLSL SSR, composite) and time its passes")
     _scene_options(p)
-    p.add_argument("--frames", type=int, default=10, help="frames rendered and timed (default 10)")
+    p.add_argument("--frames", type=int, default=10, help="frames rendered and timed (default %(default)s)")
     p.add_argument("--depth-bits", type=int, choices=(16, 24, 32), default=24,
-                   help="depth-buffer precision: 16, 24 or 32 (float) bits (default 24)")
+                   help="depth-buffer precision: 16, 24 or 32 (float) bits (default %(default)s)")
     p.add_argument("--variant", default="ssr+pccm", choices=VARIANT_NAMES,
-                   help="what the composite shows (default ssr+pccm)")
-    p.add_argument("--cubemap-size", type=int, default=128, help="fallback cubemap face size (default 128)")
+                   help="what the composite shows (default %(default)s)")
+    p.add_argument("--cubemap-size", type=int, default=128, metavar="N",
+                   help="fallback cubemap face size in texels (default %(default)s)")
     p.add_argument("--no-shadows", dest="shadows", action="store_false",
-                   help="shade the G-buffer without shadow maps")
-    p.add_argument("-o", "--output", required=True, help="output directory")
-    p.add_argument("-q", "--quiet", action="store_true")
+                   help="shade the G-buffer without shadow maps (default: with shadow maps)")
+    p.add_argument("-o", "--output", required=True, help="output directory (required)")
+    _quiet_option(p)
     p.set_defaults(func=_cmd_raster)
 
     from .bench import BENCHES
@@ -312,9 +425,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("what", choices=list(BENCHES), help="; ".join(f"{k}: {v}" for k, v in BENCHES.items()))
     p.add_argument("--scene", help="default atrium (raster: atrium and table-room; run: the default bundled scene; "
                                    "scenes: the conference room of ../shared/assets)")
-    p.add_argument("--size", help="default 1920x1080 (run: 1280x720)")
-    p.add_argument("--cubemap-size", type=int, default=256)
-    p.add_argument("--repeat", type=int, default=5, help="warm runs (median reported)")
+    p.add_argument("--size", metavar="WIDTHxHEIGHT", help="default 1920x1080 (run: 1280x720)")
+    p.add_argument("--cubemap-size", type=int, default=256, metavar="N",
+                   help="cubemap face size in texels (default %(default)s)")
+    p.add_argument("--repeat", type=int, default=5, help="warm runs, the median reported (default %(default)s)")
     p.set_defaults(func=_cmd_bench)
     return parser
 
@@ -342,10 +456,32 @@ def error_line(exc: Exception) -> str:
     return str(exc)
 
 
+#: Options whose value may start with a minus sign that argparse would read as an option ("-5x3", "-1,2,3").
+_SIGNED_VALUE_OPTIONS = ("--size", "--probe", "--look-from", "--look-at")
+_SIGNED_VALUE = re.compile(r"-[0-9.]")
+
+
+def _join_signed_values(argv: list[str]) -> list[str]:
+    """``--size -5x3`` -> ``--size=-5x3``, so that the value reaches its own check (one line naming the flag)."""
+    out, i = [], 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg == "--":
+            return out + argv[i:]
+        if arg in _SIGNED_VALUE_OPTIONS and i + 1 < len(argv) and _SIGNED_VALUE.match(argv[i + 1]):
+            out.append(f"{arg}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(arg)
+        i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     import warnings
 
     parser = build_parser()
+    argv = _join_signed_values([str(a) for a in (sys.argv[1:] if argv is None else argv)])
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # usage errors (one line, status 2) and --help (status 0)

@@ -4,6 +4,11 @@ Layers are ``name.channel`` (``color.R``, ``position.X``, ``depth.Z``,
 ``reflective.A``, ``shape.I``), readable in tev, Nuke or Blender. Metadata goes
 into the header as ``ssrtruth:*`` string attributes (JSON for structured
 values), plus the standard ``worldToCamera``/``worldToNDC`` matrices.
+
+Headers hold only what is the same on every rerun (no timings, no dates), so
+the same render or trace twice gives byte-identical files. A trace's wall time
+goes to a JSON sidecar beside its EXR (:func:`trace_timing_path`), which
+:func:`load_trace` reads back when it is there.
 """
 
 from __future__ import annotations
@@ -19,9 +24,13 @@ from .camera import Camera
 from .exceptions import InputError
 
 __all__ = ["write_exr", "read_exr", "save_gbuffer", "load_gbuffer", "save_truth", "load_truth",
-           "save_cubemap", "load_cubemap", "save_trace", "load_trace", "PREFIX"]
+           "save_cubemap", "load_cubemap", "save_trace", "load_trace", "trace_timing_path", "common_attributes", "PREFIX",
+           "VOLATILE_KEYS"]
 
 PREFIX = "ssrtruth:"
+
+#: Metadata that changes from one run to the next; never written into an EXR header.
+VOLATILE_KEYS = ("seconds", "created", "timings", "date")
 
 
 def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray], attributes: dict | None = None) -> None:
@@ -53,7 +62,7 @@ def read_exr(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
     if not path.is_file():
         raise InputError(f"{path}: file not found")
     try:
-        with _quiet_stderr():  # OpenEXR's C core prints its own complaints to fd 2
+        with _quiet_output():  # OpenEXR prints its own complaints on fds 1 and 2
             file = OpenEXR.File(str(path), separate_channels=True)
             channels = {name: ch.pixels for name, ch in file.channels().items()}
             header = file.header()
@@ -64,21 +73,30 @@ def read_exr(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
     return channels, attributes
 
 
-class _quiet_stderr:
-    """Point file descriptor 2 at /dev/null for the duration (C libraries' messages)."""
+class _quiet_output:
+    """Point file descriptors 1 and 2 at /dev/null for the duration: OpenEXR's
+    C++ library and its binding print warnings about corrupt files on both, and
+    the error we raise already names the file."""
 
     def __enter__(self):
         import sys
 
+        sys.stdout.flush()
         sys.stderr.flush()
-        self.saved = os.dup(2)
         self.null = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(self.null, 2)
+        self.saved = {fd: os.dup(fd) for fd in (1, 2)}
+        for fd in self.saved:
+            os.dup2(self.null, fd)
         return self
 
     def __exit__(self, *exc):
-        os.dup2(self.saved, 2)
-        os.close(self.saved)
+        import sys
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        for fd, saved in self.saved.items():
+            os.dup2(saved, fd)
+            os.close(saved)
         os.close(self.null)
         return False
 
@@ -109,16 +127,41 @@ def _check_finite(source, named: dict) -> None:
 def _camera(attributes, path) -> Camera:
     if "camera" not in attributes:
         raise InputError(f"{path}: no ssrtruth:camera attribute (not written by ssrtruth?)")
-    return Camera.from_json(attributes["camera"])
+    text = attributes["camera"]
+    if not isinstance(text, (str, bytes)):
+        raise InputError(f"{path}: ssrtruth:camera attribute is a {type(text).__name__}, not JSON text")
+    try:
+        return Camera.from_json(text)
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    except (ValueError, TypeError, KeyError, AttributeError, OverflowError) as exc:
+        raise InputError(f"{path}: camera metadata: missing or malformed field ({exc})") from None
 
 
-def _common_attributes(camera: Camera, kind: str, metadata: dict) -> dict:
+def _vector3(meta: dict, key: str, path) -> list:
+    """A cubemap metadata point: three finite numbers, else a one-line InputError."""
+    value = meta.get(key)
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (ValueError, TypeError):
+        array = None
+    if array is None or array.shape != (3,):
+        raise InputError(f"{path}: cubemap metadata {key!r} is not three numbers ({value!r:.60})")
+    return array.tolist()
+
+
+def common_attributes(camera: Camera, kind: str, metadata: dict) -> dict:
+    """The header of any ssrtruth EXR: ``kind``, the camera (JSON and the standard
+    ``worldToCamera``/``worldToNDC``) and ``metadata`` (non-strings as JSON), run-to-run
+    varying keys (:data:`VOLATILE_KEYS`) left out. Pass it as :func:`write_exr`'s attributes."""
     # Imath's M44f multiplies row vectors (translation in the last row): the
     # transposes of our column-vector matrices. The camera looks down -Z (OpenGL).
     attrs = {"kind": kind, "camera": camera.to_json(),
              "worldToCamera": np.ascontiguousarray(camera.view_matrix.T, dtype=np.float32),
              "worldToNDC": np.ascontiguousarray((camera.projection_matrix @ camera.view_matrix).T, dtype=np.float32)}
     for key, value in metadata.items():
+        if key in VOLATILE_KEYS:
+            continue
         attrs[key] = value if isinstance(value, str) else json.dumps(value)
     return attrs
 
@@ -140,10 +183,25 @@ def _metadata(attributes: dict) -> dict:
     return out
 
 
+def _shape_names(meta: dict, path) -> tuple:
+    names = meta.get("shape_names", [])
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise InputError(f"{path}: metadata 'shape_names' is not a list of names ({str(names)[:60]!r})")
+    return tuple(names)
+
+
+def _check_exposure(meta: dict, path) -> None:
+    if "preview_exposure" not in meta:
+        return
+    value = meta["preview_exposure"]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
+        raise InputError(f"{path}: metadata 'preview_exposure' is not a positive number ({str(value)[:60]!r})")
+
+
 def save_gbuffer(path, gbuffer: GBuffer, *, metadata: dict | None = None) -> None:
     meta = dict(metadata or {})
     meta["shape_names"] = list(gbuffer.shape_names)
-    write_exr(path, gbuffer.to_channels(), _common_attributes(gbuffer.camera, GBuffer.KIND, meta))
+    write_exr(path, gbuffer.to_channels(), common_attributes(gbuffer.camera, GBuffer.KIND, meta))
 
 
 def load_gbuffer(path) -> tuple[GBuffer, dict]:
@@ -154,11 +212,17 @@ def load_gbuffer(path) -> tuple[GBuffer, dict]:
     camera = _camera(attributes, path)
     fields = GBuffer.decode_channels(channels, source=str(path))
     _check_finite(path, fields)
-    return _construct(GBuffer, path, camera=camera, shape_names=tuple(meta.get("shape_names", ())), **fields), meta
+    shape_names = _shape_names(meta, path)
+    _check_exposure(meta, path)
+    return _construct(GBuffer, path, camera=camera, shape_names=shape_names, **fields), meta
 
 
-def save_truth(path, truth: Truth, camera: Camera, *, metadata: dict | None = None) -> None:
-    write_exr(path, truth.to_channels(), _common_attributes(camera, Truth.KIND, metadata or {}))
+def save_truth(path, truth: Truth, camera: Camera, *, metadata: dict | None = None, shape_names=None) -> None:
+    """Write a truth EXR; ``shape_names`` (the G-buffer's) index its ``hit_shape`` layer."""
+    meta = dict(metadata or {})
+    if shape_names is not None:
+        meta["shape_names"] = list(shape_names)
+    write_exr(path, truth.to_channels(), common_attributes(camera, Truth.KIND, meta))
 
 
 def load_truth(path) -> tuple[Truth, dict]:
@@ -169,38 +233,66 @@ def load_truth(path) -> tuple[Truth, dict]:
     return _construct(Truth, path, **fields), _metadata(attributes)
 
 
-def save_cubemap(path, cubemap: Cubemap, *, metadata: dict | None = None) -> None:
+def save_cubemap(path, cubemap: Cubemap, *, metadata: dict | None = None, camera: Camera | None = None,
+                 shape_names=None) -> None:
+    """Write a cubemap EXR: faces, probe and proxy box; with ``camera``, the view's camera and
+    ``worldToCamera``/``worldToNDC`` too (the render's camera, not the probe's)."""
     meta = dict(metadata or {})
-    meta.update(kind=Cubemap.KIND, probe=cubemap.probe.tolist(),
+    if shape_names is not None:
+        meta["shape_names"] = list(shape_names)
+    meta.update(probe=cubemap.probe.tolist(),
                 proxy_min=cubemap.proxy_min.tolist(), proxy_max=cubemap.proxy_max.tolist(),
                 face_order="px nx py ny pz nz (OpenGL), OpenGL texel layout")
-    attrs = {k: (v if isinstance(v, str) else json.dumps(v)) for k, v in meta.items()}
+    if camera is not None:
+        attrs = common_attributes(camera, Cubemap.KIND, meta)
+    else:
+        meta["kind"] = Cubemap.KIND
+        attrs = {k: (v if isinstance(v, str) else json.dumps(v)) for k, v in meta.items() if k not in VOLATILE_KEYS}
     write_exr(path, cubemap.to_channels(), attrs)
 
 
 def load_cubemap(path) -> tuple[Cubemap, dict]:
+    """Read a cubemap EXR; returns the cubemap and its metadata dict.
+
+    The header's ``camera`` (the view's, for people and tools) is left out of
+    the metadata: ``jobs.trace`` compares the cubemap's metadata with a
+    G-buffer reference that holds only scene and view.
+    """
     channels, attributes = read_exr(path)
     _check_kind(attributes, Cubemap.KIND, path)
     meta = _metadata(attributes)
     try:
-        probe, lo, hi = meta["probe"], meta["proxy_min"], meta["proxy_max"]
+        meta["probe"], meta["proxy_min"], meta["proxy_max"]
     except KeyError as exc:
         raise InputError(f"{path}: cubemap metadata lacks {exc}") from None
+    probe, lo, hi = (_vector3(meta, key, path) for key in ("probe", "proxy_min", "proxy_max"))
     faces = Cubemap.decode_faces(channels, source=str(path))
     _check_finite(path, {"faces": faces, "probe": np.asarray(probe, dtype=float),
                          "proxy_min": np.asarray(lo, dtype=float), "proxy_max": np.asarray(hi, dtype=float)})
     return _construct(Cubemap, path, faces=faces, probe=probe, proxy_min=lo, proxy_max=hi), meta
 
 
-def save_trace(path, trace, camera: Camera, *, extra_layers: dict | None = None, metadata: dict | None = None) -> None:
-    """Write an SSR trace, plus ``extra_layers`` (name -> (H, W, 3) RGB image), e.g. composites."""
+def trace_timing_path(path) -> Path:
+    """The JSON sidecar holding the wall time of the trace in ``path`` (``ssr-M.exr`` -> ``ssr-M-timing.json``)."""
+    path = Path(path)
+    return path.with_name(path.stem + "-timing.json")
+
+
+def save_trace(path, trace, camera: Camera, *, extra_layers: dict | None = None, metadata: dict | None = None,
+               shape_names=None) -> None:
+    """Write an SSR trace, plus ``extra_layers`` (name -> (H, W, 3) RGB image), e.g. composites.
+
+    ``trace.seconds`` is not written (it differs on every run); callers that keep it write
+    :func:`trace_timing_path` beside the EXR."""
     meta = dict(metadata or {})
-    meta.update(method=trace.method, params=trace.params.to_dict(), seconds=trace.seconds)
+    if shape_names is not None:
+        meta["shape_names"] = list(shape_names)
+    meta.update(method=trace.method, params=trace.params.to_dict())
     channels = trace.to_channels()
     for name, image in (extra_layers or {}).items():
         for c, channel in enumerate("RGB"):
             channels[f"{name}.{channel}"] = np.ascontiguousarray(image[..., c], dtype=np.float32)
-    write_exr(path, channels, _common_attributes(camera, trace.KIND, meta))
+    write_exr(path, channels, common_attributes(camera, trace.KIND, meta))
 
 
 def load_trace(path):
@@ -217,9 +309,18 @@ def load_trace(path):
         method = meta["method"]
     except (KeyError, TypeError, InputError) as exc:
         raise InputError(f"{path}: SSR metadata lacks or mangles {exc}") from None
-    if method not in METHODS:
+    if not isinstance(method, str) or method not in METHODS:
         raise InputError(f"{path}: unknown SSR method {method!r} in its metadata")
     fields = Trace.decode_channels(channels, source=str(path))
     _check_finite(path, {k: v for k, v in fields.items() if k != "hit_pixel"})  # hit_pixel is NaN without a hit
-    seconds = float(meta.get("seconds", 0.0))
+    try:
+        seconds = float(meta.get("seconds", 0.0))  # files written before timings left the header
+    except (TypeError, ValueError):
+        raise InputError(f"{path}: metadata 'seconds' is not a number") from None
+    timing = trace_timing_path(path)
+    if timing.is_file():
+        try:
+            seconds = float(json.loads(timing.read_text())["seconds"])
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise InputError(f"{timing}: not a readable trace timing ({type(exc).__name__}: {exc})") from None
     return _construct(Trace, path, method=method, params=params, seconds=seconds, **fields), meta, channels

@@ -47,11 +47,51 @@ def srgb_decode(encoded: np.ndarray) -> np.ndarray:
     return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
 
 
-def auto_exposure(radiance: np.ndarray, *, percentile: float = 99.0) -> float:
-    """Scale that maps the given percentile of luminance to 1 (1 for a black image)."""
+#: Pixels brighter than this multiple of the 90th percentile of the lit pixels'
+#: luminance are taken for emitters (light spheres, their mirror images, the
+#: sun) and do not set the exposure. Within the brightest tenth of diffusely lit
+#: surfaces luminance varies by a factor of about 2 to 3 (falloff, cosine);
+#: emitters sit one to three decades above. The 90th percentile, not the median,
+#: is the reference so that a lit region beside large shadowed ones (a spot's
+#: pool, a sunny patch) still counts as surface; emitters covering more than a
+#: tenth of the picture set the exposure themselves.
+EMITTER_RATIO = 8.0
+EMITTER_REFERENCE_PERCENTILE = 90.0
+
+
+def auto_exposure(radiance: np.ndarray, *, valid: np.ndarray | None = None, percentile: float = 99.0,
+                  emitter_ratio: float = EMITTER_RATIO) -> float:
+    """Scale that maps the given percentile of the surfaces' luminance to 1 (1 for a black image).
+
+    The level is taken over the pixels that are surfaces lit by the scene:
+    with ``valid`` (the G-buffer's mask) the sky and background are left out;
+    of what remains, emitters are left out too (luminance above
+    ``emitter_ratio`` times the 90th percentile of the non-black pixels, see
+    :data:`EMITTER_RATIO`), so two bright light spheres do not make the picture
+    nearly black: they clip white instead. Non-finite values never count.
+
+    Parameters
+    ----------
+    radiance : (H, W, 3) array
+        Linear radiance.
+    valid : (H, W) bool array, optional
+        Pixels that hold a surface (``GBuffer.valid``); default: every pixel.
+    percentile : float
+        Percentile of the kept luminances mapped to 1.
+    emitter_ratio : float
+        Luminance above ``emitter_ratio`` times the reference level counts as an emitter.
+    """
     lum = radiance[..., 0] * 0.2126 + radiance[..., 1] * 0.7152 + radiance[..., 2] * 0.0722
-    finite = lum[np.isfinite(lum)]
-    level = float(np.percentile(finite, percentile)) if finite.size else 0.0
+    keep = np.isfinite(lum)
+    if valid is not None:
+        keep &= np.broadcast_to(np.asarray(valid, dtype=bool), lum.shape)
+    values = lum[keep]
+    lit = values[values > 0]
+    if lit.size == 0:
+        return 1.0
+    reference = float(np.percentile(lit, EMITTER_REFERENCE_PERCENTILE))
+    surfaces = values[values <= emitter_ratio * reference]  # black pixels count, as surfaces in shadow
+    level = float(np.percentile(surfaces, percentile)) if surfaces.size else reference
     return 1.0 / level if level > 0 else 1.0
 
 

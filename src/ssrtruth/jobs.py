@@ -14,6 +14,7 @@ import logging
 import math
 import os
 from dataclasses import dataclass
+from numbers import Real
 from pathlib import Path
 from typing import Sequence
 
@@ -52,8 +53,8 @@ def load_view(scene: str | os.PathLike | None = None, *, view: str | None = None
               mirror_floor: bool = False) -> LoadedView:
     """Load a scene (default: the default bundled one) and pick a view (default: the scene's).
 
-    ``camera`` and ``mirror_floor`` apply to mesh files
-    (:class:`ssrtruth.gt.meshes.CameraChoice`). The loader's defaults are logged.
+    ``camera`` applies to mesh files (:class:`ssrtruth.gt.meshes.CameraChoice`),
+    ``mirror_floor`` to every scene. The loader's defaults are logged.
     """
     from .gt import camera_for, default_scene_name, load_scene
 
@@ -77,6 +78,19 @@ def _shading_options(samples: int | None):
 def _check_cubemap_size(cubemap_size: int) -> None:
     if isinstance(cubemap_size, bool) or not isinstance(cubemap_size, int) or not 1 <= cubemap_size <= 4096:
         raise InputError.for_parameter("cubemap_size", cubemap_size, "must be an integer between 1 and 4096")
+
+
+def _check_probe(probe):
+    """None (the default probe) or a finite world-space point, as a tuple of 3 floats."""
+    if probe is None:
+        return None
+    try:
+        values = tuple(float(v) for v in probe)
+    except (TypeError, ValueError):
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise InputError.for_parameter("probe", probe, "must be 3 finite numbers X,Y,Z (world space)")
+    return values
 
 
 def _announce_replacements(directory, names) -> None:
@@ -114,6 +128,7 @@ def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None 
     options = _shading_options(samples)
     prepare_output_dir(output, create=False)  # fail before the long work, not after
     _check_cubemap_size(cubemap_size)
+    probe = _check_probe(probe)
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
     log.info(f"variant {backend.variant()}, view {chosen.view!r}, {chosen.camera.width}x{chosen.camera.height}")
     gbuffer, truth, cubemap = render(chosen.scene, view=chosen.view, size=size, mirror=mirror, probe=probe,
@@ -149,9 +164,20 @@ def _check_same_render(directory: Path, reference: dict, others: dict) -> None:
             raise InputError(f"{directory / name}: camera (size, fov, near/far or pose) differs from gbuffer.exr's")
 
 
+def _check_resolve_options(fallback: str, blend: str, blur: float) -> None:
+    """The fallback, blend and blur of the written reflection layer, validated before any work."""
+    from .vocabulary import check_blend, check_fallback
+
+    check_fallback(fallback)
+    check_blend(blend)
+    if isinstance(blur, bool) or not isinstance(blur, Real) or not (math.isfinite(blur) and blur >= 0):
+        raise InputError.for_parameter("blur", blur, "must be a finite number >= 0")
+
+
 def _trace_and_write(directory, gbuffer, cubemap, metadata: dict, *, method: str, params, fallback: str,
-                     blend: str, blur: float, fallbacks=None) -> list[Path]:
-    """Trace one method, resolve every variant and write ``ssr-<method>.exr`` with its previews."""
+                     blend: str, blur: float, fallbacks=None, warn: bool = False) -> list[Path]:
+    """Trace one method, resolve every variant and write ``ssr-<method>.exr`` with its previews
+    (with ``warn``, the settings that bind are logged at WARNING: :func:`ssrtruth.report.trace_warnings`)."""
     from .fallback import resolve_variants
     from .outputs import trace_files, write_trace
     from .ssr import trace
@@ -160,6 +186,11 @@ def _trace_and_write(directory, gbuffer, cubemap, metadata: dict, *, method: str
     result = trace(gbuffer, method=method, params=params)
     log.info(f"{int(result.hit.sum())} hits, {result.steps[gbuffer.reflective].mean():.1f} steps per ray, "
              f"{result.seconds:.2f} s")
+    if warn:
+        from .report import trace_warnings
+
+        for line in trace_warnings(gbuffer, result):
+            log.warning(line)
     resolved = resolve_variants(gbuffer, result, cubemap, blend_mode=blend, blur=blur, fallbacks=fallbacks)
     _announce_replacements(directory, trace_files(method))
     return write_trace(directory, gbuffer, result, resolved, fallback=fallback,
@@ -188,26 +219,27 @@ def trace_directory(directory: str | os.PathLike, *, method: str = "screen", par
     -------
     list of Path
         The files written (``trace_files(method)``).
+
+    A step budget that ends more than 1 % of the rays on screen is logged at
+    WARNING (:func:`ssrtruth.report.trace_warnings`); ``compare`` and ``run``
+    put it, and the warnings that need the truth, in the report.
     """
     from . import exr
     from .ssr_params import SSRParams
-    from .vocabulary import check_blend, check_fallback, check_method
+    from .vocabulary import check_method
 
     check_method(method)
-    check_fallback(fallback)
-    check_blend(blend)
-    if not (math.isfinite(blur) and blur >= 0):
-        raise InputError.for_parameter("blur", blur, "must be a finite number >= 0")
+    _check_resolve_options(fallback, blend, blur)
     params = params or SSRParams()
     directory = _check_directory(directory)
     log.info(f"reading {directory}")
     gbuffer, meta = exr.load_gbuffer(directory / "gbuffer.exr")
     cubemap, cube_meta = exr.load_cubemap(directory / "cubemap.exr")
-    _check_same_render(directory, {k: meta.get(k) for k in ("scene", "view")}, {"cubemap.exr": cube_meta})
+    _check_same_render(directory, {k: meta.get(k) for k in ("scene", "view", "camera")}, {"cubemap.exr": cube_meta})
     metadata = {key: meta[key] for key in ("scene", "scene_file", "view", "mirror", "preview_exposure", "shading")
                 if key in meta}
     return _trace_and_write(directory, gbuffer, cubemap, metadata, method=method, params=params, fallback=fallback,
-                            blend=blend, blur=blur)
+                            blend=blend, blur=blur, warn=True)
 
 
 @dataclass(eq=False)
@@ -302,7 +334,7 @@ def raster(output: str | os.PathLike, scene: str | os.PathLike | None = None, *,
     result = pipeline(chosen.scene, chosen.view, size, methods=methods, params=params, depth_bits=depth_bits,
                       frames=frames, variant=variant, mirror=mirror, cubemap_size=cubemap_size, shadows=shadows)
     for line in result.warnings:
-        log.info(line)
+        log.warning(line)
     _announce_replacements(output, raster_files(methods))
     written = write_raster(output, result, metadata=ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror))
     return result, written
@@ -318,7 +350,7 @@ def _raster_gbuffer(loaded: LoadedView, size, exact, cubemap, *, mirror, depth_b
     result = pipeline(loaded.scene, loaded.view, size, methods=["screen"], depth_bits=depth_bits, frames=1,
                       cubemap=cubemap, mirror=mirror)
     for line in result.warnings:
-        log.info(line)
+        log.warning(line)
     raster_gbuffer = result.gbuffer
     dropped = int(np.count_nonzero(raster_gbuffer.reflective & ~exact.reflective))
     raster_gbuffer.reflective = raster_gbuffer.reflective & exact.reflective
@@ -333,12 +365,22 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
         methods: Sequence[str] = ("screen", "view"), mirror: Sequence[str] | None = None,
         output: str | os.PathLike = DEFAULT_OUTPUT, params=None, perceptual: bool = True, camera=None,
         mirror_floor: bool = False, gbuffer_source: str = "mitsuba", depth_bits: int = 24,
-        samples: int | None = None):
+        samples: int | None = None, fallback: str = "pccm", blend: str = "fade", blur: float = 0.0,
+        cubemap_size: int = 256, probe=None):
     """Render, trace every method, compare and write the report (``ssrtruth run``).
 
-    ``samples`` is the Monte Carlo sample count of area lights and lighting
-    environments, as in :func:`render_directory` (recorded in the metadata
-    under ``shading``).
+    Every option of :func:`render_directory` and :func:`trace_directory`
+    applies, with the same defaults: ``samples`` (the Monte Carlo sample
+    count of area lights and lighting environments, recorded in the metadata
+    under ``shading``), ``cubemap_size`` and ``probe`` (the fallback cubemap:
+    face size in texels, 1-4096, and world-space capture point, default
+    above the reflective surfaces), ``params`` (:class:`SSRParams` of every
+    method), ``fallback``, ``blend`` and ``blur`` (what each trace's written
+    reflection layer falls back to and how; the report measures every variant
+    whatever they are). All of them are validated before the long work and
+    stated in the report (``methods[*].params``/``fallback``/``blend``/``blur``
+    and ``cubemap``), which also lists the settings that bind
+    (``Report.warnings``, :func:`ssrtruth.report.setting_warnings`).
 
     ``gbuffer_source="raster"`` traces the moderngl rasterizer's G-buffer
     (quantized to ``depth_bits``, positions reconstructed from depth) instead
@@ -360,10 +402,17 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
     if gbuffer_source not in GBUFFER_SOURCES:
         raise InputError.for_parameter("gbuffer_source", gbuffer_source, f"must be {' or '.join(GBUFFER_SOURCES)}")
     options = _shading_options(samples)
+    _check_cubemap_size(cubemap_size)
+    probe = _check_probe(probe)
+    _check_resolve_options(fallback, blend, blur)
+    params = params or SSRParams()
+    if not isinstance(params, SSRParams):
+        raise InputError.for_parameter("params", params, "must be an SSRParams")
     prepare_output_dir(output, create=False)
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
     log.info(f"rendering the ground truth of view {chosen.view!r} ({chosen.camera.width}x{chosen.camera.height})")
-    gbuffer, truth, cubemap = render(chosen.scene, view=chosen.view, size=size, mirror=mirror, shading=options)
+    gbuffer, truth, cubemap = render(chosen.scene, view=chosen.view, size=size, mirror=mirror, probe=probe,
+                                     cubemap_size=cubemap_size, shading=options)
     metadata = ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror, truth=truth,
                                      shading={"samples": options.samples,
                                               "environment_lighting": chosen.scene.environment_lighting})
@@ -373,6 +422,6 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
     write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata)
     fallbacks = fallback_layers(gbuffer, cubemap)
     for method in methods:
-        _trace_and_write(output, gbuffer, cubemap, metadata, method=method, params=params or SSRParams(),
-                         fallback="pccm", blend="fade", blur=0.0, fallbacks=fallbacks)
+        _trace_and_write(output, gbuffer, cubemap, metadata, method=method, params=params, fallback=fallback,
+                         blend=blend, blur=blur, fallbacks=fallbacks)
     return compare_directory(output, methods, perceptual=perceptual)

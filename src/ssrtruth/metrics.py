@@ -30,12 +30,12 @@ only, by the oracles :data:`ssrtruth.errors.ORACLES` (``oracle``,
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Mapping
 
 __all__ = ["NONE_TOTAL", "ErrorStats", "VariantError", "ImageMetrics", "NoiseFloor", "DisplayTransform",
            "StepStats", "PixelCounts", "PixelShares", "MethodMetrics", "ShapeRoughness", "RoughnessSummary",
-           "SceneSummary", "CameraSummary", "ShadingSummary", "Report"]
+           "SceneSummary", "CameraSummary", "ShadingSummary", "CubemapSummary", "Report"]
 
 #: Key of the total of SSR's misses (every ``none`` outcome, whatever the
 #: reason) in :attr:`PixelCounts.outcome` and :attr:`PixelShares.outcome`.
@@ -362,6 +362,11 @@ class MethodMetrics:
         The blend mode of SSR and fallback (:data:`ssrtruth.vocabulary.BLENDS`).
     blur : float
         Blur of the fallback, as the trace's metadata gave it.
+    fallback : str or None
+        The fallback of the trace's written reflection layer
+        (:data:`ssrtruth.vocabulary.FALLBACKS`), as its metadata gave it;
+        None where it does not tell (``report.json`` then has no
+        ``fallback``). Every variant is measured whatever it is.
     display_transform : DisplayTransform
         The transform of every ``display`` error and of ``composite``.
     counts : PixelCounts
@@ -415,15 +420,20 @@ class MethodMetrics:
     composite: dict[str, ImageMetrics]
     steps: StepStats
     seconds: float
+    fallback: str | None = None
 
     def to_dict(self) -> dict:
-        """The method's entry of ``report.json``'s ``methods``."""
-        return {
+        """The method's entry of ``report.json``'s ``methods`` (``fallback`` only where known)."""
+        out = {
             "method": self.method,
             "params": copy.deepcopy(self.params),
             "tolerance": copy.deepcopy(self.tolerance),
             "blend": self.blend,
             "blur": self.blur,
+        }
+        if self.fallback is not None:
+            out["fallback"] = self.fallback
+        out.update({
             "display_transform": self.display_transform.to_dict(),
             "counts": self.counts.to_dict(),
             "shares": self.shares.to_dict(),
@@ -436,7 +446,8 @@ class MethodMetrics:
             "composite": {name: image.to_dict() for name, image in self.composite.items()},
             "steps": self.steps.to_dict(),
             "seconds": self.seconds,
-        }
+        })
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping) -> MethodMetrics:
@@ -461,6 +472,7 @@ class MethodMetrics:
             composite={name: ImageMetrics.from_dict(image) for name, image in data["composite"].items()},
             steps=StepStats.from_dict(data["steps"]),
             seconds=data["seconds"],
+            fallback=data.get("fallback"),
         )
 
 
@@ -627,6 +639,37 @@ class ShadingSummary:
 
 
 @dataclass(frozen=True, kw_only=True)
+class CubemapSummary:
+    """The fallback cubemap the render captured (``ssrtruth render --cubemap-size/--probe``).
+
+    Attributes
+    ----------
+    size : int
+        Face size in texels.
+    probe : list of float
+        World-space capture point.
+    proxy_min, proxy_max : list of float
+        World-space box proxy of the parallax correction (the scene's bounds
+        unless the render chose another).
+    """
+
+    size: int
+    probe: list[float]
+    proxy_min: list[float]
+    proxy_max: list[float]
+
+    def to_dict(self) -> dict:
+        return {"size": self.size, "probe": list(self.probe), "proxy_min": list(self.proxy_min),
+                "proxy_max": list(self.proxy_max)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> CubemapSummary:
+        _fields(data, ("size", "probe", "proxy_min", "proxy_max"), "cubemap")
+        return cls(size=int(data["size"]), probe=[float(v) for v in data["probe"]],
+                   proxy_min=[float(v) for v in data["proxy_min"]], proxy_max=[float(v) for v in data["proxy_max"]])
+
+
+@dataclass(frozen=True, kw_only=True)
 class Report:
     """One view's report: the scene, the camera and every method's metrics (``report.json``).
 
@@ -669,6 +712,13 @@ class Report:
         Monte Carlo samples and environment lighting of the render; None
         where the ground truth's metadata does not tell (``report.json`` then
         has no ``shading``).
+    cubemap : CubemapSummary or None
+        Size, probe and box proxy of the fallback cubemap; None where unknown
+        (``report.json`` then has no ``cubemap``).
+    warnings : list of str
+        Settings that bind or make the numbers meaningless, one sentence each
+        (:func:`ssrtruth.report.setting_warnings`); empty when none does.
+        ``report.json`` always has the list.
     """
 
     scene: str | None
@@ -687,6 +737,8 @@ class Report:
     defaults: list[str] | None = None
     gbuffer_source: dict | None = None
     shading: ShadingSummary | None = None
+    cubemap: CubemapSummary | None = None
+    warnings: list[str] = field(default_factory=list)
 
     def __post_init__(self):
         if len(self.size) != 2:
@@ -696,9 +748,11 @@ class Report:
         """``report.json``: every key in the file's order, optional ones only where set."""
         out = {"scene": self.scene, "view": self.view, "scene_file": self.scene_file, "size": list(self.size),
                "camera": self.camera.to_dict(), "mirror": list(self.mirror), "versions": dict(self.versions),
-               "created": self.created}
+               "created": self.created, "warnings": list(self.warnings)}
         if self.shading is not None:
             out["shading"] = self.shading.to_dict()
+        if self.cubemap is not None:
+            out["cubemap"] = self.cubemap.to_dict()
         out["display_transform"] = self.display_transform.to_dict()
         out["methods"] = {name: metrics.to_dict() for name, metrics in self.methods.items()}
         out["roughness"] = self.roughness.to_dict()
@@ -716,6 +770,7 @@ class Report:
         _fields(data, ("scene", "view", "scene_file", "size", "camera", "mirror", "versions", "created",
                        "display_transform", "methods", "roughness", "error_scale", "files"), "report")
         defaults, source, shading = data.get("defaults"), data.get("gbuffer_source"), data.get("shading")
+        cubemap = data.get("cubemap")
         return cls(scene=data["scene"], view=data["view"], scene_file=data["scene_file"], size=tuple(data["size"]),
                    camera=CameraSummary.from_dict(data["camera"]), mirror=list(data["mirror"]),
                    versions=dict(data["versions"]), created=data["created"],
@@ -724,4 +779,6 @@ class Report:
                    roughness=RoughnessSummary.from_dict(data["roughness"]), error_scale=data["error_scale"],
                    files=list(data["files"]), defaults=None if defaults is None else list(defaults),
                    gbuffer_source=None if source is None else copy.deepcopy(dict(source)),
-                   shading=None if shading is None else ShadingSummary.from_dict(shading))
+                   shading=None if shading is None else ShadingSummary.from_dict(shading),
+                   cubemap=None if cubemap is None else CubemapSummary.from_dict(cubemap),
+                   warnings=[str(line) for line in data.get("warnings") or []])

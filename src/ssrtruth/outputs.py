@@ -24,7 +24,7 @@ GROUND_TRUTH_FILES = {
     "truth.exr": "mirror-ray truth layers truth (reflected radiance), truth_stderr (its Monte Carlo standard "
                  "error), hit, hit_position, hit_normal, hit_geometric_normal, hit_distance, hit_shape, fresnel, "
                  "composite",
-    "cubemap.exr": "six cubemap faces px nx py ny pz nz (OpenGL order), probe and proxy box",
+    "cubemap.exr": "six cubemap faces px nx py ny pz nz (OpenGL order), probe and proxy box; the view's camera",
     "color.png": "G-buffer colour (base shading), tone-mapped",
     "normal.png": "view-space normals as n * 0.5 + 0.5",
     "depth.png": "linear depth, near white",
@@ -72,7 +72,7 @@ def ground_truth_metadata(scene, view: str, *, mirror=None, truth: Truth | None 
         meta["shading"] = {"samples": int(shading["samples"]),
                            "environment_lighting": bool(shading["environment_lighting"])}
     if truth is not None:
-        meta["preview_exposure"] = images.auto_exposure(truth.composite)
+        meta["preview_exposure"] = images.auto_exposure(truth.composite)  # write_ground_truth refines it
     meta.update(extra)
     return meta
 
@@ -87,7 +87,11 @@ def write_ground_truth(directory: str | os.PathLike, gbuffer: GBuffer, truth: Tr
     """Write ``gbuffer.exr``, ``truth.exr``, ``cubemap.exr`` and previews into ``directory``.
 
     Files appear only once all of them were written (see :class:`OutputSet`).
-    Preview PNGs share one exposure, taken from the ground-truth composite.
+    Preview PNGs share one exposure, taken from the ground-truth composite on
+    the G-buffer's valid pixels, emitters left out (:func:`images.auto_exposure`);
+    it replaces any ``preview_exposure`` in ``metadata`` and is stored in every
+    header (trace and compare reuse it). Every EXR header carries the camera
+    and the shape names; nothing in them changes from one run to the next.
 
     Returns
     -------
@@ -97,11 +101,12 @@ def write_ground_truth(directory: str | os.PathLike, gbuffer: GBuffer, truth: Tr
     out_dir = prepare_output_dir(directory)
     meta = dict(metadata or {})
     meta.setdefault("versions", versions())
-    exposure = meta.setdefault("preview_exposure", images.auto_exposure(truth.composite))
+    exposure = meta["preview_exposure"] = images.auto_exposure(truth.composite, valid=gbuffer.valid)
     with OutputSet(out_dir) as out:
         save_gbuffer(out.path("gbuffer.exr"), gbuffer, metadata=meta)
-        save_truth(out.path("truth.exr"), truth, gbuffer.camera, metadata=meta)
-        save_cubemap(out.path("cubemap.exr"), cubemap, metadata=meta)
+        save_truth(out.path("truth.exr"), truth, gbuffer.camera, metadata=meta, shape_names=gbuffer.shape_names)
+        save_cubemap(out.path("cubemap.exr"), cubemap, metadata=meta, camera=gbuffer.camera,
+                     shape_names=gbuffer.shape_names)
         previews = {
             "color.png": images.tonemap(gbuffer.color, exposure=exposure),
             "normal.png": images.normal_image(gbuffer.normal, gbuffer.valid),
@@ -130,26 +135,36 @@ def trace_files(method: str) -> dict:
         f"ssr-{method}-reflection.png": "the reflection layer, tone-mapped like the render previews",
         f"ssr-{method}-composite.png": "the composite with the chosen fallback",
         f"ssr-{method}-steps.png": "march + refinement steps per pixel, black 0 to white at the most",
+        f"ssr-{method}-timing.json": "wall-clock seconds of the trace (for the report; the one file that "
+                                     "differs between reruns)",
     }
 
 
 def write_trace(directory: str | os.PathLike, gbuffer: GBuffer, trace, resolved, *, fallback: str,
                 metadata: dict | None = None) -> list[Path]:
-    """Write ``ssr-<method>.exr`` and its previews into ``directory``, all or nothing."""
-    from .exr import save_trace
+    """Write ``ssr-<method>.exr``, its previews and ``ssr-<method>-timing.json`` into ``directory``,
+    all or nothing. The trace's wall time goes to the JSON file, not the EXR header, so that a
+    rerun gives the same EXR byte for byte."""
+    import json
+
+    from .exr import save_trace, trace_timing_path
 
     out_dir = prepare_output_dir(directory)
     variant = variant_with_fallback(fallback).name
     meta = dict(metadata or {})
     meta.setdefault("versions", versions())
     meta["fallback"] = fallback
-    exposure = float(meta.get("preview_exposure") or images.auto_exposure(resolved.composite["ssr+cm"]))
+    exposure = float(meta.get("preview_exposure")
+                     or images.auto_exposure(resolved.composite["ssr+cm"], valid=gbuffer.valid))
     extra = {"reflection": resolved.reflection[variant]}
     extra.update({_variant_layer_name(k): v for k, v in resolved.composite.items()})
     steps = trace.steps.astype(np.float64)
     method = trace.method
     with OutputSet(out_dir) as out:
-        save_trace(out.path(f"ssr-{method}.exr"), trace, gbuffer.camera, extra_layers=extra, metadata=meta)
+        save_trace(out.path(f"ssr-{method}.exr"), trace, gbuffer.camera, extra_layers=extra, metadata=meta,
+                   shape_names=gbuffer.shape_names)
+        out.path(trace_timing_path(f"ssr-{method}.exr").name).write_text(
+            json.dumps({"method": method, "seconds": float(trace.seconds)}) + "\n")
         images.save_png(out.path(f"ssr-{method}-reflection.png"),
                         images.tonemap(resolved.reflection[variant], exposure=exposure))
         images.save_png(out.path(f"ssr-{method}-composite.png"),
@@ -187,7 +202,8 @@ def write_raster(directory: str | os.PathLike, result, *, metadata: dict | None 
     meta = dict(metadata or {})
     meta.setdefault("versions", versions())
     meta.update(renderer=result.renderer, clock=result.clock, depth_bits=result.depth_bits, variant=result.variant)
-    exposure = float(meta.get("preview_exposure") or images.auto_exposure(next(iter(result.composites.values()))))
+    exposure = float(meta.get("preview_exposure")
+                     or images.auto_exposure(next(iter(result.composites.values())), valid=gbuffer.valid))
     timings = {"renderer": result.renderer, "clock": result.clock, "frames": result.frames,
                "size": list(gbuffer.camera.size), "depth_bits": result.depth_bits, **result.summary(),
                "samples_ms": result.timings}
@@ -200,7 +216,7 @@ def write_raster(directory: str | os.PathLike, result, *, metadata: dict | None 
             extra = {"reflection": result.reflections[method],
                      _variant_layer_name(result.variant): result.composites[method]}
             save_trace(out.path(f"raster-ssr-{method}.exr"), trace, gbuffer.camera, extra_layers=extra,
-                       metadata=meta)
+                       metadata=meta, shape_names=gbuffer.shape_names)
             images.save_png(out.path(f"raster-composite-{method}.png"),
                             images.tonemap(result.composites[method], exposure=exposure))
         out.path("raster-timings.json").write_text(json.dumps(timings, indent=2) + "\n")
@@ -240,7 +256,7 @@ def write_report(directory: str | os.PathLike, scored) -> Path:
     from . import figures
     from .classes import CLASS_CODES
     from .errors import ORACLES
-    from .exr import write_exr
+    from .exr import common_attributes, write_exr
     from .report import write_html
 
     report, truth, gbuffer = scored.report, scored.truth, scored.gbuffer
@@ -274,9 +290,10 @@ def write_report(directory: str | os.PathLike, scored) -> Path:
             channels.update({f"error-{v.file_suffix}.Y": layers["error"][name] for name, v in VARIANTS.items()})
             channels.update({f"error-{name}.Y": layers["error"][name] for name in ORACLES})
             write_exr(out.path(f"errors-{method}.exr"), channels,
-                      {"kind": "errors", "scene": str(report.scene), "view": str(report.view),
-                       "method": method, "camera": camera.to_json(),
-                       "class_codes": json.dumps({str(k): list(v) for k, v in CLASS_CODES.items()})})
+                      common_attributes(camera, "errors", {
+                          "scene": str(report.scene), "view": str(report.view), "method": method,
+                          "shape_names": list(gbuffer.shape_names), "versions": versions(),
+                          "class_codes": {str(k): list(v) for k, v in CLASS_CODES.items()}}))
         with open(out.path("report.json"), "w") as f:
             json.dump(report.to_dict(), f, indent=1, allow_nan=False, default=_json_default)
         write_html(out.path("report.html"), report, pictures_written)

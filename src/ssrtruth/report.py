@@ -10,6 +10,7 @@ inside :func:`write_html`, so importing this module stays cheap.
 from __future__ import annotations
 
 import base64
+import dataclasses
 import math
 from dataclasses import dataclass
 from numbers import Real
@@ -18,13 +19,16 @@ from typing import NamedTuple
 import numpy as np
 
 from .buffers import GBuffer, Truth
+from .categories import Category
 from .classes import CATEGORY_NAMES, MISSES, OUTCOME_NAMES, Outcome
 from .figures import OUTCOME_ORDER, class_bar_chart_png, format_share, outcome_label, shared_error_scale
-from .metrics import (NONE_TOTAL, CameraSummary, DisplayTransform, Report, RoughnessSummary, SceneSummary,
-                      ShadingSummary, ShapeRoughness)
+from .metrics import (NONE_TOTAL, CameraSummary, CubemapSummary, DisplayTransform, Report, RoughnessSummary,
+                      SceneSummary, ShadingSummary, ShapeRoughness)
 from .vocabulary import FALLBACK_VARIANTS, METHODS, VARIANTS, variant_label, variant_with_fallback
 
-__all__ = ["ScoredView", "build_report", "scene_summary", "write_html", "MISSING", "GLOSSY_TRUTH_NOTE",
+__all__ = ["ScoredView", "build_report", "scene_summary", "setting_warnings", "trace_warnings", "cubemap_summary",
+           "write_html",
+           "MISSING", "BUDGET_WARNING_SHARE", "NO_LIGHT_WARNING", "GLOSSY_TRUTH_NOTE",
            "ORACLE_NOTE", "NOISE_FLOOR_NOTE", "SHADING_NOTE", "DISPLAY_NOTE", "ORACLE_LABELS"]
 
 #: What a missing value (None, NaN) renders as.
@@ -62,6 +66,12 @@ ORACLE_LABELS = {"oracle": "oracle (nearest pixel)", "oracle-3x3": "oracle (3\u0
 _NO_ORACLE = ("escaped", "offscreen")
 #: At most this many shapes are listed in the reflective-surfaces table.
 _SHAPES_LISTED = 12
+#: The step budget "binds" when it ends more than this share of the reflective pixels' rays on screen.
+BUDGET_WARNING_SHARE = 0.01
+#: Radiance below this on every valid pixel: the scene has no light reaching the camera.
+NO_LIGHT_RADIANCE = 1e-6
+#: The warning of a scene without light (every radiance 0).
+NO_LIGHT_WARNING = "the scene has no light reaching the camera: every radiance is 0, errors read 0"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -122,12 +132,16 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True) -> ScoredVi
     camera = gbuffer.camera
     results, shared = {}, {}
     for method, (trace, trace_meta) in inputs.traces.items():
-        results[method] = compare(gbuffer, truth, trace, cubemap, tolerance=tolerance,
-                                  blend_mode=trace_meta.get("blend", "fade"),
-                                  blur=float(trace_meta.get("blur", 0.0)), exposure=exposure,
-                                  shared=shared, perceptual=perceptual)
+        metrics, class_map, layers = compare(gbuffer, truth, trace, cubemap, tolerance=tolerance,
+                                             blend_mode=trace_meta.get("blend", "fade"),
+                                             blur=float(trace_meta.get("blur", 0.0)), exposure=exposure,
+                                             shared=shared, perceptual=perceptual)
+        if trace_meta.get("fallback") is not None:
+            metrics = dataclasses.replace(metrics, fallback=str(trace_meta["fallback"]))
+        results[method] = (metrics, class_map, layers)
     summary = scene_summary(gbuffer, meta)
     shading = meta.get("shading")
+    methods = {m: r[0] for m, r in results.items()}
     report = Report(
         scene=meta.get("scene"), view=meta.get("view"), scene_file=meta.get("scene_file"),
         size=(camera.width, camera.height),
@@ -138,7 +152,7 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True) -> ScoredVi
         versions=versions(),
         created=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         display_transform=DisplayTransform(exposure=exposure),
-        methods={m: r[0] for m, r in results.items()},
+        methods=methods,
         roughness=summary.roughness,
         defaults=summary.defaults,
         gbuffer_source=meta.get("gbuffer_source"),
@@ -146,8 +160,140 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True) -> ScoredVi
             {f"{m}/{v}": r[2]["error"][v] for m, r in results.items() for v in VARIANTS}, gbuffer.reflective),
         files=sorted(report_files(results)),
         shading=None if shading is None else ShadingSummary.from_dict(shading),
+        cubemap=cubemap_summary(cubemap),
+        warnings=setting_warnings(gbuffer, cubemap, methods),
     )
     return ScoredView(report=report, results=results, gbuffer=gbuffer, truth=truth, exposure=exposure)
+
+
+def cubemap_summary(cubemap) -> CubemapSummary | None:
+    """Size, probe and box proxy of a :class:`~ssrtruth.buffers.Cubemap` (None for None)."""
+    if cubemap is None:
+        return None
+    return CubemapSummary(size=cubemap.resolution, probe=[float(v) for v in cubemap.probe],
+                          proxy_min=[float(v) for v in cubemap.proxy_min],
+                          proxy_max=[float(v) for v in cubemap.proxy_max])
+
+
+def setting_warnings(gbuffer, cubemap, methods) -> list[str]:
+    """The settings that bind, or that make the numbers meaningless, one sentence each.
+
+    Parameters
+    ----------
+    gbuffer : GBuffer
+        Its ``valid``, ``color``, ``reflective``, ``position``, ``normal``,
+        ``shape_id``/``shape_names`` and ``camera``.
+    cubemap : Cubemap or None
+        Its ``probe`` and ``proxy_min``/``proxy_max`` (no probe checks without one).
+    methods : dict of str to MethodMetrics
+        Each method's ``params`` (the resolved ``max_steps``), ``fallback``
+        and ``shares``.
+
+    Returns
+    -------
+    list of str
+        In this order, each only where it applies:
+
+        * no light: the G-buffer colour is below :data:`NO_LIGHT_RADIANCE` on
+          every valid pixel (:data:`NO_LIGHT_WARNING`);
+        * the cubemap probe outside the box proxy (the scene's bounds), or
+          behind a planar reflective surface in view (under the floor);
+        * per method, the step budget ending more than
+          :data:`BUDGET_WARNING_SHARE` of the reflective pixels' rays on
+          screen (outcome ``none: budget``);
+        * per method, ``fallback`` ``none`` while some reflected rays escape
+          the scene (truth category ``escaped``): nothing fills them.
+
+    Flags are named as ``ssrtruth run`` spells them (``--max-steps``,
+    ``--fallback``, ``--probe``).
+    """
+    out = []
+    valid = np.asarray(gbuffer.valid, dtype=bool)
+    color = np.asarray(gbuffer.color)
+    if valid.any() and not np.any(np.abs(color[valid]) >= NO_LIGHT_RADIANCE):
+        out.append(NO_LIGHT_WARNING)
+    if cubemap is not None:
+        out += _probe_warnings(gbuffer, cubemap)
+    camera = gbuffer.camera
+    auto_budget = max(camera.width, camera.height)
+    budget_name = OUTCOME_NAMES[Outcome.BUDGET]
+    for method, metrics in methods.items():
+        share = float((metrics.shares.outcome or {}).get(budget_name) or 0.0)
+        line = _budget_warning(method, share, (metrics.params or {}).get("max_steps"), auto_budget)
+        if line:
+            out.append(line)
+        escaped = float((metrics.shares.category or {}).get(CATEGORY_NAMES[Category.ESCAPED]) or 0.0)
+        if metrics.fallback == "none" and escaped > 0:
+            out.append(f"{method}: --fallback none while {format_share(escaped)} of rays escape the scene: their "
+                       "reflection is black; use --fallback pccm or cm")
+    return out
+
+
+def trace_warnings(gbuffer, trace) -> list[str]:
+    """What :func:`setting_warnings` can tell from a trace alone (``ssrtruth trace``): the step budget
+    ending more than :data:`BUDGET_WARNING_SHARE` of the reflective pixels' rays on screen."""
+    from .vocabulary import EndReason
+
+    reflective = np.asarray(gbuffer.reflective, dtype=bool)
+    total = int(np.count_nonzero(reflective))
+    if not total:
+        return []
+    ended = np.count_nonzero(reflective & ~np.asarray(trace.hit, bool)
+                             & (np.asarray(trace.end_reason) == int(EndReason.BUDGET)))
+    camera = gbuffer.camera
+    line = _budget_warning(trace.method, ended / total, trace.params.max_steps, max(camera.width, camera.height))
+    return [line] if line else []
+
+
+def _budget_warning(method: str, share: float, steps, auto_budget: int) -> str | None:
+    """The budget warning of one method (None at or under :data:`BUDGET_WARNING_SHARE`)."""
+    if not share > BUDGET_WARNING_SHARE:
+        return None
+    if steps is None or steps == auto_budget:
+        return (f"{method}: the step budget (--max-steps auto: {auto_budget}, max(W, H)) ended "
+                f"{format_share(share)} of rays on screen; raise it with --max-steps N")
+    return (f"{method}: the step budget (--max-steps {steps}) ended {format_share(share)} of rays on screen; "
+            "raise it or use auto")
+
+
+def _vector(values) -> str:
+    return "(" + ", ".join(f"{float(v) if abs(float(v)) > 1e-9 else 0.0:.3g}" for v in values) + ")"
+
+
+def _probe_warnings(gbuffer, cubemap) -> list[str]:
+    """The probe outside the box proxy, or behind a planar reflective surface in view."""
+    probe = np.asarray(cubemap.probe, dtype=np.float64)
+    lo, hi = np.asarray(cubemap.proxy_min, np.float64), np.asarray(cubemap.proxy_max, np.float64)
+    extent = float(np.linalg.norm(hi - lo)) or 1.0
+    out = []
+    if np.any(probe < lo - 1e-6 * extent) or np.any(probe > hi + 1e-6 * extent):
+        out.append(f"the cubemap probe {_vector(probe)} is outside the scene's bounds {_vector(lo)} .. "
+                   f"{_vector(hi)}: the cubemap sees the scene from outside; move it with --probe X,Y,Z")
+    reflective = np.asarray(gbuffer.reflective, dtype=bool)
+    if not reflective.any():
+        return out
+    probe_view = (np.asarray(gbuffer.camera.view_matrix, np.float64) @ np.append(probe, 1.0))[:3]
+    shape_id = np.asarray(gbuffer.shape_id)
+    names = list(gbuffer.shape_names or ())
+    for shape in np.unique(shape_id[reflective]).tolist():
+        mask = reflective & (shape_id == shape)
+        if np.count_nonzero(mask) < 3:
+            continue
+        normals = np.asarray(gbuffer.normal, np.float64)[mask]
+        points = np.asarray(gbuffer.position, np.float64)[mask]
+        mean = normals.mean(axis=0)
+        if np.linalg.norm(mean) < 1e-9:
+            continue
+        mean /= np.linalg.norm(mean)
+        centre = points.mean(axis=0)
+        planar = (normals @ mean).min() > 0.999 and np.abs((points - centre) @ mean).max() < 1e-3 * extent
+        behind = float((probe_view - centre) @ mean)
+        if planar and behind < -1e-4 * extent:
+            name = names[shape] if 0 <= shape < len(names) else str(shape)
+            out.append(f"the cubemap probe {_vector(probe)} is under the reflective surface {name!r} "
+                       f"({-behind:.3g} behind its plane, away from the camera): the cubemap sees it from below; "
+                       "move it with --probe X,Y,Z")
+    return out
 
 
 def scene_summary(gbuffer, metadata: dict | None = None) -> SceneSummary:
@@ -256,7 +402,9 @@ def write_html(path, report: Report | dict, images: dict) -> None:
     :func:`ssrtruth.figures.class_bar_chart_png`; the table comparing the SSR
     methods appears when at least two have metrics; the "Scene" section (with
     :data:`GLOSSY_TRUTH_NOTE`) when the report has ``defaults``,
-    ``roughness`` or ``gbuffer_source``. The header states the shading
+    ``roughness`` or ``gbuffer_source``. The report's ``warnings`` come first,
+    in a box under the title; the header's table states the cubemap (size,
+    probe, box proxy) where the report has it. The header states the shading
     (:data:`SHADING_NOTE`) and the display transform (:data:`DISPLAY_NOTE`);
     each method's error tables have oracle rows (:data:`ORACLE_NOTE`) and a
     noise-floor row (:data:`NOISE_FLOOR_NOTE`).
@@ -287,7 +435,7 @@ def _environment():
                                      keep_trailing_newline=True)
     environment.filters.update(text=_text, number=_number, percent=_percent, seconds=_seconds,
                                share_of=_share_of, measure=_measure, change=_change, method_label=_method_label,
-                               variant_label=_estimate_label, parameters=_parameters)
+                               variant_label=_estimate_label, parameters=_parameters, vector=_vector_text)
     environment.globals.update(lookup=_lookup, variants=_variants, oracles=_oracles,
                                fallback_variants=_fallback_variants, confusion_table=_confusion_table,
                                classes_present=_classes_present)
@@ -371,6 +519,13 @@ def _change(first, second, kind: str) -> str:
     return format(difference, _CHANGE_FORMATS[kind])
 
 
+def _vector_text(values) -> str:
+    """``(x, y, z)`` of a list of numbers; anything else as text."""
+    if isinstance(values, (list, tuple)) and values and all(isinstance(v, Real) for v in values):
+        return _vector(values)
+    return _text(values)
+
+
 def _estimate_label(name: str) -> str:
     """Row label of a variant or an oracle."""
     return ORACLE_LABELS.get(name) or variant_label(name)
@@ -382,12 +537,12 @@ def _method_label(name: str) -> str:
 
 
 def _parameters(metrics: dict) -> list[str]:
-    """``name = value`` of a method's SSR parameters, blend, blur and (flattened) tolerance."""
+    """``name = value`` of a method's SSR parameters, fallback, blend, blur and (flattened) tolerance."""
     parts = []
     params = metrics.get("params")
     if isinstance(params, dict):
         parts.append(", ".join(f"{k} = {_text(v)}" for k, v in params.items()))
-    for key in ("blend", "blur"):
+    for key in ("fallback", "blend", "blur"):
         if key in metrics:
             parts.append(f"{key} = {_text(metrics[key])}")
     tolerance = metrics.get("tolerance")

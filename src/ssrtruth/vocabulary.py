@@ -183,7 +183,7 @@ FALLBACK_VARIANTS = tuple(name for name, v in VARIANTS.items() if v.fallback != 
 
 
 def _check(parameter: str, value, table: Mapping, what: str) -> str:
-    if value not in table:
+    if not isinstance(value, str) or value not in table:
         raise InputError.for_parameter(parameter, value, f"unknown {what} (choose {', '.join(table)})")
     return value
 
