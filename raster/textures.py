@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +24,7 @@ __all__ = ["DEPTH_BITS", "GBufferTextures", "depth_texture", "upload_image", "re
 DEPTH_BITS = {16: 0x81A5, 24: 0x81A6, 32: 0x8CAC}  # DEPTH_COMPONENT16, 24, 32F
 
 
+@functools.cache  # one library lookup per process, not one per depth texture
 def _gl_library():
     for name in ("libOpenGL.so.0", "libGL.so.1", ctypes.util.find_library("OpenGL"), ctypes.util.find_library("GL")):
         if not name:

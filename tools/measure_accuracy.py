@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import functools
 import json
 import math
 import os
@@ -165,6 +166,14 @@ class Case:
         return None
 
 
+@functools.cache
+def _scene(name: str):
+    """A bundled scene, loaded once per process (listing the cases and measuring them both need it)."""
+    from ssrtruth import gt
+
+    return gt.load_scene(name)
+
+
 def cases(seeds: int = SEEDS) -> list[Case]:
     """Every case the references hold (loads the bundled scenes)."""
     from ssrtruth.gt import ShadingOptions
@@ -174,7 +183,7 @@ def cases(seeds: int = SEEDS) -> list[Case]:
 
     out = []
     for name in gt.bundled_scenes():
-        scene = gt.load_scene(name)
+        scene = _scene(name)
         for view in scene.views:
             out.extend(Case(name, view, method, SIZE) for method in METHOD_NAMES)
             camera = gt.camera_for(scene, view)
@@ -210,17 +219,33 @@ def compare(gbuffer, truth, cubemap, method: str, shared: dict | None = None):
     return errors.compare(gbuffer, truth, result, cubemap, shared=shared, perceptual=False)
 
 
-def measure_case(case: Case, scene=None) -> dict:
-    """The record of one case: its settings and ``values`` (path -> ``{"kind", "value", ...}``)."""
-    from ssrtruth import gt
+class _LastRender:
+    """The last view rendered, with its ``shared`` dict for :func:`ssrtruth.errors.compare`:
+    the cases of one view and size follow each other, and each method reuses the render."""
 
-    scene = scene or gt.load_scene(case.scene)
+    def __init__(self):
+        self.key, self.value = None, None
+
+    def __call__(self, case: "Case", seed: int):
+        from ssrtruth import gt
+
+        key = (case.scene, case.view, tuple(case.size), case.cubemap, case.lighting, case.samples, seed)
+        if key != self.key:
+            self.key, self.value = None, None  # free the previous render first
+            render = gt.render(_scene(case.scene), view=case.view, size=case.size, cubemap_size=case.cubemap,
+                               shading=case.shading(seed))
+            self.key, self.value = key, (*render, {})
+        return self.value
+
+
+def measure_case(case: Case, render: _LastRender | None = None) -> dict:
+    """The record of one case: its settings and ``values`` (path -> ``{"kind", "value", ...}``)."""
+    render = render or _LastRender()
     started = time.perf_counter()
     runs, reflective = [], None
     for seed in range(case.seeds):
-        gbuffer, truth, cubemap = gt.render(scene, view=case.view, size=case.size, cubemap_size=case.cubemap,
-                                            shading=case.shading(seed))
-        metrics, _, _ = compare(gbuffer, truth, cubemap, case.method)
+        gbuffer, truth, cubemap, shared = render(case, seed)
+        metrics, _, _ = compare(gbuffer, truth, cubemap, case.method, shared=shared)
         runs.append(metric_values(metrics))
         reflective = metrics.to_dict()["counts"]["reflective"]
         del gbuffer, truth, cubemap, metrics
@@ -246,15 +271,13 @@ def measure_case(case: Case, scene=None) -> dict:
 
 def measure(selected: list[Case] | None = None, *, log=sys.stderr) -> dict:
     """The ``cases`` of a references file: every case measured."""
-    from ssrtruth import backend, gt
+    from ssrtruth import backend
 
     backend.init()
-    scenes = {}
+    render = _LastRender()
     out = {}
     for case in selected if selected is not None else cases():
-        if case.scene not in scenes:
-            scenes[case.scene] = gt.load_scene(case.scene)
-        record = measure_case(case, scenes[case.scene])
+        record = measure_case(case, render)
         out[case.key] = record
         print(f"{case.key}: {record['seconds']:.1f} s", file=log, flush=True)
     return out
@@ -269,19 +292,11 @@ def _git(*args: str) -> str | None:
     return done.stdout.rstrip("\n") if done.returncode == 0 else None  # porcelain lines start with a space
 
 
-def _version(distribution: str) -> str | None:
-    from importlib import metadata
-
-    try:
-        return metadata.version(distribution)
-    except metadata.PackageNotFoundError:
-        return None
-
-
 def provenance(argv: list[str] | None = None) -> dict:
     """Where and how the values were measured (call after :func:`measure`: the variant is chosen then)."""
     from ssrtruth import backend
     from ssrtruth.classes import ErrorTolerance
+    from ssrtruth.outputs import versions
     from ssrtruth.ssr_params import SSRParams
 
     status = _git("status", "--porcelain")
@@ -291,7 +306,7 @@ def provenance(argv: list[str] | None = None) -> dict:
         "commit": _git("rev-parse", "HEAD"),
         "dirty": bool(changed) if status is not None else None,
         "changed": changed,
-        "versions": {name: _version(name) for name in ("ssrtruth", "mitsuba", "drjit", "numpy")},
+        "versions": versions(),
         "python": platform.python_version(),
         "variant": backend.variant(),
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),

@@ -215,8 +215,12 @@ def _class_codes() -> tuple[dict, dict, list]:
     return cells, categories, [code for codes in categories.values() for code in codes]
 
 
+#: Class codes per cell (category -> outcome), per category, and of every reflective class.
+_CELL_CODES, _CATEGORY_CODES, _EVERY_CODE = _class_codes()
+
+
 def _variant_error(sums: _Sums, data_range: float) -> VariantError:
-    cells, categories, every = _class_codes()
+    cells, categories, every = _CELL_CODES, _CATEGORY_CODES, _EVERY_CODE
     return VariantError(all=_stats(sums, every, data_range),
                         category={name: _stats(sums, codes, data_range) for name, codes in categories.items()},
                         cells={name: {outcome: _stats(sums, codes, data_range) for outcome, codes in row.items()}
@@ -233,7 +237,7 @@ def _noise_floor(per_pixel: np.ndarray, codes: np.ndarray) -> NoiseFloor:
         value = float(sums[code_list].sum()) / n if n else math.nan
         return value if math.isfinite(value) else None
 
-    cells, categories, every = _class_codes()
+    cells, categories, every = _CELL_CODES, _CATEGORY_CODES, _EVERY_CODE
     return NoiseFloor(all=mean(every), category={name: mean(codes) for name, codes in categories.items()},
                       cells={name: {outcome: mean(codes) for outcome, codes in row.items()}
                              for name, row in cells.items()})
@@ -304,7 +308,8 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         default :func:`ssrtruth.images.auto_exposure` of the truth's composite.
     shared : dict, optional
         One dict passed to every call on the same view: what does not depend
-        on the SSR method (the fallbacks and their composite metrics) is
+        on the SSR method (the fallbacks, their composite metrics and the
+        oracles; so pass one ``tolerance`` to every call sharing it) is
         computed once.
     perceptual : bool
         Compute SSIM and FLIP (the slowest metrics).
@@ -342,16 +347,18 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
     resolved = resolve_variants(gbuffer, trace, cubemap, blend_mode=blend_mode, blur=blur,
                                 fallbacks=shared["fallbacks"])
     reflective = gbuffer.reflective
-    category, outcome = classes.category, classes.outcome
+    category = classes.category
     total = int(reflective.sum())
 
-    outcome_counts = {name: int(np.sum(reflective & (outcome == o))) for o, name in OUTCOME_NAMES.items()}
+    # Every count from one histogram of the class codes (0 off the reflective pixels).
+    pixels_per_code = np.bincount(classes.code.ravel().astype(np.int64), minlength=_CODES)
+    confusion = {cname: {oname: int(pixels_per_code[10 * c + o]) for o, oname in OUTCOME_NAMES.items()}
+                 for c, cname in CATEGORY_NAMES.items()}
+    outcome_counts = {name: sum(row[name] for row in confusion.values()) for name in OUTCOME_NAMES.values()}
     outcome_counts[NONE_TOTAL] = sum(outcome_counts[OUTCOME_NAMES[o]] for o in MISSES)
     counts = {"reflective": total,
-              "category": {name: int(np.sum(category == c)) for c, name in CATEGORY_NAMES.items()},
+              "category": {cname: sum(row.values()) for cname, row in confusion.items()},
               "outcome": outcome_counts}
-    confusion = {cname: {oname: int(np.sum((category == c) & (outcome == o) & reflective))
-                         for o, oname in OUTCOME_NAMES.items()} for c, cname in CATEGORY_NAMES.items()}
     shares = {"category": {k: (v / total if total else 0.0) for k, v in counts["category"].items()},
               "outcome": {k: (v / total if total else 0.0) for k, v in counts["outcome"].items()}}
 
@@ -379,10 +386,13 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         reflection_error[variant], sums, errors[variant], shown[variant] = measure(
             resolved.reflection[variant], resolved.composite[variant], None)
         absolute_sums[variant] = sums.absolute
-    # No oracle where the truth's hit is not on screen (like SSR, it has nothing there).
-    on_screen = reflective & (category != Category.ESCAPED) & (category != Category.OFFSCREEN)
-    oracles = {name: oracle_reflection(gbuffer, truth, neighbourhood=side, mask=on_screen)
-               for name, side in ORACLES.items()}
+    # No oracle where the truth's hit is not on screen (like SSR, it has nothing there). The
+    # categories, hence the oracles, do not depend on the SSR method: computed once per `shared`.
+    if "oracles" not in shared:
+        on_screen = reflective & (category != Category.ESCAPED) & (category != Category.OFFSCREEN)
+        shared["oracles"] = {name: oracle_reflection(gbuffer, truth, neighbourhood=side, mask=on_screen)
+                             for name, side in ORACLES.items()}
+    oracles = shared["oracles"]
     for name, oracle in oracles.items():
         oracle_composite = composite_of(gbuffer.color, oracle.reflection, truth.fresnel, reflective)
         reflection_error[name], _, errors[name], _ = measure(oracle.reflection, oracle_composite, oracle.defined)
@@ -392,12 +402,10 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
     recovered = {}
     for variant in FALLBACK_VARIANTS:
         per_category = {}
-        for c, cname in CATEGORY_NAMES.items():
-            cell = [10 * c + o for o in Outcome]
+        # "all": every code above 0 (the reflective ones), summed as one slice.
+        for cname, cell in (*_CATEGORY_CODES.items(), ("all", slice(1, None))):
             base = float(absolute_sums["ssr"][cell].sum())
             per_category[cname] = None if base == 0 else float((base - absolute_sums[variant][cell].sum()) / base)
-        base = float(absolute_sums["ssr"][1:].sum())
-        per_category["all"] = None if base == 0 else float((base - absolute_sums[variant][1:].sum()) / base)
         recovered[variant] = per_category
 
     from concurrent.futures import ThreadPoolExecutor

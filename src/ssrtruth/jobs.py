@@ -75,6 +75,19 @@ def _shading_options(samples: int | None):
     return ShadingOptions(samples=DEFAULT_SAMPLES if samples is None else check_samples(samples))
 
 
+def _render_ground_truth(chosen: LoadedView, *, size, mirror, probe, cubemap_size: int, options):
+    """G-buffer, truth and cubemap of the chosen view, and the metadata every output of the render carries."""
+    from .gt import render
+    from .outputs import ground_truth_metadata
+
+    gbuffer, truth, cubemap = render(chosen.scene, view=chosen.view, size=size, mirror=mirror,
+                                     probe=probe, cubemap_size=cubemap_size, shading=options)
+    metadata = ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror, truth=truth,
+                                     shading={"samples": options.samples,
+                                              "environment_lighting": chosen.scene.environment_lighting})
+    return gbuffer, truth, cubemap, metadata
+
+
 def _check_cubemap_size(cubemap_size: int) -> None:
     if isinstance(cubemap_size, bool) or not isinstance(cubemap_size, int) or not 1 <= cubemap_size <= 4096:
         raise InputError.for_parameter("cubemap_size", cubemap_size, "must be an integer between 1 and 4096")
@@ -122,8 +135,7 @@ def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None 
     """
     from . import backend
     from .atomic import prepare_output_dir
-    from .gt import render
-    from .outputs import GROUND_TRUTH_FILES, ground_truth_metadata, write_ground_truth
+    from .outputs import GROUND_TRUTH_FILES, write_ground_truth
 
     options = _shading_options(samples)
     prepare_output_dir(output, create=False)  # fail before the long work, not after
@@ -131,12 +143,9 @@ def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None 
     probe = _check_probe(probe)
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
     log.info(f"variant {backend.variant()}, view {chosen.view!r}, {chosen.camera.width}x{chosen.camera.height}")
-    gbuffer, truth, cubemap = render(chosen.scene, view=chosen.view, size=size, mirror=mirror, probe=probe,
-                                     cubemap_size=cubemap_size, shading=options)
+    gbuffer, truth, cubemap, metadata = _render_ground_truth(chosen, size=size, mirror=mirror, probe=probe,
+                                                             cubemap_size=cubemap_size, options=options)
     log.info(f"writing {output}")
-    metadata = ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror, truth=truth,
-                                     shading={"samples": options.samples,
-                                              "environment_lighting": chosen.scene.environment_lighting})
     _announce_replacements(output, GROUND_TRUTH_FILES)
     written = write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata)
     reflective = int(gbuffer.reflective.sum())
@@ -393,8 +402,7 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
     """
     from .atomic import prepare_output_dir
     from .fallback import fallback_layers
-    from .gt import render
-    from .outputs import ground_truth_metadata, write_ground_truth
+    from .outputs import write_ground_truth
     from .ssr_params import SSRParams
     from .vocabulary import check_methods
 
@@ -411,11 +419,8 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
     prepare_output_dir(output, create=False)
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
     log.info(f"rendering the ground truth of view {chosen.view!r} ({chosen.camera.width}x{chosen.camera.height})")
-    gbuffer, truth, cubemap = render(chosen.scene, view=chosen.view, size=size, mirror=mirror, probe=probe,
-                                     cubemap_size=cubemap_size, shading=options)
-    metadata = ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror, truth=truth,
-                                     shading={"samples": options.samples,
-                                              "environment_lighting": chosen.scene.environment_lighting})
+    gbuffer, truth, cubemap, metadata = _render_ground_truth(chosen, size=size, mirror=mirror, probe=probe,
+                                                             cubemap_size=cubemap_size, options=options)
     if gbuffer_source == "raster":
         gbuffer, source = _raster_gbuffer(chosen, size, gbuffer, cubemap, mirror=mirror, depth_bits=depth_bits)
         metadata["gbuffer_source"] = source

@@ -292,11 +292,12 @@ def write_report(directory: str | os.PathLike, scored) -> Path:
             write_exr(out.path(f"errors-{method}.exr"), channels,
                       common_attributes(camera, "errors", {
                           "scene": str(report.scene), "view": str(report.view), "method": method,
-                          "shape_names": list(gbuffer.shape_names), "versions": versions(),
+                          "shape_names": list(gbuffer.shape_names), "versions": dict(report.versions),
                           "class_codes": {str(k): list(v) for k, v in CLASS_CODES.items()}}))
+        data = report.to_dict()  # serialised once, for the JSON and the page
         with open(out.path("report.json"), "w") as f:
-            json.dump(report.to_dict(), f, indent=1, allow_nan=False, default=_json_default)
-        write_html(out.path("report.html"), report, pictures_written)
+            json.dump(data, f, indent=1, allow_nan=False, default=_json_default)
+        write_html(out.path("report.html"), data, pictures_written)
     return Path(directory) / "report.html"
 
 
