@@ -35,6 +35,10 @@ __all__ = ["MESH_SUFFIXES", "load_mesh_file", "place_room_camera", "CameraChoice
 MESH_SUFFIXES = (".obj", ".ply", ".gltf", ".glb")
 #: Film of the camera added to mesh files, (width, height) pixels.
 FILM_SIZE = (1280, 720)
+#: A shape is flat when its height is at most this fraction of its largest side ...
+FLAT_RATIO = 1e-2
+#: ... and at the floor's level within this fraction of the scene's height from the bottom.
+FLOOR_BAND = 0.05
 
 
 @dataclass(frozen=True)
@@ -337,6 +341,15 @@ class _Object:
     face_normals: np.ndarray   # (F, 3) unit, from the winding
     areas: np.ndarray          # (F,)
 
+    @classmethod
+    def from_faces(cls, name: str, vertices: np.ndarray, faces: np.ndarray, bsdf, normals, texcoords) -> _Object:
+        """An object whose face normals and areas are computed from its triangles (zero-area faces kept)."""
+        triangles = vertices[faces]
+        cross = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+        areas = 0.5 * np.linalg.norm(cross, axis=1)
+        return cls(name, vertices, faces, bsdf, normals, texcoords, cross / np.maximum(2.0 * areas, 1e-300)[:, None],
+                   areas)
+
     def subset(self, mask: np.ndarray, name: str) -> _Object:
         """The faces where ``mask`` holds, with only the vertices they use."""
         used, local = np.unique(self.faces[mask], return_inverse=True)
@@ -357,17 +370,13 @@ def _checked_objects(path: Path, parts: list[_Part]) -> list[_Object]:
                              f"({int(bad.sum())} of {len(vertices)} vertices, the first at index {int(np.argmax(bad))})")
         if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
             raise InputError(f"scene {path}: object {part.name!r} has face indices outside its {len(vertices)} vertices")
-        triangles = vertices[faces]
-        cross = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
-        areas = 0.5 * np.linalg.norm(cross, axis=1)
-        keep = areas > 0  # degenerate (zero-area) faces only: tiny ones are real geometry
+        whole = _Object.from_faces(str(part.name), vertices, faces, part.bsdf, _checked_normals(path, part),
+                                   None if part.texcoords is None else np.asarray(part.texcoords, np.float64))
+        keep = whole.areas > 0  # degenerate (zero-area) faces only: tiny ones are real geometry
         total += len(faces)
         dropped += int(np.count_nonzero(~keep))
         if not keep.any():
             continue  # only degenerate faces
-        whole = _Object(str(part.name), vertices, faces, part.bsdf, _checked_normals(path, part),
-                        None if part.texcoords is None else np.asarray(part.texcoords, np.float64),
-                        cross / np.maximum(2.0 * areas, 1e-300)[:, None], areas)
         # Only the vertices faces use: PLY scans carry stray ones, and Mitsuba's
         # bounds of a shape (the cubemap probe's) count every vertex.
         objects.append(whole.subset(keep, whole.name))
@@ -434,7 +443,7 @@ def _split_floor(objects: list[_Object], lo: np.ndarray, hi: np.ndarray, taken: 
         centroid_y = o.vertices[o.faces][:, :, 1].mean(axis=1)
         # Facing up: a room's faces face inwards (:func:`_closed_room`), and
         # the down-facing soles of furniture at that level are no floor.
-        low = (o.face_normals[:, 1] > 0.9) & (centroid_y <= lo[1] + 0.05 * height)
+        low = (o.face_normals[:, 1] > 0.9) & (centroid_y <= lo[1] + FLOOR_BAND * height)
         candidates.append((index, centroid_y, low))
     if not candidates:
         return []
@@ -487,10 +496,10 @@ def find_floor(objects: list[_Object], lo, hi, taken: set, *, flat_shapes=()) ->
     extent = hi - lo
     floors = list(flat_shapes)
     for o in objects:
-        flat = np.ptp(o.vertices[:, 1]) <= 1e-2 * max(float(np.ptp(o.vertices, axis=0).max()), 1e-30)
+        flat = np.ptp(o.vertices[:, 1]) <= FLAT_RATIO * max(float(np.ptp(o.vertices, axis=0).max()), 1e-30)
         if flat:
             horizontal = np.abs(o.face_normals[:, 1]) > 0.9
-            low = o.vertices[o.faces][:, :, 1].mean(axis=1) <= lo[1] + 0.05 * extent[1]
+            low = o.vertices[o.faces][:, :, 1].mean(axis=1) <= lo[1] + FLOOR_BAND * extent[1]
             floors.append((float(o.areas[horizontal & low].sum()), o.name))
     area, floor = max(floors, default=(0.0, None))
     if floor is not None and area >= 0.25 * extent[0] * extent[2]:

@@ -219,7 +219,7 @@ def _mirror_floor(text: str, mitsuba_scene, names, views):
     BSDFs, emitters and sensors kept). Returns (scene, names, mirror names, defaults)."""
     import mitsuba as mi
 
-    from .meshes import _mitsuba_mesh, _Object
+    from .meshes import FLAT_RATIO, FLOOR_BAND, _mitsuba_mesh, _Object
 
     bbox = mitsuba_scene.bbox()
     lo, hi = np.array(bbox.min, dtype=np.float64), np.array(bbox.max, dtype=np.float64)
@@ -231,24 +231,20 @@ def _mirror_floor(text: str, mitsuba_scene, names, views):
         if not shape.is_mesh() or shape.has_mesh_attributes():
             low = np.array(shape.bbox().min, dtype=np.float64)
             size = np.array(shape.bbox().max, dtype=np.float64) - low
-            if size[1] <= 1e-2 * max(float(size.max()), 1e-30) and low[1] <= lo[1] + 0.05 * (hi - lo)[1]:
+            if size[1] <= FLAT_RATIO * max(float(size.max()), 1e-30) and low[1] <= lo[1] + FLOOR_BAND * (hi - lo)[1]:
                 flat_shapes.append((float(np.asarray(shape.surface_area()).ravel()[0]), name))
             continue
         vertices = np.asarray(shape.vertex_positions_buffer().numpy(), np.float64).reshape(-1, 3)
         faces = np.asarray(shape.faces_buffer().numpy(), np.int64).reshape(-1, 3)
         if not len(faces):
             continue
-        triangles = vertices[faces]
-        cross = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
-        areas = 0.5 * np.linalg.norm(cross, axis=1)
         normals = (np.asarray(shape.vertex_normals_buffer().numpy(), np.float64).reshape(-1, 3)
                    if shape.has_vertex_normals() else None)
         texcoords = None
         if shape.has_vertex_texcoords():  # Mitsuba's v runs down; _mitsuba_mesh flips it back
             uv = np.asarray(shape.vertex_texcoords_buffer().numpy(), np.float64).reshape(-1, 2)
             texcoords = np.column_stack([uv[:, 0], 1.0 - uv[:, 1]])
-        objects.append(_Object(name, vertices, faces, shape.bsdf(), normals, texcoords,
-                               cross / np.maximum(2.0 * areas, 1e-300)[:, None], areas))
+        objects.append(_Object.from_faces(name, vertices, faces, shape.bsdf(), normals, texcoords))
         sources.append(index)
     before = list(objects)
     taken = set(names)
