@@ -5,7 +5,7 @@
 #   libLLVM >= 16 is present (or DRJIT_LIBLLVM_PATH is not set to one).
 # - The moderngl pipeline needs EGL and Mesa's llvmpipe driver for a headless GL
 #   context on machines without a GPU (libegl1, libegl-mesa0, libgl1-mesa-dri).
-# - The report's browser test needs Debian's chromium.
+# - The report's browser test needs Debian's chromium and chromium-driver.
 set -eu
 packages=""
 
@@ -32,6 +32,8 @@ have_lib dri/swrast_dri.so || packages="$packages libgl1-mesa-dri"
 have_lib libOpenGL.so.0 || packages="$packages libopengl0"
 # The HTML report is tested in a real browser: Debian's Chromium, headless.
 [ -x /usr/bin/chromium ] || packages="$packages chromium"
+# Selenium drives it through Debian's ChromeDriver (no download at test time).
+[ -x /usr/bin/chromedriver ] || packages="$packages chromium-driver"
 
 [ -n "$packages" ] || exit 0
 echo "ssrtruth setup: installing Debian packages:$packages" >&2

@@ -253,38 +253,20 @@ def write_report(directory: str | os.PathLike, scored) -> Path:
     """
     import json
 
-    from . import figures
     from .classes import CLASS_CODES
     from .errors import ORACLES
     from .exr import common_attributes, write_exr
-    from .report import write_html
+    from .report import write_pages
 
-    report, truth, gbuffer = scored.report, scored.truth, scored.gbuffer
-    reflective, vmax, camera = gbuffer.reflective, report.error_scale, gbuffer.camera
-    methods = scored.methods
-    ssr_variants = [name for name, v in VARIANTS.items() if v.uses_ssr]
-    existing = existing_outputs(directory, report_files(methods))
+    report, gbuffer = scored.report, scored.gbuffer
+    camera = gbuffer.camera
+    existing = existing_outputs(directory, report_files(scored.methods))
     if existing:
         import logging
 
         logging.getLogger("ssrtruth").info(f"replacing {len(existing)} earlier files in {directory}")
     with OutputSet(prepare_output_dir(directory, name="directory")) as out:
-        pictures_written = {}
         for method, (_, classes, layers) in scored.results.items():
-            path = out.path(f"classes-{method}.png")
-            figures.save_class_map(path, classes, title=f"{report.scene} / {report.view}: {method}")
-            pictures_written[f"classes ({method})"] = path
-            path = out.path(f"panels-{method}.png")
-            figures.save_panels(path, truth=truth.composite,
-                                variants={v: layers["composite"][v] for v in ssr_variants},
-                                error=layers["error"]["ssr"], reflective=reflective, exposure=scored.exposure,
-                                vmax=vmax)
-            pictures_written[f"panels ({method})"] = path
-            for name, variant in VARIANTS.items():
-                path = out.path(f"error-{method}-{variant.file_suffix}.png")
-                figures.save_error_heatmap(path, layers["error"][name], reflective, vmax=vmax,
-                                           title=f"{method}: {name}")
-                pictures_written[f"error of {name} ({method})"] = path
             channels = {"class.I": classes.code.astype(np.uint32), "category.I": classes.category.astype(np.uint32),
                         "outcome.I": classes.outcome.astype(np.uint32)}
             channels.update({f"error-{v.file_suffix}.Y": layers["error"][name] for name, v in VARIANTS.items()})
@@ -297,7 +279,7 @@ def write_report(directory: str | os.PathLike, scored) -> Path:
         data = report.to_dict()  # serialised once, for the JSON and the page
         with open(out.path("report.json"), "w") as f:
             json.dump(data, f, indent=1, allow_nan=False, default=_json_default)
-        write_html(out.path("report.html"), data, pictures_written)
+        write_pages(out.path, scored, data)  # the pictures and report.html
     return Path(directory) / "report.html"
 
 

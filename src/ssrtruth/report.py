@@ -379,6 +379,40 @@ _MIME_SIGNATURES = ((b"\x89PNG\r\n\x1a\n", "image/png"), (b"\xff\xd8\xff", "imag
                     (b"GIF87a", "image/gif"), (b"GIF89a", "image/gif"))
 
 
+def write_pages(path_of, scored: ScoredView, data: dict) -> None:
+    """Write the report's pictures and ``report.html`` (the files of
+    :func:`ssrtruth.outputs.report_files` but the EXRs and the JSON).
+
+    Parameters
+    ----------
+    path_of : callable
+        File name -> the path to write it at (``OutputSet.path``: a
+        temporary published with the command's other outputs).
+    scored : ScoredView
+    data : dict
+        ``scored.report.to_dict()`` (serialised once by the caller).
+    """
+    from . import figures
+
+    report, truth, gbuffer = scored.report, scored.truth, scored.gbuffer
+    reflective, vmax = gbuffer.reflective, report.error_scale
+    ssr_variants = [name for name, v in VARIANTS.items() if v.uses_ssr]
+    pictures = {}
+    for method, (_, classes, layers) in scored.results.items():
+        path = path_of(f"classes-{method}.png")
+        figures.save_class_map(path, classes, title=f"{report.scene} / {report.view}: {method}")
+        pictures[f"classes ({method})"] = path
+        path = path_of(f"panels-{method}.png")
+        figures.save_panels(path, truth=truth.composite, variants={v: layers["composite"][v] for v in ssr_variants},
+                            error=layers["error"]["ssr"], reflective=reflective, exposure=scored.exposure, vmax=vmax)
+        pictures[f"panels ({method})"] = path
+        for name, variant in VARIANTS.items():
+            path = path_of(f"error-{method}-{variant.file_suffix}.png")
+            figures.save_error_heatmap(path, layers["error"][name], reflective, vmax=vmax, title=f"{method}: {name}")
+            pictures[f"error of {name} ({method})"] = path
+    write_html(path_of("report.html"), data, pictures)
+
+
 def write_html(path, report: Report | dict, images: dict) -> None:
     """Write one self-contained HTML page of a report (opens offline).
 
