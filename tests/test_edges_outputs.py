@@ -5,6 +5,7 @@ holds, byte-identical reruns and previews that emitters do not darken."""
 from __future__ import annotations
 
 import errno
+import json
 
 import numpy as np
 import pytest
@@ -208,8 +209,14 @@ def test_reruns_are_byte_identical(twice):
     timing = {"ssr-screen-timing.json", "ssr-view-timing.json"}  # the trace's wall time: allowed to differ
     assert timing <= set(names)
     for name in names:
-        if name not in timing:
+        if name not in timing and name != "manifest.json":
             assert (first / name).read_bytes() == (second / name).read_bytes(), name
+    # The manifest differs only in the timing files' sizes.
+    manifests = [json.loads((folder / "manifest.json").read_text()) for folder in twice]
+    for manifest in manifests:
+        for name in timing:
+            manifest["files"].pop(name)
+    assert manifests[0] == manifests[1]
 
 
 @pytest.mark.mitsuba

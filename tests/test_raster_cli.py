@@ -13,6 +13,7 @@ from test_cli_errors import assert_nothing_written, assert_one_line_error, run_c
 
 
 @pytest.mark.slow  # a whole raster pipeline through the CLI
+@pytest.mark.mitsuba  # the pipeline draws the scene Mitsuba loaded
 def test_raster_command_writes_buffers_results_and_timings(gl_context, capsys, tmp_path):
     from ssrtruth import exr
     from ssrtruth.outputs import raster_files
@@ -21,7 +22,7 @@ def test_raster_command_writes_buffers_results_and_timings(gl_context, capsys, t
     code, stdout, err = run_cli(capsys, "raster", "mirror-sphere", "--size", "96x54", "--frames", "3",
                                 "--depth-bits", "16", "-q", "-o", out)
     assert code == 0, err
-    assert sorted(p.name for p in out.iterdir()) == sorted(raster_files(["screen", "view"]))
+    assert sorted(p.name for p in out.iterdir()) == sorted([*raster_files(["screen", "view"]), "manifest.json"])
     assert "llvmpipe" in stdout or "renderer:" in stdout
     timings = json.loads((out / "raster-timings.json").read_text())
     for name in ("gbuffer", "resolve", "ssr-screen", "ssr-view", "composite-screen", "composite-view"):

@@ -177,7 +177,7 @@ def _cmd_run(args) -> int:
     from .jobs import DEFAULT_OUTPUT, run
 
     html, report = run(args.scene, view=args.view, size=_size(args), methods=args.method, mirror=args.mirror,
-                       output=args.output or DEFAULT_OUTPUT, perceptual=not args.fast, camera=_camera_choice(args),
+                       output=DEFAULT_OUTPUT if args.output is None else args.output, perceptual=not args.fast, camera=_camera_choice(args),
                        mirror_floor=args.mirror_floor, gbuffer_source=args.gbuffer, depth_bits=args.depth_bits,
                        samples=args.samples, params=_ssr_params(args), fallback=args.fallback, blend=args.blend,
                        blur=args.blur, cubemap_size=args.cubemap_size, probe=_probe(args))

@@ -184,9 +184,18 @@ def _check_resolve_options(fallback: str, blend: str, blur: float) -> None:
 
 
 def _trace_and_write(directory, gbuffer, cubemap, metadata: dict, *, method: str, params, fallback: str,
-                     blend: str, blur: float, fallbacks=None, warn: bool = False) -> list[Path]:
+                     blend: str, blur: float, fallbacks=None, warn: bool = False, out=None):
     """Trace one method, resolve every variant and write ``ssr-<method>.exr`` with its previews
-    (with ``warn``, the settings that bind are logged at WARNING: :func:`ssrtruth.report.trace_warnings`)."""
+    (into the publication ``out`` when given; with ``warn``, the settings that bind are logged at
+    WARNING: :func:`ssrtruth.report.trace_warnings`).
+
+    Returns
+    -------
+    trace : Trace
+    metadata : dict
+        What the trace's EXR header says of how it was resolved (``blend``, ``blur``, ``fallback``).
+    written : list of Path
+    """
     from .fallback import resolve_variants
     from .outputs import trace_files, write_trace
     from .ssr import trace
@@ -202,8 +211,9 @@ def _trace_and_write(directory, gbuffer, cubemap, metadata: dict, *, method: str
             log.warning(line)
     resolved = resolve_variants(gbuffer, result, cubemap, blend_mode=blend, blur=blur, fallbacks=fallbacks)
     _announce_replacements(directory, trace_files(method))
-    return write_trace(directory, gbuffer, result, resolved, fallback=fallback,
-                       metadata=dict(metadata, blend=blend, blur=blur))
+    trace_metadata = dict(metadata, blend=blend, blur=blur)
+    written = write_trace(directory, gbuffer, result, resolved, fallback=fallback, metadata=trace_metadata, out=out)
+    return result, dict(trace_metadata, fallback=fallback), written
 
 
 def trace_directory(directory: str | os.PathLike, *, method: str = "screen", params=None, fallback: str = "pccm",
@@ -234,6 +244,7 @@ def trace_directory(directory: str | os.PathLike, *, method: str = "screen", par
     put it, and the warnings that need the truth, in the report.
     """
     from . import exr
+    from .atomic import check_published
     from .ssr_params import SSRParams
     from .vocabulary import check_method
 
@@ -245,10 +256,12 @@ def trace_directory(directory: str | os.PathLike, *, method: str = "screen", par
     gbuffer, meta = exr.load_gbuffer(directory / "gbuffer.exr")
     cubemap, cube_meta = exr.load_cubemap(directory / "cubemap.exr")
     _check_same_render(directory, {k: meta.get(k) for k in ("scene", "view", "camera")}, {"cubemap.exr": cube_meta})
+    # After the headers' checks, which say more where the files disagree.
+    check_published(directory, ["gbuffer.exr", "cubemap.exr"])
     metadata = {key: meta[key] for key in ("scene", "scene_file", "view", "mirror", "preview_exposure", "shading")
                 if key in meta}
     return _trace_and_write(directory, gbuffer, cubemap, metadata, method=method, params=params, fallback=fallback,
-                            blend=blend, blur=blur, warn=True)
+                            blend=blend, blur=blur, warn=True)[2]
 
 
 @dataclass(eq=False)
@@ -267,6 +280,7 @@ def load_render_directory(directory: str | os.PathLike, methods: Sequence[str] |
     """Read ``gbuffer.exr``, ``truth.exr``, ``cubemap.exr`` and the ``ssr-<method>.exr`` of ``methods``
     (default: every method traced there), checking that they belong together."""
     from . import exr
+    from .atomic import check_published
     from .vocabulary import METHODS, check_methods
 
     directory = _check_directory(directory)
@@ -293,6 +307,8 @@ def load_render_directory(directory: str | os.PathLike, methods: Sequence[str] |
                                          **{f"ssr-{m}.exr": t[1] for m, t in traces.items()}})
     if truth.hit.shape != gbuffer.reflective.shape:
         raise InputError(f"{directory / 'truth.exr'}: size differs from gbuffer.exr's")
+    # After the headers' checks, which say more where the files disagree.
+    check_published(directory, ["gbuffer.exr", "truth.exr", "cubemap.exr", *(f"ssr-{m}.exr" for m in traces)])
     return RenderDirectory(directory=directory, gbuffer=gbuffer, metadata=meta, truth=truth, cubemap=cubemap,
                            traces=traces)
 
@@ -402,7 +418,8 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
     """
     from .atomic import prepare_output_dir
     from .fallback import fallback_layers
-    from .outputs import write_ground_truth
+    from .outputs import publication, render_metadata, write_ground_truth, write_report
+    from .report import build_report
     from .ssr_params import SSRParams
     from .vocabulary import check_methods
 
@@ -424,9 +441,24 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
     if gbuffer_source == "raster":
         gbuffer, source = _raster_gbuffer(chosen, size, gbuffer, cubemap, mirror=mirror, depth_bits=depth_bits)
         metadata["gbuffer_source"] = source
-    write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata)
-    fallbacks = fallback_layers(gbuffer, cubemap)
-    for method in methods:
-        _trace_and_write(output, gbuffer, cubemap, metadata, method=method, params=params, fallback=fallback,
-                         blend=blend, blur=blur, fallbacks=fallbacks)
-    return compare_directory(output, methods, perceptual=perceptual)
+    metadata = render_metadata(gbuffer, truth, metadata)
+    # One publish for the whole command: a run killed at any stage leaves the directory as it was.
+    with publication(output, "run") as out:
+        write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata, out=out)
+        fallbacks = fallback_layers(gbuffer, cubemap)
+        traces = {}
+        for method in methods:
+            trace, trace_metadata, _ = _trace_and_write(output, gbuffer, cubemap, metadata, method=method,
+                                                        params=params, fallback=fallback, blend=blend, blur=blur,
+                                                        fallbacks=fallbacks, out=out)
+            traces[method] = (trace, trace_metadata)
+        # Scored from memory: the arrays are those just written (float32 round-trips exactly).
+        inputs = RenderDirectory(directory=Path(output), gbuffer=gbuffer, metadata=metadata, truth=truth,
+                                 cubemap=cubemap, traces=traces)
+        for method in methods:
+            log.info(f"comparing {method} with the truth")
+        scored = build_report(inputs, perceptual=perceptual)
+        log.info(f"writing the report into {output}")
+        html = write_report(output, scored, out=out)
+        log.info(f"publishing {len(out.planned)} files into {output}")
+    return html, scored.report

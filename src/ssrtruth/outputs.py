@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,8 @@ from .exr import save_cubemap, save_gbuffer, save_truth
 from .vocabulary import VARIANTS, variant_with_fallback
 
 __all__ = ["write_ground_truth", "write_trace", "write_raster", "write_report", "ground_truth_metadata",
-           "existing_outputs", "versions", "GROUND_TRUTH_FILES", "trace_files", "raster_files", "report_files"]
+           "render_metadata", "existing_outputs", "stale_outputs", "publication", "versions", "GROUND_TRUTH_FILES",
+           "trace_files", "raster_files", "report_files"]
 
 #: What ``ssrtruth render`` writes, file -> what it holds.
 GROUND_TRUTH_FILES = {
@@ -82,30 +84,78 @@ def existing_outputs(directory, names) -> list[str]:
     return [name for name in names if (Path(directory) / name).exists()]
 
 
+def render_metadata(gbuffer: GBuffer, truth: Truth, metadata: dict | None = None) -> dict:
+    """The header every file of a render carries: ``metadata`` with the versions and the
+    previews' one exposure (from the ground-truth composite on the G-buffer's valid pixels,
+    emitters left out: :func:`images.auto_exposure`; it replaces any ``preview_exposure``)."""
+    meta = dict(metadata or {})
+    meta.setdefault("versions", versions())
+    meta["preview_exposure"] = images.auto_exposure(truth.composite, valid=gbuffer.valid)
+    return meta
+
+
+def stale_outputs(command: str) -> list[str]:
+    """The outputs an earlier command wrote that a new ``command`` makes stale (removed when it publishes).
+
+    A render (``render``, ``run``) invalidates every trace and report of the
+    earlier render; a trace of one method, every report (it scored the old
+    trace); a compare, the report files of methods it does not score; a
+    raster, the earlier raster files. Only names ssrtruth writes are listed,
+    so a user's own files are never touched.
+    """
+    from .vocabulary import METHODS
+
+    every_trace = [name for method in METHODS for name in trace_files(method)]
+    every_report = list(report_files(METHODS))
+    if command in ("render", "run"):
+        return every_trace + every_report
+    if command in ("trace", "compare"):
+        return every_report
+    if command == "raster":
+        return list(raster_files(METHODS))
+    raise ValueError(f"unknown command {command!r}")
+
+
+def publication(directory: str | os.PathLike, command: str) -> "OutputSet":
+    """The :class:`~ssrtruth.atomic.OutputSet` of one command's outputs in ``directory`` (created),
+    removing on success what :func:`stale_outputs` lists."""
+    return OutputSet(prepare_output_dir(directory), command=command, stale=stale_outputs(command))
+
+
+@contextmanager
+def _into(out, directory, command: str):
+    """Write into the caller's publication ``out``, or publish on our own."""
+    if out is not None:
+        yield out
+        return
+    with publication(directory, command) as own:
+        yield own
+
+
 def write_ground_truth(directory: str | os.PathLike, gbuffer: GBuffer, truth: Truth, cubemap: Cubemap, *,
-                       metadata: dict | None = None) -> list[Path]:
+                       metadata: dict | None = None, out: OutputSet | None = None) -> list[Path]:
     """Write ``gbuffer.exr``, ``truth.exr``, ``cubemap.exr`` and previews into ``directory``.
 
-    Files appear only once all of them were written (see :class:`OutputSet`).
-    Preview PNGs share one exposure, taken from the ground-truth composite on
-    the G-buffer's valid pixels, emitters left out (:func:`images.auto_exposure`);
-    it replaces any ``preview_exposure`` in ``metadata`` and is stored in every
-    header (trace and compare reuse it). Every EXR header carries the camera
-    and the shape names; nothing in them changes from one run to the next.
+    Files appear only once all of them were written (see :class:`OutputSet`),
+    together with the rest of ``out`` when given (one publish per command);
+    on their own they make the directory's earlier traces and reports stale
+    (:func:`stale_outputs`). Preview PNGs share one exposure; the headers are
+    :func:`render_metadata` of ``metadata``. Every EXR header carries the
+    camera and the shape names; nothing in them changes from one run to the
+    next.
 
     Returns
     -------
     list of Path
-        The files written, in order.
+        The files written (or to be written with ``out``), in order.
     """
-    out_dir = prepare_output_dir(directory)
-    meta = dict(metadata or {})
-    meta.setdefault("versions", versions())
-    exposure = meta["preview_exposure"] = images.auto_exposure(truth.composite, valid=gbuffer.valid)
-    with OutputSet(out_dir) as out:
-        save_gbuffer(out.path("gbuffer.exr"), gbuffer, metadata=meta)
-        save_truth(out.path("truth.exr"), truth, gbuffer.camera, metadata=meta, shape_names=gbuffer.shape_names)
-        save_cubemap(out.path("cubemap.exr"), cubemap, metadata=meta, camera=gbuffer.camera,
+    meta = render_metadata(gbuffer, truth, metadata)
+    exposure = meta["preview_exposure"]
+    with _into(out, directory, "render") as into:
+        first = len(into.planned)
+        save_gbuffer(into.path("gbuffer.exr"), gbuffer, metadata=meta)
+        save_truth(into.path("truth.exr"), truth, gbuffer.camera, metadata=meta, shape_names=gbuffer.shape_names)
+        save_cubemap(into.path("cubemap.exr"), cubemap, metadata=meta, camera=gbuffer.camera,
                      shape_names=gbuffer.shape_names)
         previews = {
             "color.png": images.tonemap(gbuffer.color, exposure=exposure),
@@ -117,8 +167,9 @@ def write_ground_truth(directory: str | os.PathLike, gbuffer: GBuffer, truth: Tr
             "cubemap.png": images.tonemap(images.cube_cross(cubemap), exposure=exposure),
         }
         for name, picture in previews.items():
-            images.save_png(out.path(name), np.asarray(picture))
-    return out.written
+            images.save_png(into.path(name), np.asarray(picture))
+        planned = into.planned[first:]
+    return planned
 
 
 def _variant_layer_name(variant: str) -> str:
@@ -141,15 +192,15 @@ def trace_files(method: str) -> dict:
 
 
 def write_trace(directory: str | os.PathLike, gbuffer: GBuffer, trace, resolved, *, fallback: str,
-                metadata: dict | None = None) -> list[Path]:
+                metadata: dict | None = None, out: OutputSet | None = None) -> list[Path]:
     """Write ``ssr-<method>.exr``, its previews and ``ssr-<method>-timing.json`` into ``directory``,
-    all or nothing. The trace's wall time goes to the JSON file, not the EXR header, so that a
+    all or nothing (with the rest of ``out`` when given; on their own they make the directory's
+    reports stale). The trace's wall time goes to the JSON file, not the EXR header, so that a
     rerun gives the same EXR byte for byte."""
     import json
 
     from .exr import save_trace, trace_timing_path
 
-    out_dir = prepare_output_dir(directory)
     variant = variant_with_fallback(fallback).name
     meta = dict(metadata or {})
     meta.setdefault("versions", versions())
@@ -160,17 +211,19 @@ def write_trace(directory: str | os.PathLike, gbuffer: GBuffer, trace, resolved,
     extra.update({_variant_layer_name(k): v for k, v in resolved.composite.items()})
     steps = trace.steps.astype(np.float64)
     method = trace.method
-    with OutputSet(out_dir) as out:
-        save_trace(out.path(f"ssr-{method}.exr"), trace, gbuffer.camera, extra_layers=extra, metadata=meta,
+    with _into(out, directory, "trace") as into:
+        first = len(into.planned)
+        save_trace(into.path(f"ssr-{method}.exr"), trace, gbuffer.camera, extra_layers=extra, metadata=meta,
                    shape_names=gbuffer.shape_names)
-        out.path(trace_timing_path(f"ssr-{method}.exr").name).write_text(
+        into.path(trace_timing_path(f"ssr-{method}.exr").name).write_text(
             json.dumps({"method": method, "seconds": float(trace.seconds)}) + "\n")
-        images.save_png(out.path(f"ssr-{method}-reflection.png"),
+        images.save_png(into.path(f"ssr-{method}-reflection.png"),
                         images.tonemap(resolved.reflection[variant], exposure=exposure))
-        images.save_png(out.path(f"ssr-{method}-composite.png"),
+        images.save_png(into.path(f"ssr-{method}-composite.png"),
                         images.tonemap(resolved.composite[variant], exposure=exposure))
-        images.save_png(out.path(f"ssr-{method}-steps.png"), steps / max(steps.max(), 1.0))
-    return out.written
+        images.save_png(into.path(f"ssr-{method}-steps.png"), steps / max(steps.max(), 1.0))
+        planned = into.planned[first:]
+    return planned
 
 
 def raster_files(methods) -> dict:
@@ -197,7 +250,6 @@ def write_raster(directory: str | os.PathLike, result, *, metadata: dict | None 
 
     from .exr import save_gbuffer, save_trace
 
-    out_dir = prepare_output_dir(directory)
     gbuffer = result.gbuffer
     meta = dict(metadata or {})
     meta.setdefault("versions", versions())
@@ -207,7 +259,7 @@ def write_raster(directory: str | os.PathLike, result, *, metadata: dict | None 
     timings = {"renderer": result.renderer, "clock": result.clock, "frames": result.frames,
                "size": list(gbuffer.camera.size), "depth_bits": result.depth_bits, **result.summary(),
                "samples_ms": result.timings}
-    with OutputSet(out_dir) as out:
+    with publication(directory, "raster") as out:
         save_gbuffer(out.path("raster-gbuffer.exr"), gbuffer, metadata=meta)
         images.save_png(out.path("raster-color.png"), images.tonemap(gbuffer.color, exposure=exposure))
         images.save_png(out.path("raster-normal.png"), images.normal_image(gbuffer.normal, gbuffer.valid))
@@ -225,24 +277,27 @@ def write_raster(directory: str | os.PathLike, result, *, metadata: dict | None 
 
 def report_files(methods) -> dict:
     """What ``ssrtruth compare`` writes, file -> what it holds."""
-    ssr_variants = [v for v in VARIANTS.values() if v.uses_ssr]
     files = {"report.json": "every metric, machine-readable, with scene, view, camera, methods, parameters "
                             "and versions",
-             "report.html": "one self-contained page: tables, class bar chart and every picture"}
+             "report.html": "one self-contained page: the answer per method, a pixel viewer (flip between truth, "
+                            "SSR and each variant, hover a pixel for its class, hits, steps and errors), class "
+                            "maps, panels, tables, classes per method and every error heatmap; no network"}
     for method in methods:
-        files[f"classes-{method}.png"] = f"class map (truth category x SSR outcome) of {method}, with legend"
-        files[f"panels-{method}.png"] = " | ".join(["truth", *(v.label for v in ssr_variants), "error"])
+        files[f"classes-{method}.png"] = (f"class map (truth category x SSR outcome) of {method} over the dimmed "
+                                          "composite, at the render's resolution; the legend is in report.html")
+        files[f"panels-{method}.png"] = (" | ".join(["truth", *(v.label for v in VARIANTS.values())])
+                                         + ", composites at the render's resolution, 8 white pixels apart")
         files[f"errors-{method}.exr"] = ("layers class.I, category.I, outcome.I, error-<variant>.Y and "
                                          "error-oracle.Y, error-oracle-3x3.Y (mean absolute reflection error, "
                                          "linear radiance; the oracles' 0 where they have nothing)")
         for variant in VARIANTS.values():
             files[f"error-{method}-{variant.file_suffix}.png"] = (
-                f"reflection error of {variant.name}, colour bar, one scale for the whole report "
-                "(99th percentile of all its maps)")
+                f"reflection error of {variant.name} at the render's resolution, magma from 0 to the report's "
+                "error_scale (99th percentile of all its maps; brighter saturates; grey: not reflective)")
     return files
 
 
-def write_report(directory: str | os.PathLike, scored) -> Path:
+def write_report(directory: str | os.PathLike, scored, *, out: OutputSet | None = None) -> Path:
     """Write the report of :func:`ssrtruth.report.build_report` into ``directory``, all or nothing:
     ``report.json`` (``scored.report.to_dict()``), ``report.html`` and the pictures and EXRs of
     :func:`report_files`.
@@ -265,7 +320,7 @@ def write_report(directory: str | os.PathLike, scored) -> Path:
         import logging
 
         logging.getLogger("ssrtruth").info(f"replacing {len(existing)} earlier files in {directory}")
-    with OutputSet(prepare_output_dir(directory, name="directory")) as out:
+    with _into(out, directory, "compare") as out:
         for method, (_, classes, layers) in scored.results.items():
             channels = {"class.I": classes.code.astype(np.uint32), "category.I": classes.category.astype(np.uint32),
                         "outcome.I": classes.outcome.astype(np.uint32)}
