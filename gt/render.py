@@ -424,7 +424,11 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
     dr.sync_thread()
     out = {key: value.numpy().reshape(h, w, 3) for key, value in flat.items()}
     out.update({key: value.numpy().reshape(h, w) for key, value in scalars.items()})
-    del flat, scalars, vectors, si, si2, ray, mirror_ray, hit_geometric_normal
+    rays_per_hit = shader.shadow_rays_per_hit()
+    del flat, scalars, vectors, si, si2, ray, mirror_ray, hit_geometric_normal, shader  # the sampler's state too
+    # The numpy images are views of the evaluated outputs; the kernel's other
+    # buffers are free now: hand Dr.Jit's cached blocks back to the system.
+    dr.flush_malloc_cache()
 
     gbuffer = GBuffer(camera=camera, color=out["color"], position=out["position"], normal=out["normal"],
                       depth=out["depth"], linear_depth=out["linear_depth"], albedo=out["albedo"],
@@ -446,7 +450,7 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
         stats.pixels = stats.primary_rays = n
         stats.mirror_rays = reflective_count
         hits = int(np.count_nonzero(gbuffer.valid)) + int(np.count_nonzero(truth.hit))
-        stats.shadow_rays += hits * shader.shadow_rays_per_hit()
+        stats.shadow_rays += hits * rays_per_hit
         stats.seconds_views = time.perf_counter() - t0
     return gbuffer, truth
 
@@ -541,6 +545,8 @@ def render_cubemap(scene: Scene | str, *, probe=None, proxy=None, resolution: in
     radiance, _ = shader.radiance(si, valid)  # the cubemap is a fallback SSR reads, not a truth: no stderr
     radiance = dr.select(valid, radiance, shader.environment(ray.d, ~valid))
     faces = _numpy3(radiance).reshape(6, n, n, 3)
+    del ray, si, valid, radiance, shader
+    dr.flush_malloc_cache()  # faces are a numpy copy: the Dr.Jit buffers are free
     if stats is not None:
         stats.cubemap_rays = dirs.shape[0]
         stats.seconds_cubemap = time.perf_counter() - t0

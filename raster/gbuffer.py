@@ -12,7 +12,7 @@ from ssrtruth.camera import Camera
 
 from .context import RasterError, check_errors, release_framebuffers
 from .programs import fullscreen_pass, program, set_uniforms
-from .scene import RasterScene, environment_faces
+from ssrtruth.gt.drawables import RasterScene, environment_faces
 from .shadows import TILE_SIZE, ShadowAtlas
 from .textures import DEPTH_BITS, GBufferTextures, depth_texture, read_image
 

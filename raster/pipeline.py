@@ -27,7 +27,8 @@ class RasterResult:
         The composite and reflection layer of ``variant`` for each method.
     timings : dict of str -> list of float
         Milliseconds of every frame by pass: ``gbuffer``, ``resolve``,
-        ``ssr-<method>``, ``composite-<method>``.
+        ``pyramid-<method>`` (the min-depth pyramid of methods that read one:
+        ``hiz``), ``ssr-<method>`` (the march), ``composite-<method>``.
     renderer : str
         The GL renderer string (``llvmpipe ...`` or the GPU).
     clock : str
@@ -60,7 +61,8 @@ def summarize_timings(timings: dict, methods: Sequence[str]) -> dict:
                      "frames": len(values)} for name, values in timings.items()}
     frame = {}
     for method in methods:
-        parts = ["gbuffer", "resolve", f"ssr-{method}", f"composite-{method}"]
+        # pyramid-<method>: the min-depth pyramid pass of methods that read one (hiz), timed apart
+        parts = ["gbuffer", "resolve", f"pyramid-{method}", f"ssr-{method}", f"composite-{method}"]
         total = sum(passes[p]["median_ms"] for p in parts if p in passes)
         frame[method] = {"frame_ms": total, "fps": 1000.0 / total if total > 0 else float("inf")}
     return {"passes": passes, "frames": frame}
@@ -102,12 +104,13 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
     """
     from ssrtruth import gt
     from ssrtruth.ssr_params import SSRParams
-    from ssrtruth.vocabulary import check_methods, check_variant
+    from ssrtruth.vocabulary import METHODS, check_methods, check_variant
 
     from .composite import CompositePass, read_composite, upload_cubemap
     from .context import PassTimer, create_context, renderer
     from .gbuffer import GBufferPass, read_gbuffer
-    from .scene import raster_scene
+    from .pyramid import pyramid_pass, uses_pyramid
+    from ssrtruth.gt.drawables import raster_scene
     from .ssr import read_trace, ssr_pass
 
     if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or not 1 <= frames <= 10000:
@@ -134,11 +137,19 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
                 textures = gbuffer_pass.render(camera, timer=record)
                 outputs = {}
                 for method in methods:
+                    pyramid = None
+                    if uses_pyramid(METHODS[method]):  # its own pass, timed apart from the march
+                        levels = params.resolved(camera).hiz_levels
+                        if record:
+                            with timer.measure(f"pyramid-{method}"):
+                                pyramid = pyramid_pass(ctx, textures, levels=levels)
+                        else:
+                            pyramid = pyramid_pass(ctx, textures, levels=levels)
                     if record:
                         with timer.measure(f"ssr-{method}"):
-                            traced = ssr_pass(ctx, textures, method=method, params=params)
+                            traced = ssr_pass(ctx, textures, method=method, params=params, pyramid=pyramid)
                     else:
-                        traced = ssr_pass(ctx, textures, method=method, params=params)
+                        traced = ssr_pass(ctx, textures, method=method, params=params, pyramid=pyramid)
                     composite_textures = composite_pass.render(textures, traced, cube_texture, cubemap,
                                                                variant=variant, blend_mode=blend_mode, blur=blur,
                                                                timer=record, timer_name=f"composite-{method}")

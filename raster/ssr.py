@@ -160,6 +160,17 @@ def _parameter_uniforms(params: SSRParams, camera: Camera) -> dict:
         "max_distance": float(params.max_distance),
         "min_hit_distance_squared": float(params.min_hit_distance) ** 2,
         "edge_fade_scale": fade,
+        # --- dda (McGuire & Mara 2014) ---
+        "stride": float(params.stride),
+        "jitter": float(params.jitter),
+        # --- end dda ---
+        # --- linear (Bevy, h3r2tic) ---
+        "linear_steps": int(params.linear_steps),
+        "linear_exponent": float(params.linear_exponent),
+        "bisection_steps": int(params.bisection_steps),
+        "use_secant": int(params.use_secant),
+        "linear_jitter": int(params.linear_jitter),
+        # --- end linear ---
     }
 
 
@@ -183,7 +194,7 @@ def _targets(ctx, size: tuple[int, int], method: str, reuse: bool):
 
 
 def ssr_pass(ctx, textures: GBufferTextures, *, method: str = "screen", params: SSRParams | None = None,
-             reuse: bool = True) -> SSRTextures:
+             reuse: bool = True, pyramid=None) -> SSRTextures:
     """Run an SSR method over a G-buffer on the GPU.
 
     Parameters
@@ -200,6 +211,10 @@ def ssr_pass(ctx, textures: GBufferTextures, *, method: str = "screen", params: 
         Draw into the context's render targets for this size and method (kept
         across frames; the next pass of the same size and method overwrites
         them, so read them first). ``False``: new textures owned by the result.
+    pyramid : moderngl.Texture, optional
+        Methods that read a min-depth pyramid (``hiz``): one already built for
+        ``textures`` by :func:`ssrtruth.raster.pyramid.pyramid_pass` (so that a
+        caller can time it apart); default: built here, before the march.
 
     Returns
     -------
@@ -224,6 +239,19 @@ def ssr_pass(ctx, textures: GBufferTextures, *, method: str = "screen", params: 
     depth = textures.linear_depth if params.depth == "linear" else textures.depth
     bindings = (("position_texture", textures.position), ("normal_texture", textures.normal),
                 ("depth_texture", depth), ("color_texture", textures.color))
+    # --- hiz (FidelityFX SSSR, Uludag 2014): the min-depth pyramid pass, then the march ---
+    from .pyramid import pyramid_pass, uses_pyramid
+
+    if uses_pyramid(entry):
+        from ssrtruth.ssr_params import HIZ_CROSS_EPSILON
+
+        if pyramid is None:
+            pyramid = pyramid_pass(ctx, textures, levels=params.hiz_levels)
+        bindings += (("pyramid_texture", pyramid),)
+        for name, value in (("top_level", int(params.hiz_levels) - 1), ("cross_epsilon", HIZ_CROSS_EPSILON)):
+            if name in prog:
+                prog[name].value = value
+    # --- end hiz ---
     # A depth attachment read with texelFetch must not be in compare mode.
     compare = depth.compare_func if getattr(depth, "depth", False) else ""
     if compare:

@@ -200,10 +200,16 @@ def test_trace_round_trips_through_its_exr(rendered_dir, capsys):
 
 
 @pytest.mark.parametrize("args, fragment", [
-    (["--method", "dda"], "invalid choice: 'dda'"),
+    (["--method", "nonsense"], "invalid choice: 'nonsense'"),
     (["--thickness", "-1"], "--thickness -1.0: must be a finite number >= 0"),
     (["--max-steps", "0"], "--max-steps 0"),
     (["--blur", "-2"], "--blur -2.0"),
+    # The methods issue's parameters: messages from SSRParams, named by their flags.
+    (["--method", "dda", "--stride", "0"], "--stride 0.0: must be a number between 1 and 8192"),
+    (["--method", "dda", "--jitter", "2"], "--jitter 2.0"),
+    (["--method", "linear", "--linear-steps", "0"], "--linear-steps 0: must be an integer between 1 and 65536"),
+    (["--method", "hiz", "--hiz-levels", "40"], "--hiz-levels 40"),
+    (["--method", "hiz", "--hiz-levels", "30"], "--hiz-levels 30: must be at most"),  # above what the size allows
 ])
 def test_trace_bad_options(capsys, rendered_dir, args, fragment):
     before = sorted(p.name for p in rendered_dir.iterdir())

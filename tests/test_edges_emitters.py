@@ -65,7 +65,7 @@ def test_raster_on_every_emitter_kind(kind, gl_context, capsys, tmp_path):
                            "-o", out)
     assert "Traceback" not in err
     assert code == 0, err
-    assert sorted(p.name for p in out.iterdir()) == sorted(raster_files(["screen"]))
+    assert sorted(p.name for p in out.iterdir()) == sorted([*raster_files(["screen"]), "manifest.json"])
     gbuffer, _ = exr.load_gbuffer(out / "raster-gbuffer.exr")
     assert gbuffer.valid.any()
     if kind in WARNINGS:
@@ -76,7 +76,7 @@ def test_raster_on_every_emitter_kind(kind, gl_context, capsys, tmp_path):
 @pytest.mark.mitsuba
 def test_environment_faces_of_a_constant_emitter_is_its_radiance_everywhere(tmp_path):
     from ssrtruth.gt import load_scene
-    from ssrtruth.raster.scene import environment_faces
+    from ssrtruth.gt.drawables import environment_faces
 
     path = tmp_path / "c.xml"
     path.write_text(f'<scene version="3.0.0">{SENSOR}\n  {EMITTERS["constant"]}\n</scene>\n')

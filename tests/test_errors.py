@@ -180,8 +180,8 @@ def test_compare_bad_inputs(capsys, tmp_path, run_dir):
 
     code, _, err = run_cli(capsys, "compare", tmp_path / "nothing")
     assert_one_line_error(code, err, "not a directory")
-    code, _, err = run_cli(capsys, "compare", run_dir, "--method", "dda")
-    assert_one_line_error(code, err, "--method 'dda'")
+    code, _, err = run_cli(capsys, "compare", run_dir, "--method", "nonsense")
+    assert_one_line_error(code, err, "--method 'nonsense'")
     partial = tmp_path / "partial"
     shutil.copytree(run_dir, partial)
     (partial / "ssr-view.exr").unlink()

@@ -84,7 +84,7 @@ def compare_options():
     from ssrtruth.vocabulary import METHOD_NAMES
 
     methods = list(METHOD_NAMES)
-    return {"--method": st.one_of(st.lists(st.sampled_from(methods + ["dda", ""]), min_size=1, max_size=3)
+    return {"--method": st.one_of(st.lists(st.sampled_from(methods + ["nonsense", ""]), min_size=1, max_size=3)
                                   .map(",".join), GARBAGE), "--fast": None}
 
 

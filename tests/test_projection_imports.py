@@ -10,7 +10,7 @@ import pytest
 HEAVY = ("mitsuba", "drjit", "moderngl", "matplotlib", "OpenEXR", "flip_evaluator", "skimage", "trimesh")
 CORE = ("ssrtruth", "ssrtruth.camera", "ssrtruth.buffers", "ssrtruth.vocabulary", "ssrtruth.fallback",
         "ssrtruth.errors", "ssrtruth.categories", "ssrtruth.exr", "ssrtruth.cli", "ssrtruth.images",
-        "ssrtruth.raster.textures")
+        "ssrtruth.raster.textures", "ssrtruth.conventions", "ssrtruth.export", "ssrtruth.memory")
 
 
 @pytest.mark.parametrize("module", CORE)

@@ -29,7 +29,7 @@ def _on_worker_of(scene: str):
 
 @pytest.fixture(scope="module")
 def raster_scenes(render_cache):
-    from ssrtruth.raster.scene import raster_scene
+    from ssrtruth.gt.drawables import raster_scene
 
     cache = {}
 
@@ -202,11 +202,10 @@ def test_composite_pass_matches_resolve_variants(gl_context, render_cache, blend
 
 
 def test_unsupported_shape_is_named(gl_context, gt, tmp_path):
-    from ssrtruth.raster import RasterError
-    from ssrtruth.raster.scene import raster_scene
+    from ssrtruth.gt.drawables import UnsupportedGeometryError, raster_scene
 
     xml = write_cylinder_scene(tmp_path)
-    with pytest.raises(RasterError, match=r"shape 'pillar' \(Cylinder\): not supported by the rasterizer") as info:
+    with pytest.raises(UnsupportedGeometryError, match=r"shape 'pillar' \(Cylinder\): not supported by the rasterizer") as info:
         raster_scene(gt.load_scene(xml))
     assert "\n" not in str(info.value)
 

@@ -177,5 +177,5 @@ def test_unknown_method_is_one_line(gl_context, uploaded):
 
     _, textures = uploaded("mirror-sphere")
     with pytest.raises(InputError) as error:
-        ssr_pass(gl_context, textures, method="hiz")
-    assert "\n" not in str(error.value) and "'hiz'" in str(error.value)
+        ssr_pass(gl_context, textures, method="nonsense")
+    assert "\n" not in str(error.value) and "'nonsense'" in str(error.value)

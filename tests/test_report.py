@@ -72,10 +72,11 @@ def open_png(path):
 
 def test_legend_entries_of_a_known_map():
     codes = np.array([[0, 51], [51, 10]], dtype=np.uint8)
+    # Shares of the reflective pixels (the report's one denominator); not reflective: a count only.
     assert figures.class_legend_entries(codes) == [
-        "not reflective (1 px, 25.0 %)",
-        "escaped / none: reason not recorded (1 px, 25.0 %)",
-        "visible / correct (2 px, 50.0 %)",
+        "not reflective (1 px)",
+        "escaped / none: reason not recorded (1 px, 33.3 %)",
+        "visible / correct (2 px, 66.7 %)",
     ]
     # By category, then the hits, each reason of none, and none without a reason last.
     codes = np.array([[50, 53, 56], [52, 51, 14]], dtype=np.uint8)
@@ -97,8 +98,11 @@ def test_legend_lists_exactly_the_classes_present(run):
             return "not reflective"
         return f"{CLASS_CODES[code][0]} / {figures.outcome_label(Outcome(code % 10))}"
 
+    reflective = int(np.count_nonzero(classes.code))
     for code, count in zip(present, counts):
-        assert sum(entry.startswith(f"{name(int(code))} ({count} px, ") for entry in entries) == 1
+        expected = f"{name(int(code))} ({count} px)" if code == 0 else \
+            f"{name(int(code))} ({count} px, {figures.format_share(count / reflective)})"
+        assert entries.count(expected) == 1
     absent = set(CLASS_CODES) - set(int(c) for c in present)
     for code in absent:
         assert not any(e.startswith(name(code) + " (") for e in entries)
@@ -124,6 +128,11 @@ def test_save_class_map_writes_png_to_the_given_path(run, tmp_path):
     image = open_png(path)
     assert image.width > image.height >= 100  # the legend sits beside the image
     assert list(tmp_path.iterdir()) == [path]
+    # Over the dimmed composite: the figure changes (the non-reflective pixels are no longer grey).
+    background = figures.dimmed_image(figures.display_image(run["truth"].composite, exposure=1.0))
+    over = tmp_path / "over.png"
+    figures.save_class_map(over, run["classes"]["screen"], title="screen", background=background)
+    assert not np.array_equal(np.asarray(open_png(over)), np.asarray(image))
 
 
 def test_shared_error_scale(run):
@@ -154,16 +163,25 @@ def test_save_error_heatmap(run, tmp_path):
         figures.save_error_heatmap(path, error, reflective[:-1], vmax=vmax, title="error")
 
 
-def test_save_panels(run, tmp_path):
+def test_save_panels_at_the_render_s_resolution(run, tmp_path):
     layers = run["layers"]["screen"]
     reflective = run["gbuffer"].reflective
     path = tmp_path / "panels.tmp.png"
-    figures.save_panels(path, truth=run["truth"].composite,
-                        variants={v: layers["composite"][v] for v, variant in VARIANTS.items() if variant.uses_ssr},
-                        error=layers["error"]["ssr"], reflective=reflective, exposure=1.0,
-                        vmax=figures.shared_error_scale(layers["error"], reflective))
-    image = open_png(path)
-    assert image.width > 4 * image.height and image.height >= 100
+    variants = {v: layers["composite"][v] for v, variant in VARIANTS.items() if variant.uses_ssr}
+    vmax = figures.shared_error_scale(layers["error"], reflective)
+    figures.save_panels(path, truth=run["truth"].composite, variants=variants, error=layers["error"]["ssr"],
+                        reflective=reflective, exposure=1.0, vmax=vmax)
+    image = np.asarray(open_png(path).convert("RGB"))
+    width, height = SIZE
+    gap = figures.PANEL_GAP
+    assert image.shape == (height, 5 * width + 4 * gap, 3)
+    pictures = [run["truth"].composite, *variants.values()]
+    for k, picture in enumerate(pictures):
+        assert np.array_equal(image[:, k * (width + gap):k * (width + gap) + width],
+                              figures.display_image(picture, exposure=1.0))
+        assert np.all(image[:, k * (width + gap) + width:(k + 1) * (width + gap)] == 255)  # the white gaps
+    assert np.array_equal(image[:, 4 * (width + gap):],
+                          figures.error_image(layers["error"]["ssr"], reflective, vmax=vmax))
 
 
 def test_class_bar_chart_png(run):
@@ -175,6 +193,122 @@ def test_class_bar_chart_png(run):
     assert figures.class_bar_chart_png({m: v.to_dict() for m, v in run["methods"].items()}) == data
     # A method without metrics gets an empty bar instead of an error.
     assert figures.class_bar_chart_png({"screen": run["methods"]["screen"], "dda": None}).startswith(PNG_SIGNATURE)
+
+
+def test_class_colours_stay_apart():
+    """Every two classes classify can produce (correct only on visible pixels), and the legend's grey of
+    non-reflective pixels, are at least 9.5 CIEDE2000 apart (measured minimum 9.8: escaped / wrong
+    against escaped / none: unknown); the old palette's offscreen / wrong and occluded / wrong were 2.6."""
+    import itertools
+
+    from skimage.color import deltaE_ciede2000, rgb2lab
+
+    from ssrtruth.categories import Category
+
+    codes = [0] + [c for c in CLASS_CODES if Outcome(c % 10) != Outcome.CORRECT or c // 10 == Category.VISIBLE]
+    lab = {c: rgb2lab(np.array(class_color(c), float).reshape(1, 1, 3) / 255.0)[0, 0] for c in codes}
+    distance = min(float(deltaE_ciede2000(lab[a], lab[b])) for a, b in itertools.combinations(codes, 2))
+    assert distance >= 9.5
+    assert len({class_color(c) for c in (0, *CLASS_CODES)}) == len(CLASS_CODES) + 1
+
+
+def test_display_image_is_the_tone_map_in_8_bits(run):
+    from ssrtruth.images import to_uint8, tonemap
+
+    radiance = np.concatenate([run["truth"].composite,
+                               np.array([np.nan, np.inf, -1.0, 0.0031308, 2.0, 0.5], np.float32)
+                               .reshape(1, 2, 3).repeat(SIZE[0] // 2, axis=1)], axis=0)
+    for exposure in (1.0, 3.7):
+        shown = figures.display_image(radiance, exposure=exposure).astype(int)
+        expected = to_uint8(tonemap(radiance, exposure=exposure)).astype(int)
+        # The look-up table's 65536 levels: one code at most, where a value sits on a rounding boundary.
+        assert np.abs(shown - expected).max() <= 1 and np.mean(shown != expected) < 0.01
+
+
+def test_png_bytes_decode_to_the_same_pixels(run):
+    rgb = figures.display_image(run["truth"].composite, exposure=1.0)
+    for image in (rgb, rgb[..., 1], rgb[:1, :1], np.zeros((3, 1, 3), np.uint8)):
+        data = figures.png_bytes(image)
+        assert data.startswith(PNG_SIGNATURE)
+        decoded = Image.open(io.BytesIO(data))
+        assert np.array_equal(np.asarray(decoded), image)
+    with pytest.raises(ValueError, match="uint8"):
+        figures.png_bytes(rgb.astype(np.float32))
+    with pytest.raises(ValueError, match="at least 1 x 1"):
+        figures.png_bytes(np.zeros((0, 4, 3), np.uint8))
+
+
+def test_error_image_colours_and_masks():
+    from matplotlib import colormaps
+
+    # The table in figures is matplotlib's magma, 8 bits.
+    magma = np.rint(colormaps["magma"](np.linspace(0.0, 1.0, 256))[:, :3] * 255.0).astype(int)
+    assert figures.error_scale_colors() == ["#{:02x}{:02x}{:02x}".format(*rgb) for rgb in magma.tolist()]
+    error = np.array([[0.0, 0.5, 1.0, 7.0, np.nan, 0.3]], np.float32)
+    reflective = np.array([[True, True, True, True, True, False]])
+    image = figures.error_image(error, reflective, vmax=1.0)
+    colours = figures.error_scale_colors()
+    as_hex = ["#{:02x}{:02x}{:02x}".format(*pixel) for pixel in image[0].tolist()]
+    assert as_hex[0] == colours[0] and as_hex[1] == colours[128] and as_hex[2] == colours[255]
+    assert as_hex[3] == colours[255]  # saturates
+    assert image[0, 4].tolist() == image[0, 5].tolist() == [217, 217, 217]  # not finite, not reflective
+    with pytest.raises(ValueError, match="vmax"):
+        figures.error_image(error, reflective, vmax=float("nan"))
+
+
+def test_class_map_over_the_dimmed_composite(run):
+    classes = run["classes"]["screen"]
+    shown = figures.display_image(run["truth"].composite, exposure=1.0)
+    background = figures.dimmed_image(shown)
+    # Dimmed: a third of the contrast, so the classes stand out.
+    assert np.ptp(background.astype(int)) <= 0.36 * np.ptp(shown.astype(int)) + 1
+    picture = figures.class_overlay_image(classes, background)
+    reflective = classes.code != 0
+    assert np.array_equal(picture[~reflective], background[~reflective])
+    for code in np.unique(classes.code[reflective]):
+        assert np.all(picture[classes.code == code] == class_color(int(code)))
+    with pytest.raises(ValueError, match="background"):
+        figures.class_overlay_image(classes, background[:-1])
+
+
+def test_the_viewer_data_reads_back(run):
+    from ssrtruth import viewer
+
+    scored = run["scored"]
+    packed = viewer.pack_viewer(scored)
+    reflective = run["gbuffer"].reflective
+    assert (packed["width"], packed["height"]) == SIZE
+    blobs = packed["blobs"]
+    assert np.array_equal(viewer.unpack_array(blobs[packed["reflective"]]).astype(bool), reflective.ravel())
+    # cm and pccm do not depend on the method: stored once.
+    methods = packed["methods"]
+    assert methods["screen"]["errors"]["cm"] == methods["view"]["errors"]["cm"]
+    assert methods["screen"]["errors"]["ssr"] != methods["view"]["errors"]["ssr"]
+    for method, entry in methods.items():
+        trace = scored.traces[method]
+        assert np.array_equal(viewer.unpack_array(blobs[entry["code"]]), run["classes"][method].code.ravel())
+        assert np.array_equal(viewer.unpack_array(blobs[entry["steps"]]), trace.steps[reflective])
+        hits = viewer.unpack_array(blobs[entry["ssr_hit"]]).reshape(-1, 2)
+        hit = trace.hit[reflective]
+        assert np.array_equal(hits[hit], np.floor(trace.hit_pixel[reflective][hit]).astype(np.int16))
+        assert np.all(hits[~hit] == viewer.NO_PIXEL)
+        for name in VARIANTS:
+            expected = run["layers"][method]["error"][name][reflective]
+            back = viewer.unpack_array(blobs[entry["errors"][name]])
+            # 12 significant bits: relative rounding at most 2**-12.
+            assert np.allclose(back, expected, rtol=2.0 ** -12, atol=0.0)
+
+
+def test_quantize_error_keeps_12_bits_and_special_values():
+    from ssrtruth.viewer import ERROR_SIGNIFICANT_BITS, quantize_error
+
+    values = np.array([0.0, 1.0, 1.0 + 2.0 ** -13, 3.14159, 1e-30, 3.4e38, np.inf, np.nan, -2.5], np.float32)
+    rounded = quantize_error(values)
+    assert ERROR_SIGNIFICANT_BITS == 12
+    assert np.all(rounded.view(np.uint32)[np.isfinite(values)] & 0xFFF == 0)
+    finite = np.isfinite(values)
+    assert np.allclose(rounded[finite], values[finite], rtol=2.0 ** -12, atol=0.0)
+    assert np.isinf(rounded[6]) and np.isnan(rounded[7])
 
 
 # ----------------------------------------------------------------- the typed report
@@ -204,7 +338,10 @@ def test_report_json_is_the_reports_to_dict_and_reads_back(run, written):
     back = Report.from_dict(data)
     assert back == scored_report
     assert json.dumps(back.to_dict(), indent=1) == text
-    assert data["files"] == sorted(p.name for p in written.iterdir())
+    # Every file the report names, and besides them only the publish manifest (ssrtruth.atomic).
+    from ssrtruth import atomic
+
+    assert data["files"] == sorted(p.name for p in written.iterdir() if p.name != getattr(atomic, "MANIFEST", None))
 
 
 def test_method_metrics_read_back_and_keep_units(run):
@@ -346,8 +483,8 @@ def test_write_html(run, tmp_path):
     assert text.startswith("<!DOCTYPE html>")
     assert "http://" not in text and "https://" not in text
     assert not re.search(r"""(src|href)\s*=\s*["'](?!data:)""", text)
-    assert "<script" not in text and "<link" not in text
-    assert text.count("data:image/png;base64,") == len(images) + 1  # + the bar chart
+    assert "<script" not in text and "<link" not in text  # no pictures, no viewer: no script at all
+    assert text.count("data:image/png;base64,") == len(images)
     assert "<b>x</b>" not in text and "&lt;b&gt;x&lt;/b&gt;" in text
     assert "class map &lt;screen&gt;" in text and "error &amp; more" in text
     for method, metrics in run["methods"].items():
@@ -402,12 +539,98 @@ def test_write_html_one_method_and_missing_values(run, tmp_path):
     text = out.read_text(encoding="utf-8")
     assert 'class="comparison"' not in text
     assert "No metrics (\u2013)" in text
-    assert text.count("data:image/png;base64,") == 1
+    assert "data:image" not in text
     empty = {"scene": None, "view": None, "size": None, "camera": None, "versions": None, "created": None,
              "methods": {}}
     report.write_html(tmp_path / "empty.html", empty, {})
     text = (tmp_path / "empty.html").read_text(encoding="utf-8")
     assert "data:image" not in text and "No SSR method measured" in text
+
+
+def test_the_lead_sentence_states_report_json_s_numbers(run, written):
+    data = json.loads((written / "report.json").read_text())
+    text = (written / "report.html").read_text(encoding="utf-8")
+    for method, metrics in data["methods"].items():
+        sentence = report.lead_sentence(method, metrics)
+        assert sentence == report.lead_sentence(method, run["methods"][method])  # typed or dict, the same
+        share = figures.format_share
+        category, recovered = metrics["shares"]["category"], metrics["recovered"]["ssr+pccm"]
+        expected = (f"{method} finds {share(metrics['correct_share_of_visible'])} of visible reflections; "
+                    f"{share(category['escaped'] + category['offscreen'])} of reflective pixels are off-screen "
+                    "or escaped")
+        assert sentence.startswith(expected), sentence
+        if category["escaped"] > 0:
+            assert f"SSR + PCCM recovers {share(recovered['escaped'])} of the escaped error" in sentence
+        assert sentence.endswith(f"; {share(metrics['wrong_share'])} of reflective pixels get a wrong hit.")
+        # On the page, in the lead, before any table.
+        line = f'<li data-method="{method}">{markupsafe.escape(sentence)}</li>'
+        assert line in text and text.index(line) < text.index("<table")
+    # Missing values leave their clause out instead of printing a dash.
+    assert report.lead_sentence("x", {"correct_share_of_visible": None, "wrong_share": 0.25}) == \
+        "x has no visible reflection to find; 25.0 % of reflective pixels get a wrong hit."
+
+
+def test_one_denominator_units_in_values_and_integers_as_integers(run, written):
+    text = (written / "report.html").read_text(encoding="utf-8")
+    data = json.loads((written / "report.json").read_text())
+    for method, metrics in data["methods"].items():
+        total = metrics["counts"]["reflective"]
+        for code, (category, outcome) in CLASS_CODES.items():
+            count = metrics["confusion"][category][outcome]
+            if count:
+                # The class map's legend: pixels and their share of the reflective pixels.
+                legend = (f'<th scope="row">{figures.class_name(code)}</th><td>{count} px</td>'
+                          f"<td>{markupsafe.escape(figures.format_share(count / total))}</td>")
+                assert legend in text, legend
+                # The confusion table: the same denominator.
+                assert f"<td>{count} <span class=\"share\">({markupsafe.escape(figures.format_share(count / total))})" \
+                    in text
+        p99 = metrics["steps"]["p99"]
+        shown_p99 = str(int(p99)) if float(p99).is_integer() else f"{p99:.1f}"
+        assert f" / {shown_p99}</td></tr>" in text
+    assert "share of image" not in text
+    # The comparison's PSNR carries its unit in the values, not in the label.
+    psnr = {m: v["composite"]["ssr+pccm"]["psnr"] for m, v in data["methods"].items()}
+    assert f"<td>{psnr['screen']:.2f} dB</td>" in text and "(dB)" not in text
+    p99 = [data["methods"][m]["steps"]["p99"] for m in ("screen", "view")]
+    if all(float(v).is_integer() for v in p99):
+        assert f"<td>{int(p99[1] - p99[0]):+d}</td>" in text
+    assert (report._change(713.0, 264.0, "steps"), report._change(367.5, 109.0, "steps")) == ("-449", "-258.5")
+    assert report._change(12.14, 12.09, "psnr") == "-0.05 dB"
+
+
+def test_the_full_page_is_self_contained_and_escaped(run, tmp_path):
+    from ssrtruth.outputs import write_report
+
+    hostile = "<script>alert('x')</script>"
+    scored = dataclasses.replace(run["scored"], report=dataclasses.replace(run["report"], scene=hostile))
+    write_report(tmp_path, scored)
+    text = (tmp_path / "report.html").read_text(encoding="utf-8")
+    assert hostile not in text and str(markupsafe.escape(hostile)) in text
+    # Our three scripts: the viewer's configuration, its data and its code; nothing fetched.
+    assert text.count("<script") == 3
+    assert not re.search(r"""(src|href)\s*=\s*["'](?!data:)""", text)
+    assert "http://" not in text and "https://" not in text
+    # Every picture is embedded once: 7 per method.
+    assert text.count("data:image/png;base64,") == 7 * len(run["methods"])
+
+
+@pytest.mark.slow
+def test_the_page_at_720p_stays_small(gt, tmp_path):
+    """The page at 1280 x 720 with both methods: at most 15 MB. Measured 12.9 MB on the mirror-sphere
+    (58 % of the pixels reflective, so most of the viewer's data); its per-pixel data 7.4 MB of it."""
+    from ssrtruth import ssr
+    from ssrtruth.jobs import RenderDirectory
+    from ssrtruth.outputs import ground_truth_metadata, write_report
+
+    loaded = gt.load_scene("mirror-sphere")
+    gbuffer, truth, cubemap = gt.render(loaded, size=(1280, 720), cubemap_size=32)
+    traces = {m: (ssr.trace(gbuffer, method=m), {}) for m in ("screen", "view")}
+    inputs = RenderDirectory(directory=Path("."), gbuffer=gbuffer, truth=truth, cubemap=cubemap, traces=traces,
+                             metadata=ground_truth_metadata(loaded, "front", truth=truth))
+    write_report(tmp_path, report.build_report(inputs, perceptual=False))
+    size = (tmp_path / "report.html").stat().st_size
+    assert size <= 15e6, f"{size / 1e6:.1f} MB"
 
 
 # ----------------------------------------------------------------- in a browser
@@ -454,8 +677,8 @@ def test_the_page_in_a_browser(run, written, tmp_path):
     dom = _Page()
     dom.feed(dumped)
     methods = run["report"].methods
-    # The meta table, the two scene tables, eight per method and the comparison.
-    assert dom.tables == 1 + 2 + 8 * len(methods) + 1
+    # The meta table, the two scene tables, a legend and eight per method, and the comparison.
+    assert dom.tables == 1 + 2 + (1 + 8) * len(methods) + 1
     # The confusion's columns: none by reason and in all; the oracle and noise-floor rows.
     headers = dom.texts["th"]
     for column in ("correct", "wrong", "none: budget", "none: offscreen", "none: end", "none: thickness",
@@ -468,22 +691,27 @@ def test_the_page_in_a_browser(run, written, tmp_path):
     assert dom.texts["caption"].count("Summary") == len(methods)
     assert "The thesis's comparison, measured on this view" in dom.texts["caption"]
     warned = ["Warnings"] if run["report"].warnings else []
-    assert dom.texts["h2"] == [*warned, "Scene", *(f"Method: {m}" for m in methods), "Classes per method",
-                               "Methods compared: screen vs view", "Images"]
-    captions = [f"classes ({m})" for m in methods]
-    assert all(c in dom.texts["figcaption"] for c in captions)
-    # Every image is embedded and decodes: the bar chart, and 2 + one per variant for each method.
-    assert len(dom.images) == 1 + len(methods) * (2 + len(VARIANTS))
+    # The answer first, the tables below.
+    assert dom.texts["h2"] == [*warned, "The answer", "Run", "Scene", *(f"Method: {m}" for m in methods),
+                               "Classes per method", "Methods compared: screen vs view", "Error heatmaps"]
+    assert sum("at the render's resolution (64 \u00d7 36 px" in c for c in dom.texts["figcaption"]) == len(methods)
+    # Every image is embedded and decodes at the render's resolution: per method the panels (truth and
+    # the five variants), the class map and one heatmap per variant.
+    assert len(dom.images) == len(methods) * (2 + len(VARIANTS))
+    width, height = SIZE
     for image in dom.images:
         header, _, payload = image["src"].partition(",")
         assert header == "data:image/png;base64"
-        Image.open(io.BytesIO(base64.b64decode(payload))).load()
+        decoded = Image.open(io.BytesIO(base64.b64decode(payload)))
+        decoded.load()
+        assert decoded.height == height
+        assert decoded.width in (width, len(VARIANTS) * (width + figures.PANEL_GAP) + width)
 
     shot = tmp_path / "page.png"
     _chromium(tmp_path / "profile", "--hide-scrollbars", "--window-size=1280,12000", f"--screenshot={shot}", page)
     pixels = np.asarray(Image.open(shot).convert("RGB"))
     drawn = np.nonzero((pixels != 255).any(axis=(1, 2)))[0]
-    assert drawn.size and drawn.max() - drawn.min() > 5000  # tables and 15 pictures, not a blank or broken page
+    assert drawn.size and drawn.max() - drawn.min() > 5000  # tables and 14 pictures, not a blank or broken page
     # The pictures are drawn: each class colour of the screen's class map appears (map, legend, bar chart).
     packed = np.unique((pixels[..., 0].astype(np.uint32) << 16) | (pixels[..., 1].astype(np.uint32) << 8)
                        | pixels[..., 2])

@@ -158,8 +158,8 @@ def test_unknown_method_and_non_finite_depth(small_gbuffers):
     import dataclasses
 
     gbuffer = small_gbuffers["mirror-sphere"]
-    with pytest.raises(InputError, match="^method 'dda': unknown SSR method"):
-        trace(gbuffer, method="dda")
+    with pytest.raises(InputError, match="^method 'nonsense': unknown SSR method"):
+        trace(gbuffer, method="nonsense")
     broken = dataclasses.replace(gbuffer, normal=gbuffer.normal.copy())
     broken.normal[3, 5, 0] = np.nan
     with pytest.raises(InputError, match="normal has 1 NaN/Inf values"):

@@ -12,6 +12,7 @@ instance           area                                 used by
 ``SCENES``         what the bundled scenes show         test_scenes
 ``FALLBACK``       cubemap fallback vs the truth        test_fallback
 ``KERNEL``         Dr.Jit SSR kernels vs numpy refs     test_ssr_kernels
+``DDA``            the dda kernel vs its numpy ref      test_ssr_dda
 ``RASTER_SSR``     GLSL SSR pass vs Dr.Jit kernels      test_raster_ssr
 ``RASTER_GBUFFER`` raster G-buffer vs Mitsuba's         test_raster_gbuffer
 ``MESHES``         users' mesh files                    test_mesh_files, test_mesh_textures
@@ -356,3 +357,181 @@ class NoiseTolerances:
 
 
 NOISE = NoiseTolerances()
+
+
+@dataclass(frozen=True)
+class DDATolerances:
+    """The ``dda`` kernel (float32) against its numpy reference (float64), test_ssr_dda.
+
+    The hit-mask, step and end-reason bounds are KERNEL's (the issue's).
+    Measured on the seven CASES of test_ssr_dda (96x54; strides 1-4, jitter
+    0-1, linear and ndc depth, thickness 0, a binding budget) and its three
+    random-ray cases (1674 rays): hit masks, step counts and end reasons equal
+    on 100 % of reflective pixels in every case (every reason present, e.g.
+    atrium max_steps=16 stride 2: hit 0.48 / budget 0.44 / offscreen 0.04 /
+    end 0.001 / thickness 0.04). The GLSL pass (``dda_fragment.glsl``) is held to
+    RASTER_SSR's bounds: on the five GL_CASES of test_ssr_dda (320x180, Mesa
+    llvmpipe vs Dr.Jit LLVM) hit flags, step counts and end reasons equal on
+    100 % of reflective pixels; common hits at most 0.012 px and 0.0039 m apart
+    (nave, ndc depth, stride 2; <= 6.1e-5 px with linear depth), confidence
+    within 6.5e-4.
+    """
+
+    #: The issue's hit-pixel bound where both hit ...
+    hit_pixel_px: float = 1e-3
+    #: ... met on this share of common hits. The rest differ by one final
+    #: bisection interval (1.5 stride / 2**binary_steps px) where the ray's
+    #: depth at the last midpoint ties the scene's in float32. Measured: 1.0 at
+    #: stride 1 (no bisection: max 1.3e-5 px), 0.9993 at stride 4 (max 0.023 px,
+    #: exactly one interval), 0.9955 with ndc depth at stride 2 (max 0.012 px).
+    hit_pixel_share: float = 0.99
+    #: Slack added to one final interval for the largest difference on any
+    #: common hit (float32 rounding of the sample point; measured <= 1.3e-5 px).
+    hit_pixel_slack_px: float = 1e-4
+
+
+DDA = DDATolerances()
+
+
+# --- linear (Bevy, h3r2tic) ---
+@dataclass(frozen=True)
+class LinearTolerances:
+    """The ``linear`` march (Bevy's depth raymarch): the numpy reference on the analytic
+    floor scene, and the Dr.Jit kernel (float32) against the reference (float64), test_ssr_linear.
+
+    Kernel against reference measured at 96x54 on the six CASES of test_ssr_linear and
+    on its three random-ray cases (1674 rays), Dr.Jit 1.5.0 LLVM, 2 cores: hit flags,
+    march and refinement counts and end reasons equal on 100 % of reflective pixels in
+    every case (reference shares hit / offscreen / end / thickness e.g. mirror-sphere
+    0.20 / 0.45 / 0.18 / 0.18, atrium no jitter, no secant, exponent 2 0.10 / 0.27 /
+    0.004 / 0.63; never budget); the same colour on 100 % of common hits.
+    """
+
+    #: Share of reflective pixels with the same hit flag, march and refinement
+    #: counts and end reason (the issue's kernel bound; measured 1.0).
+    agreement: float = 0.999
+    #: The issue's hit-pixel bound where both hit ...
+    hit_pixel_px: float = 1e-3
+    #: ... met on this share of common hits. Measured: 1.0 with linear depth but for
+    #: table-room with 64 linear and 8 bisection steps (0.9975, max 0.0038 px: a
+    #: bisection comparison tied in float32); 0.9938 with ndc depth (window depth
+    #: near 1 has float32 steps of 6e-8, and the secant weight divides such differences).
+    hit_pixel_share: float = 0.985
+    #: Largest hit-pixel difference on any common hit. Measured: 0.0038 px with linear
+    #: depth, 0.154 px with ndc depth (atrium, thickness 0.002: the secant step).
+    hit_pixel_max_px: float = 0.25
+    #: Largest view-space hit-position difference (scene units). Measured: 2.9e-4 with
+    #: linear depth, 0.128 with ndc depth (the same atrium hit, far from the camera).
+    hit_position: float = 0.2
+    #: Share of common hits that fetch the same colour (measured 1.0).
+    color_share: float = 0.99
+    #: GLSL pass against the kernel (test_ssr_linear's GL_CASES at 320x180, Mesa llvmpipe
+    #: against Dr.Jit 1.5.0 LLVM; the other bounds are RASTER_SSR's): hit flags, both step
+    #: counts and end reasons equal on 100 % of reflective pixels in all 7 cases; common
+    #: hits within RASTER_SSR.hit_pixel (0.5 px) on this share of each case's ... (measured:
+    #: all but one of 78,000 common hits, one of 8,364 on cornell-mirror with Bevy's
+    #: defaults, 0.99988, where the secant's acceptance
+    #: test ties in float32 and the hit moves by most of a final bracket, 0.654 px;
+    #: otherwise at most 0.0012 px) ...
+    glsl_hit_pixel_share: float = 0.999
+    #: ... and all within this (one final bracket is |segment| / N / 2**bisection_steps:
+    #: 1.4 px for a 367 px ray, the 320x180 diagonal, with 16 and 4 steps).
+    glsl_hit_pixel_max_px: float = 1.5
+    #: Largest view-space hit-position difference (scene units). Measured: 0.019 at that
+    #: cornell-mirror hit, at most 7.5e-4 elsewhere.
+    glsl_hit_position: float = 0.05
+    #: Reference on the floor-and-wall scene (Bevy's defaults, 64x36): hit point against
+    #: the analytic wall hit, 99th percentile and maximum, pixels. Measured: 4.0e-4 and
+    #: 4.1e-4 px over the 768 floor pixels that meet the wall (median 9e-5: on a plane
+    #: the secant step after 4 bisections lands almost on the root).
+    wall_hit_px_q99: float = 0.002
+    wall_hit_px_max: float = 0.005
+
+
+LINEAR = LinearTolerances()
+# --- end linear ---
+
+
+# --- hiz (FidelityFX SSSR, Uludag 2014) ---
+@dataclass(frozen=True)
+class HiZTolerances:
+    """The ``hiz`` kernel (float32) against tests/ssr_reference_hiz.py (float64), and against ``screen``
+    (test_ssr_hiz)."""
+
+    # Share of reflective pixels with the same hit mask, the same depth-read
+    # count and the same end reason. Measured at 96x54 on the eight CASES of
+    # test_ssr_hiz and on its four RANDOM_CASES (1674 random rays): 100 % in
+    # every case. The traversal has no bisection, and every step lands 0.005 px
+    # (HIZ_CROSS_EPSILON) past a cell edge, far from float32's 1e-4 px at these
+    # sizes, so float32 and float64 only part at a depth tie (ray = zmin), which
+    # decides a hit only with thickness 0 (1.4 % of the random rays differ there).
+    agreement: float = 0.999
+    # Largest hit-pixel difference on a common hit. Measured: 7e-5 px (atrium
+    # 96x54); a hit is a cell entry or a depth-plane crossing computed from the
+    # same s, so float32 rounding of s (1e-7 of the segment) is all that differs.
+    hit_pixel_px: float = 1e-3
+    # Depth reads of ``screen`` (march + refinement) per read of ``hiz``, both
+    # with the default budget max(W, H). Measured on atrium's default view:
+    # 4.24x at 320x180 (101.1 vs 23.8), 6.6x at 640x360 (195.0 vs 29.7),
+    # 13.3x at 1920x1080 (571.2 vs 43.1). The bound leaves 20 % margin.
+    fewer_reads_than_screen: float = 3.5
+    # Share of reflective pixels on which ``hiz`` and ``screen`` agree about
+    # hitting at all. Measured: 0.991 on atrium 320x180 (screen's bisection and
+    # hiz's exact crossing disagree at silhouettes and near the thickness bound).
+    same_hits_as_screen: float = 0.98
+    # The GLSL pass (raster/shaders/hiz_fragment.glsl after the pyramid pass)
+    # against the Dr.Jit kernel: the issue's bounds (hit mask on >= 99.5 % of
+    # reflective pixels, hit pixel within 0.5 px, steps on >= 99 %). Measured
+    # on Mesa 22.3.6 llvmpipe against Dr.Jit 1.5.0 (LLVM, AVX-512), 320x180,
+    # the five GL_SCENES with the defaults and the four GL_VARIANTS: hit mask
+    # and end reason 100 %, steps >= 99.996 % (one pixel on nave and on the
+    # sphere with 4 levels), hit pixels within 8.6e-4 px (ndc), colours 100 %.
+    # What differs is Dr.Jit's rsqrt (see RASTER_SSR): R moves by ~1e-7.
+    glsl_hit_mask_share: float = 0.995
+    glsl_hit_pixel_px: float = 0.5
+    glsl_step_share: float = 0.99
+
+
+HIZ = HiZTolerances()
+# --- end hiz ---
+
+
+# --- memory ---
+@dataclass(frozen=True)
+class MemoryTolerances:
+    """How close :func:`ssrtruth.memory.estimate_peak` must be to a measured peak (tests/test_memory.py)."""
+
+    # The size the test measures (one fresh `ssrtruth` process per command, --samples 4).
+    measured_size: tuple = (320, 180)
+    # Estimate over measured peak RSS, upper bound (the lower bound is 1: the estimate must cover
+    # the peak). Measured on the 2-core machine of ssrtruth.memory.PROVENANCE, 320x180, --samples 4:
+    # 1.25 for `render` (235 MiB peak) and for `run --fast` (260 MiB), i.e. the safety margin over a
+    # fit within 1-4 % there. 2.0 leaves room for other machines' allocators and libraries.
+    estimate_over_peak: float = 2.0
+
+
+MEMORY = MemoryTolerances()
+# --- end memory ---
+
+
+# --- export (issue 15): ours -> convention (float32) -> ours ---------------------------------------------
+@dataclass(frozen=True)
+class ExportTolerances:
+    """Round-trip bounds in units of float32's epsilon (every exported layer is a
+    float64 conversion stored as float32). Each is twice the worst measured over
+    every convention x depth kind x space on table-room 64x36 (2026-12-17)."""
+
+    #: float32's machine epsilon.
+    eps32: float = 2.0 ** -23
+    #: positions: |dq| <= k (|q| + |eye|) eps; measured 0.40 (unreal, view space in cm).
+    position: float = 1.0
+    #: normals: |dn| <= k eps; measured 0.20.
+    normal: float = 0.5
+    #: linear depth: |dL| <= k eps (L + L^2 (f - n) / (n f)) for non-reversed device depth (its float32
+    #: spacing near 1 bounds it), k eps L otherwise; measured 0.50.
+    linear: float = 1.0
+    #: window depth: |dd| <= k eps; measured 0.62.
+    window: float = 1.5
+
+
+EXPORT = ExportTolerances()

@@ -34,7 +34,34 @@ def class_map(scene: str, view: str, size=(640, 360)) -> Path:
     gbuffer, truth = gt.render_views(loaded, view=view, size=size)
     classes = classify(gbuffer, truth, ssr.trace(gbuffer, method="screen"))
     path = OUT / f"{scene}-classes.png"
-    figures.save_class_map(path, classes, title=f"{scene} / {view}: screen")
+    composite = figures.display_image(truth.composite, exposure=images.auto_exposure(truth.composite))
+    figures.save_class_map(path, classes, title=f"{scene} / {view}: screen",
+                           background=figures.dimmed_image(composite))
+    return path
+
+
+def report_screenshot(scene: str, view: str, size=(1280, 720)) -> Path:
+    """The first screen of the report page of `ssrtruth run SCENE` (both methods), in headless Chromium."""
+    import subprocess
+    import tempfile
+
+    from ssrtruth import report, ssr
+    from ssrtruth.jobs import RenderDirectory
+    from ssrtruth.outputs import ground_truth_metadata, write_report
+
+    loaded = gt.load_scene(scene)
+    gbuffer, truth, cubemap = gt.render(loaded, view=view, size=size, cubemap_size=128)
+    traces = {m: (ssr.trace(gbuffer, method=m), {}) for m in ("screen", "view")}
+    inputs = RenderDirectory(directory=Path("."), gbuffer=gbuffer, truth=truth, cubemap=cubemap, traces=traces,
+                             metadata=ground_truth_metadata(loaded, view, truth=truth))
+    path = OUT / f"report-{scene}.png"
+    with tempfile.TemporaryDirectory() as folder:
+        page = write_report(folder, report.build_report(inputs, perceptual=False))
+        subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                        f"--user-data-dir={folder}/profile", "--hide-scrollbars", "--window-size=1320,1020",
+                        "--virtual-time-budget=10000", f"--screenshot={path}", page.resolve().as_uri()],
+                       check=True, capture_output=True, timeout=300)
     return path
 
 
@@ -58,4 +85,5 @@ if __name__ == "__main__":
     for scene, view in [("mirror-sphere", "front"), ("atrium", "nave"), ("table-room", "table")]:
         print(panel(scene, view), file=sys.stderr)
     print(class_map("atrium", "nave"), file=sys.stderr)
+    print(report_screenshot("atrium", "nave"), file=sys.stderr)
     print(raster_panel("table-room", "table"), file=sys.stderr)

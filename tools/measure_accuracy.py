@@ -416,7 +416,7 @@ def write(path: Path, data: dict) -> None:
     """Replace ``path`` atomically (a temporary file in the same folder, then a rename)."""
     from ssrtruth.atomic import OutputSet
 
-    with OutputSet(path.parent) as out:
+    with OutputSet(path.parent, manifest=False) as out:
         out.path(path.name).write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
 
 

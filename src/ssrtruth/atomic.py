@@ -157,12 +157,15 @@ def read_manifest(directory: str | os.PathLike) -> dict | None:
     return data
 
 
-def check_published(directory: str | os.PathLike, names: Iterable[str]) -> None:
+def check_published(directory: str | os.PathLike, names: Iterable[str], *, interrupted_only: bool = False) -> None:
     """Refuse to read a file of ``directory`` that is not part of a complete publish.
 
     Where the directory has a manifest, each of ``names`` that exists must be
     listed in it with its size; a directory without one (written before
-    manifests existed) is accepted as it is.
+    manifests existed) is accepted as it is. With ``interrupted_only``, only
+    the files an interrupted publish left unlisted are refused (readers call
+    that before reading the headers, and the full check after the headers'
+    own checks, which say more about files that disagree).
 
     Raises
     ------
@@ -170,7 +173,7 @@ def check_published(directory: str | os.PathLike, names: Iterable[str]) -> None:
         Naming the file and what to do.
     """
     manifest = read_manifest(directory)
-    if manifest is None:
+    if manifest is None or (interrupted_only and not manifest.get("publishing")):
         return
     files = manifest["files"]
     for name in names:
@@ -232,11 +235,16 @@ class OutputSet:
         What publishes (``"render"``, ``"run"`` ...), recorded in the manifest.
     stale : iterable of str
         File names (in ``directory``) that this publish makes stale.
+    manifest : bool
+        Keep the directory's ``manifest.json`` (outputs of commands); off for
+        a lone file replaced in a folder of other things (a reference file).
     """
 
-    def __init__(self, directory: str | os.PathLike, *, command: str = "write", stale: Iterable[str] = ()):
+    def __init__(self, directory: str | os.PathLike, *, command: str = "write", stale: Iterable[str] = (),
+                 manifest: bool = True):
         self.directory = Path(directory)
         self.command = command
+        self.manifest = manifest
         self.stale = list(stale)
         self._pending: list[tuple[Path, Path]] = []
         self.planned: list[Path] = []
@@ -274,10 +282,11 @@ class OutputSet:
         new = {final.name for _, final in self._pending}
         stale = [self.directory / name for name in dict.fromkeys(self.stale) if name not in new]
         stale = [path for path in stale if path.is_file()]
-        manifest = read_manifest(self.directory) or {"files": {}}
+        manifest = (read_manifest(self.directory) if self.manifest else None) or {"files": {}}
         kept = {name: entry for name, entry in manifest["files"].items()
                 if name not in new and (self.directory / name) not in stale}
-        _write_manifest(self.directory, kept, publishing=self.command)  # nothing half-replaced stays listed
+        if self.manifest:
+            _write_manifest(self.directory, kept, publishing=self.command)  # nothing half-replaced stays listed
         mode = 0o666 & ~_umask()  # mkstemp makes 0600 files; outputs get the usual permissions
         for tmp, final in self._pending:
             if final.exists():
@@ -293,9 +302,10 @@ class OutputSet:
         if self.removed:
             names = ", ".join(p.name for p in self.removed[:4]) + (" ..." if len(self.removed) > 4 else "")
             log.info(f"removed {len(self.removed)} earlier output(s) that no longer match the new ones: {names}")
-        for final in self.written:
-            kept[final.name] = {"bytes": final.stat().st_size, "written_by": self.command}
-        _write_manifest(self.directory, kept, publishing=None)
+        if self.manifest:
+            for final in self.written:
+                kept[final.name] = {"bytes": final.stat().st_size, "written_by": self.command}
+            _write_manifest(self.directory, kept, publishing=None)
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         if exc_type is not None and issubclass(exc_type, OSError) and not self.written:

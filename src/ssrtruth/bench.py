@@ -8,8 +8,8 @@ import statistics
 import time
 from pathlib import Path
 
-__all__ = ["BENCHES", "bench", "bench_gt", "bench_ssr", "bench_run", "bench_scenes", "bench_raster", "rss_bytes",
-           "reset_peak_rss", "peak_rss_bytes"]
+__all__ = ["BENCHES", "RUN_STAGES", "bench", "bench_gt", "bench_ssr", "bench_run", "bench_scenes", "bench_raster",
+           "rss_bytes", "reset_peak_rss", "peak_rss_bytes"]
 
 #: What ``ssrtruth bench WHAT`` measures.
 BENCHES = {
@@ -225,8 +225,93 @@ def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> i
     return 0
 
 
+#: The stages of ``ssrtruth run`` that :func:`bench_run` times: (label, module, function,
+#: depth in the printed tree, how a call's label is made more precise). Each is timed where
+#: :func:`ssrtruth.jobs.run` calls it (the jobs import these functions when they run, so a
+#: wrapper put on the module attribute sees every call), inclusive of what it calls. Labels
+#: ending in ``*`` are called both before the comparison and inside it (also counted there);
+#: ``EXR``/``PNG`` writes are inside the writing stages.
+RUN_STAGES = (
+    ("load scene and view", "ssrtruth.jobs", "load_view", 0, None),
+    ("render (Mitsuba)", "ssrtruth.gt", "render", 0, None),
+    ("write ground truth", "ssrtruth.outputs", "write_ground_truth", 0, None),
+    ("fallback layers *", "ssrtruth.fallback", "fallback_layers", 0, None),
+    ("trace", "ssrtruth.ssr", "trace", 0, "method"),
+    ("resolve variants *", "ssrtruth.fallback", "resolve_variants", 0, None),
+    ("write trace", "ssrtruth.outputs", "write_trace", 0, "trace"),
+    ("read render directory", "ssrtruth.jobs", "load_render_directory", 0, None),
+    ("build report", "ssrtruth.report", "build_report", 0, None),
+    ("compare", "ssrtruth.errors", "compare", 1, "trace"),
+    ("PSNR + SSIM + FLIP", "ssrtruth.errors", "_composite_metrics", 2, None),
+    ("write report", "ssrtruth.outputs", "write_report", 0, None),
+    ("figures + page", "ssrtruth.report", "write_pages", 1, None),
+    ("EXR writes (all)", "ssrtruth.exr", "write_exr", 0, None),
+    ("PNG writes (all)", "ssrtruth.images", "save_png", 0, None),
+)
+
+
+def _call_label(label: str, how, args, kwargs) -> str:
+    """``trace screen``: the stage's label with the SSR method of the call, where it has one."""
+    if how == "method":
+        return f"{label} {kwargs.get('method', args[1] if len(args) > 1 else 'screen')}"
+    if how == "trace":
+        trace = next((a for a in args if hasattr(a, "method") and hasattr(a, "end_reason")), None)
+        return f"{label} {trace.method}" if trace is not None else label
+    return label
+
+
+def _timed_stages(stages=RUN_STAGES):
+    """A context manager that times every call of ``stages`` (wall seconds, inclusive).
+
+    Yields a dict ``label -> [seconds, calls, depth, cpu seconds]`` filled as the calls end, in
+    the order they first began (cpu: of the whole process, every thread, meanwhile).
+    """
+    import contextlib
+    import functools
+    import importlib
+    import threading
+
+    @contextlib.contextmanager
+    def timing():
+        seconds, lock, patched = {}, threading.Lock(), []
+
+        def wrap(function, label, depth, how):
+            @functools.wraps(function)
+            def timed(*args, **kwargs):
+                name = _call_label(label, how, args, kwargs)
+                with lock:
+                    seconds.setdefault(name, [0.0, 0, depth, 0.0])
+                start, cpu = time.perf_counter(), time.process_time()
+                try:
+                    return function(*args, **kwargs)
+                finally:
+                    with lock:
+                        entry = seconds[name]
+                        entry[0] += time.perf_counter() - start
+                        entry[1] += 1
+                        entry[3] += time.process_time() - cpu
+            return timed
+
+        try:
+            for label, module_name, function_name, depth, how in stages:
+                module = importlib.import_module(module_name)
+                original = getattr(module, function_name, None)
+                if original is None:  # a stage the code no longer has: not timed
+                    continue
+                patched.append((module, function_name, original))
+                setattr(module, function_name, wrap(original, label, depth, how))
+            yield seconds
+        finally:
+            for module, function_name, original in reversed(patched):
+                setattr(module, function_name, original)
+
+    return timing()
+
+
 def bench_run(*, scene: str | None = None, size=(1280, 720), repeat: int = 2) -> int:
-    """Time `ssrtruth run` (render, trace both methods, compare, report) and `compare` alone."""
+    """Time `ssrtruth run` (render, trace both methods, compare, report) and `compare` alone,
+    and print where a warm run's time goes, stage by stage (:data:`RUN_STAGES`), with all
+    metrics and with ``--fast`` (no SSIM, no FLIP), against the target of 5 s warm."""
     _check_count("repeat", repeat)
     import subprocess
     import sys
@@ -243,7 +328,7 @@ def bench_run(*, scene: str | None = None, size=(1280, 720), repeat: int = 2) ->
                         f"{width}x{height}", "-q", "-o", f"{folder}/cold"], check=True, capture_output=True)
         cold = time.perf_counter() - start
         run(scene, size=size, output=f"{folder}/warm")  # warm-up in this process
-        timings = {}
+        timings, stages = {}, {}
         for label, perceptual in (("full", True), ("fast", False)):
             runs, compares = [], []
             for _ in range(repeat):
@@ -253,15 +338,52 @@ def bench_run(*, scene: str | None = None, size=(1280, 720), repeat: int = 2) ->
                 start = time.perf_counter()
                 compare_directory(f"{folder}/warm", perceptual=perceptual)
                 compares.append(time.perf_counter() - start)
+            with _timed_stages() as seconds:  # one more run, timed by stage
+                start = time.perf_counter()
+                run(scene, size=size, output=f"{folder}/warm", perceptual=perceptual)
+                total = time.perf_counter() - start
             timings[label] = (statistics.median(runs), statistics.median(compares))
+            stages[label] = (total, dict(seconds))
     print(f"ssrtruth bench run: scene {scene or 'default'}, {width}x{height}, methods screen and view")
-    print(f"machine            {_machine()}")
+    print(f"machine            {_machine()}, load average {_load_average()}")
     print(f"run cold           {cold:.2f} s (new process)   target <= 20 s: {'met' if cold <= 20 else 'MISSED'}")
     for label, (run_s, compare_s) in timings.items():
         what = "all metrics" if label == "full" else "--fast: no SSIM, no FLIP"
-        print(f"run warm ({label})  {run_s:.2f} s, compare alone {compare_s:.2f} s ({what})   target <= 5 s: "
-              f"{'met' if run_s <= 5 else 'MISSED'}")
+        print(f"run warm ({label})  {run_s:.2f} s median of {repeat}, compare alone {compare_s:.2f} s ({what})   "
+              f"target <= 5 s: {'met' if run_s <= 5 else 'MISSED'}")
+    for label, (total, seconds) in stages.items():
+        print(f"where the time goes, one warm run ({label}): {total:.2f} s; each stage inclusive of the ones "
+              f"indented under it; wall, share of the run, CPU of every thread meanwhile, calls")
+        for name, (spent, calls, depth, cpu) in seconds.items():
+            print(f"  {'  ' * depth}{name:<{34 - 2 * depth}s} {spent:6.2f} s {100 * spent / total:5.1f} %  "
+                  f"cpu {cpu:6.2f} s  ({calls})")
+        top = sum(spent for name, (spent, _, depth, _) in seconds.items()
+                  if depth == 0 and not name.startswith(("EXR", "PNG")) and not name.endswith("*"))
+        print(f"  {'other (checks, logging, publish)':<34s} {total - top:6.2f} s")
+        print("  (* also inside compare; EXR and PNG writes are inside the write stages)")
+    full_run, fast_run = timings["full"][0], timings["fast"][0]
+    print(_verdict(full_run, fast_run, stages["full"][1]))
     return 0
+
+
+def _load_average() -> str:
+    try:
+        return " ".join(f"{v:.1f}" for v in os.getloadavg())
+    except OSError:
+        return "unknown"
+
+
+def _verdict(full_run: float, fast_run: float, seconds: dict) -> str:
+    """The line on the 5 s target: met, or MISSED with the stage that keeps it out of reach."""
+    if full_run <= 5:
+        return f"target             <= 5 s warm with all metrics: met ({full_run:.2f} s)"
+    perceptual = sum(v[0] for k, v in seconds.items() if k.startswith("PSNR"))
+    biggest = max(((k, v[0]) for k, v in seconds.items()
+                   if v[2] == 0 and not k.startswith(("EXR", "PNG")) and not k.endswith("*")),
+                  key=lambda item: item[1], default=("nothing", 0.0))
+    return (f"target             <= 5 s warm with all metrics: MISSED ({full_run:.2f} s); the image metrics "
+            f"(FLIP, SSIM) alone take {perceptual:.2f} s, the largest stage is {biggest[0]} ({biggest[1]:.2f} s); "
+            f"--fast: {'met' if fast_run <= 5 else 'MISSED'} ({fast_run:.2f} s)")
 
 
 def bench_scenes(*, path: str | None = None, size=(1920, 1080)) -> int:

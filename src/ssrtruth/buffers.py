@@ -46,7 +46,7 @@ class Layer:
         return [f"{self.name}.{c}" for c in self.channels]
 
 
-def _encode(layer: Layer, value: np.ndarray) -> dict[str, np.ndarray]:
+def _encode(layer: Layer, value: np.ndarray, *, interleaved: bool = False) -> dict[str, np.ndarray]:
     if layer.kind == "mask":
         value = value.astype(np.float32)
     elif layer.kind == "id":
@@ -56,6 +56,10 @@ def _encode(layer: Layer, value: np.ndarray) -> dict[str, np.ndarray]:
     names = layer.channel_names()
     if value.ndim == 2:
         return {names[0]: np.ascontiguousarray(value)}
+    if interleaved and layer.channels == "RGB":
+        # OpenEXR's binding writes an (H, W, 3) array named "x" as x.R, x.G, x.B from the array itself
+        # (the same file, byte for byte): no per-channel copy, 12 bytes per pixel saved per layer.
+        return {layer.name: np.ascontiguousarray(value)}
     return {n: np.ascontiguousarray(value[..., i]) for i, n in enumerate(names)}
 
 
@@ -79,10 +83,16 @@ class _Layered:
     LAYERS: ClassVar[tuple[Layer, ...]] = ()
     KIND: ClassVar[str] = ""
 
-    def to_channels(self) -> dict[str, np.ndarray]:
+    def to_channels(self, *, interleaved: bool = False) -> dict[str, np.ndarray]:
+        """EXR channel name -> (H, W) array (float32, or uint32 for ids).
+
+        With ``interleaved``, each RGB layer is one (H, W, 3) float32 array named
+        after the layer (``"color"``), which :func:`ssrtruth.exr.write_exr` writes
+        as ``color.R``/``.G``/``.B`` without copying the channels apart.
+        """
         out: dict[str, np.ndarray] = {}
         for layer in self.LAYERS:
-            out.update(_encode(layer, getattr(self, layer.field)))
+            out.update(_encode(layer, getattr(self, layer.field), interleaved=interleaved))
         return out
 
     @classmethod
@@ -352,9 +362,14 @@ class Cubemap:
     def resolution(self) -> int:
         return int(self.faces.shape[1])
 
-    def to_channels(self) -> dict[str, np.ndarray]:
+    def to_channels(self, *, interleaved: bool = False) -> dict[str, np.ndarray]:
+        """EXR channels ``<face>.R/G/B``; with ``interleaved``, one (N, N, 3) array per face
+        (see :meth:`GBuffer.to_channels`)."""
         out = {}
         for i, face in enumerate(CUBE_FACES):
+            if interleaved:
+                out[face] = np.ascontiguousarray(self.faces[i], dtype=np.float32)
+                continue
             for c, channel in enumerate("RGB"):
                 out[f"{face}.{channel}"] = np.ascontiguousarray(self.faces[i, ..., c], dtype=np.float32)
         return out

@@ -16,12 +16,12 @@ from enum import IntEnum
 import numpy as np
 
 from .buffers import GBuffer, Trace, Truth
-from .categories import CATEGORY_COLORS, Category, CategoryTolerance, truth_categories
+from .categories import Category, CategoryTolerance, truth_categories
 from .exceptions import InputError
 from .vocabulary import EndReason
 
 __all__ = ["Outcome", "MISSES", "ErrorTolerance", "ClassMap", "classify", "class_code", "CLASS_CODES", "class_color",
-           "OUTCOME_NAMES", "CATEGORY_NAMES"]
+           "CLASS_COLORS", "NOT_REFLECTIVE_COLOR", "OUTCOME_NAMES", "CATEGORY_NAMES"]
 
 
 class Outcome(IntEnum):
@@ -74,23 +74,41 @@ CLASS_CODES = {int(10 * c + o): (CATEGORY_NAMES[c], OUTCOME_NAMES[o]) for c in C
 
 
 def class_color(code: int) -> tuple[int, int, int]:
-    """One sRGB colour per class: the category's colour, full for correct, mixed
-    with red for wrong, darkened for none (towards a tint of its own per reason);
-    grey for non-reflective pixels."""
+    """One sRGB colour per class (:data:`CLASS_COLORS`): the hue says SSR's
+    outcome, the lightness the truth's category; mid grey for non-reflective
+    pixels (code 0)."""
     if code == 0:
-        return CATEGORY_COLORS[Category.NOT_REFLECTIVE]
-    base = np.array(CATEGORY_COLORS[Category(code // 10)], dtype=np.float64)
-    outcome = Outcome(code % 10)
-    if outcome == Outcome.WRONG:
-        base = base * 0.4 + np.array([255.0, 0.0, 40.0]) * 0.6
-    elif outcome != Outcome.CORRECT:
-        base = base * 0.45 * 0.6 + np.array(_MISS_TINTS[outcome]) * 0.4
-    return tuple(int(round(v)) for v in base)
+        return NOT_REFLECTIVE_COLOR
+    return CLASS_COLORS[Category(code // 10)][Outcome(code % 10)]
 
 
-#: Dark tints that tell the reasons of ``none`` apart in class maps.
-_MISS_TINTS = {Outcome.NONE: (0, 0, 0), Outcome.BUDGET: (140, 120, 0), Outcome.OFFSCREEN: (90, 90, 90),
-               Outcome.END: (0, 40, 140), Outcome.THICKNESS: (120, 0, 120)}
+#: Legend colour of non-reflective pixels (class maps show the dimmed colour image there).
+NOT_REFLECTIVE_COLOR = (128, 128, 128)
+#: Class colours, truth category -> SSR outcome -> sRGB. Made in CIE LCh(ab): the outcome sets the hue
+#: (correct 140 deg green, wrong 25 red, none: budget 85 ochre, none: offscreen 265 blue, none: end 310
+#: violet, none: thickness 195 teal, none: unknown 55 brown, each with its own chroma) and the category
+#: the lightness L* (escaped 84, offscreen 70, visible 56, occluded 41, backface 28), the chroma reduced
+#: until the colour is in the sRGB gamut. Any two classes :func:`classify` can produce (correct only on
+#: visible pixels) and mid grey are at least 9.8 CIEDE2000 apart (tests/test_report.py measures it).
+CLASS_COLORS = {
+    Category.ESCAPED: {Outcome.CORRECT: (139, 230, 134), Outcome.WRONG: (255, 195, 192),
+                       Outcome.BUDGET: (255, 202, 70), Outcome.OFFSCREEN: (177, 213, 255),
+                       Outcome.END: (227, 198, 255), Outcome.THICKNESS: (45, 232, 230),
+                       Outcome.NONE: (243, 201, 179)},
+    Category.OFFSCREEN: {Outcome.CORRECT: (100, 191, 98), Outcome.WRONG: (255, 136, 135),
+                         Outcome.BUDGET: (212, 164, 24), Outcome.OFFSCREEN: (82, 178, 255),
+                         Outcome.END: (196, 151, 248), Outcome.THICKNESS: (0, 191, 189),
+                         Outcome.NONE: (202, 163, 142)},
+    Category.BACKFACE: {Outcome.CORRECT: (0, 78, 14), Outcome.WRONG: (138, 0, 32), Outcome.BUDGET: (84, 63, 0),
+                        Outcome.OFFSCREEN: (0, 70, 111), Outcome.END: (82, 46, 132),
+                        Outcome.THICKNESS: (0, 75, 74), Outcome.NONE: (90, 59, 41)},
+    Category.OCCLUDED: {Outcome.CORRECT: (0, 113, 25), Outcome.WRONG: (196, 0, 50), Outcome.BUDGET: (122, 92, 0),
+                        Outcome.OFFSCREEN: (0, 102, 158), Outcome.END: (117, 77, 166),
+                        Outcome.THICKNESS: (0, 109, 108), Outcome.NONE: (123, 89, 70)},
+    Category.VISIBLE: {Outcome.CORRECT: (60, 152, 63), Outcome.WRONG: (245, 66, 84), Outcome.BUDGET: (168, 129, 0),
+                       Outcome.OFFSCREEN: (0, 141, 217), Outcome.END: (157, 115, 208),
+                       Outcome.THICKNESS: (0, 150, 149), Outcome.NONE: (164, 126, 106)},
+}
 
 
 @dataclass(frozen=True)
@@ -146,7 +164,7 @@ def _check_same_view(gbuffer: GBuffer, truth: Truth, trace: Trace) -> None:
 
 
 def classify(gbuffer: GBuffer, truth: Truth, trace: Trace, camera=None, *,
-             tolerance: ErrorTolerance | None = None) -> ClassMap:
+             tolerance: ErrorTolerance | None = None, categories: np.ndarray | None = None) -> ClassMap:
     """The class of every pixel: the truth's category and SSR's outcome.
 
     SSR is ``correct`` where the truth's category is ``visible`` (a method
@@ -166,34 +184,51 @@ def classify(gbuffer: GBuffer, truth: Truth, trace: Trace, camera=None, *,
     camera : Camera, optional
         Default: the G-buffer's.
     tolerance : ErrorTolerance, optional
+    categories : (H, W) uint8 array, optional
+        :func:`ssrtruth.categories.truth_categories` of the view with
+        ``tolerance.category``, where computed already: they do not depend
+        on the trace, so the methods of one view can share them.
     """
     tolerance = tolerance or ErrorTolerance()
     camera = camera or gbuffer.camera
     _check_same_view(gbuffer, truth, trace)
-    category = truth_categories(gbuffer, truth, tolerance=tolerance.category)
+    category = truth_categories(gbuffer, truth, tolerance=tolerance.category) if categories is None else categories
     reflective = gbuffer.reflective
-    outcome = np.full(category.shape, Outcome.NONE, dtype=np.uint8)
-    ssr_hit = trace.hit & reflective
+    # On the reflective pixels only (compact, row-major): the outcome is NONE elsewhere.
+    index = np.flatnonzero(reflective)
+    height, width = reflective.shape
+
+    def take(image):
+        image = np.asarray(image)
+        return np.take(image.reshape(height * width, -1) if image.ndim == 3 else image.ravel(), index, axis=0)
+
+    ssr_hit = take(trace.hit)
+    truth_position = take(truth.hit_position)
+    ssr_position = take(trace.hit_position)
+    hit_pixel = take(trace.hit_pixel)
     # Where the truth's hit is on screen, SSR must land on its projection at its depth.
     with np.errstate(invalid="ignore", divide="ignore"):
-        projected = camera.view_to_pixel(truth.hit_position.astype(np.float64))
-    distance = np.linalg.norm(trace.hit_pixel.astype(np.float64) - projected[..., :2], axis=-1)
-    ssr_depth = -trace.hit_position[..., 2].astype(np.float64)
-    truth_depth = -truth.hit_position[..., 2].astype(np.float64)
-    visible = (category == Category.VISIBLE) & truth.hit
-    x, y = np.nan_to_num(trace.hit_pixel[..., 0]), np.nan_to_num(trace.hit_pixel[..., 1])
+        projected = camera.view_to_pixel(truth_position.astype(np.float64))
+    distance = np.linalg.norm(hit_pixel.astype(np.float64) - projected[..., :2], axis=-1)
+    ssr_depth = -ssr_position[..., 2].astype(np.float64)
+    truth_depth = -truth_position[..., 2].astype(np.float64)
+    visible = (take(category) == Category.VISIBLE) & take(truth.hit)
+    x, y = np.nan_to_num(hit_pixel[..., 0]), np.nan_to_num(hit_pixel[..., 1])
     # The surface SSR fetched must face the same way as the one the truth hit:
     # on a thin slab (a table top) the near side sits within the depth
     # tolerance of the far side, but it is another surface with another colour.
-    h, w = reflective.shape
-    fetch_row = np.clip(np.floor(y), 0, h - 1).astype(np.int64)
-    fetch_col = np.clip(np.floor(x), 0, w - 1).astype(np.int64)
-    same_side = np.sum(gbuffer.normal[fetch_row, fetch_col] * truth.hit_normal, axis=-1) >= tolerance.normal_cosine
+    fetch_row = np.clip(np.floor(y), 0, height - 1).astype(np.int64)
+    fetch_col = np.clip(np.floor(x), 0, width - 1).astype(np.int64)
+    same_side = np.sum(gbuffer.normal[fetch_row, fetch_col] * take(truth.hit_normal), axis=-1) >= \
+        tolerance.normal_cosine
     same_depth = np.abs(ssr_depth - truth_depth) <= tolerance.category.depth_relative * truth_depth
     agrees = visible & same_side & (distance <= tolerance.pixels) & same_depth
+    end_reason = take(trace.end_reason)
+    reflective_outcome = np.full(index.size, Outcome.NONE, dtype=np.uint8)
     for reason, miss in _MISS_BY_END_REASON.items():
-        outcome[reflective & ~ssr_hit & (trace.end_reason == reason)] = miss
-    outcome[ssr_hit] = Outcome.WRONG
-    outcome[ssr_hit & agrees] = Outcome.CORRECT
-    outcome[~reflective] = Outcome.NONE
+        reflective_outcome[~ssr_hit & (end_reason == reason)] = miss
+    reflective_outcome[ssr_hit] = Outcome.WRONG
+    reflective_outcome[ssr_hit & agrees] = Outcome.CORRECT
+    outcome = np.full(category.shape, Outcome.NONE, dtype=np.uint8)
+    outcome.ravel()[index] = reflective_outcome
     return ClassMap(category=category, outcome=outcome, code=class_code(category, outcome).astype(np.uint8))

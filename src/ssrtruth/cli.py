@@ -139,7 +139,17 @@ def _ssr_params(args):
 
     return SSRParams(max_steps=args.max_steps, binary_steps=args.binary_steps, thickness=args.thickness,
                      view_step=args.view_step, max_distance=args.max_distance, depth=args.depth,
-                     edge_fade=args.edge_fade)
+                     edge_fade=args.edge_fade, stride=args.stride, jitter=args.jitter, hiz_levels=args.hiz_levels,
+                     linear_steps=args.linear_steps, linear_exponent=args.linear_exponent,
+                     bisection_steps=args.bisection_steps, use_secant=args.use_secant,
+                     linear_jitter=args.linear_jitter)
+
+
+def _cmd_export(args) -> int:
+    from .export import export_directory
+
+    return _print_paths(export_directory(args.directory, args.output, convention=args.convention, depth=args.depth,
+                                         normals=args.normals))
 
 
 def _cmd_trace(args) -> int:
@@ -176,8 +186,9 @@ def _print_summary(report) -> None:
 def _cmd_run(args) -> int:
     from .jobs import DEFAULT_OUTPUT, run
 
+    output = DEFAULT_OUTPUT if args.output is None else args.output  # -o '' is refused, not the default
     html, report = run(args.scene, view=args.view, size=_size(args), methods=args.method, mirror=args.mirror,
-                       output=DEFAULT_OUTPUT if args.output is None else args.output, perceptual=not args.fast, camera=_camera_choice(args),
+                       output=output, perceptual=not args.fast, camera=_camera_choice(args),
                        mirror_floor=args.mirror_floor, gbuffer_source=args.gbuffer, depth_bits=args.depth_bits,
                        samples=args.samples, params=_ssr_params(args), fallback=args.fallback, blend=args.blend,
                        blur=args.blur, cubemap_size=args.cubemap_size, probe=_probe(args))
@@ -270,6 +281,23 @@ def _ssr_options(p) -> None:
                    help="depth comparison: linear depth or window depth (default %(default)s)")
     p.add_argument("--edge-fade", type=float, default=defaults.edge_fade, metavar="F",
                    help="screen-edge fade width, fraction of min(W, H) (default %(default)s)")
+    p.add_argument("--stride", type=float, default=defaults.stride, metavar="PX",
+                   help="dda: pixels per step along the ray's major screen axis, >= 1 (default %(default)s)")
+    p.add_argument("--jitter", type=float, default=defaults.jitter, metavar="F",
+                   help="dda: largest per-pixel sample offset, a fraction of a stride in [0, 1], on a 4x4 "
+                        "ordered-dither pattern (default %(default)s)")
+    p.add_argument("--hiz-levels", type=int, default=defaults.hiz_levels, metavar="N",
+                   help="hiz: min-depth pyramid levels (default: all, 1 + ceil(log2(max(W, H))))")
+    p.add_argument("--linear-steps", type=int, default=defaults.linear_steps, metavar="N",
+                   help="linear: linear steps over the whole ray (default %(default)s, Bevy's)")
+    p.add_argument("--linear-exponent", type=float, default=defaults.linear_exponent, metavar="E",
+                   help="linear: step n at ((n + jitter) / N) ** E of the ray (default %(default)s)")
+    p.add_argument("--bisection-steps", type=int, default=defaults.bisection_steps, metavar="N",
+                   help="linear: bisection steps after the crossing (default %(default)s, Bevy's)")
+    p.add_argument("--use-secant", action=argparse.BooleanOptionalAction, default=defaults.use_secant,
+                   help="linear: one secant step after the bisection (default on)")
+    p.add_argument("--linear-jitter", action=argparse.BooleanOptionalAction, default=defaults.linear_jitter,
+                   help="linear: Bevy's per-pixel jitter of the first step, frame 0 (default on)")
 
 
 def _resolve_options(p) -> None:
@@ -403,6 +431,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --gbuffer raster: depth-buffer precision (default %(default)s)")
     _quiet_option(p)
     p.set_defaults(func=_cmd_run)
+
+    from .conventions import CONVENTIONS, DEPTH_KINDS, NORMAL_SPACES
+
+    p = sub.add_parser("export", help="write a render's G-buffer, camera and scene in an engine's conventions")
+    p.add_argument("directory", help="output directory of `ssrtruth render` (or run)")
+    p.add_argument("--convention", required=True, choices=list(CONVENTIONS),
+                   help="the engine's conventions (see the README's table; required)")
+    p.add_argument("--depth", choices=DEPTH_KINDS, default=None,
+                   help="depth as device (window), linear (planar) or radial distance (default: the convention's)")
+    p.add_argument("--normals", choices=NORMAL_SPACES, default=None,
+                   help="positions and normals in view or world space (default: the convention's)")
+    p.add_argument("-o", "--output", required=True, help="output directory (required)")
+    _quiet_option(p)
+    p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("raster", help="run the moderngl pipeline (G-buffer, GLSL SSR, composite) and time its passes")
     _scene_options(p)

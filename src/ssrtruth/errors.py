@@ -23,7 +23,6 @@ from .categories import Category
 from .classes import CATEGORY_NAMES, MISSES, OUTCOME_NAMES, ClassMap, ErrorTolerance, Outcome, classify
 from .metrics import (NONE_TOTAL, DisplayTransform, ErrorStats, ImageMetrics, MethodMetrics, NoiseFloor, PixelCounts,
                       PixelShares, StepStats, VariantError)
-from .optics import composite as composite_of
 from .vocabulary import FALLBACK_VARIANTS, VARIANTS
 
 __all__ = ["compare", "pixel_error", "oracle_reflection", "noise_floor", "Oracle", "ORACLES"]
@@ -104,29 +103,39 @@ def oracle_reflection(gbuffer: GBuffer, truth: Truth, *, neighbourhood: int = 1,
     _check_image("truth.hit_position", truth.hit_position, shape + (3,))
     mask = gbuffer.reflective if mask is None else np.asarray(mask, dtype=bool)
     _check_image("mask", mask, shape)
-    position = truth.hit_position.astype(np.float64)
+    # Per pixel of the mask only (compact): the same operations on the same values as on the whole image.
+    candidates = np.flatnonzero(mask & truth.hit)
+    position = truth.hit_position.reshape(-1, 3)[candidates].astype(np.float64)
     projected = gbuffer.camera.view_to_pixel(position)
-    x, y = projected[..., 0], projected[..., 1]
+    x, y = projected[:, 0], projected[:, 1]
     with np.errstate(invalid="ignore"):
-        inside = (position[..., 2] < 0) & (x >= 0) & (x < width) & (y >= 0) & (y < height)
-    defined = mask & truth.hit & inside
-    col = np.where(defined, np.floor(np.where(defined, x, 0.0)), 0).astype(np.int64)
-    row = np.where(defined, np.floor(np.where(defined, y, 0.0)), 0).astype(np.int64)
+        inside = (position[:, 2] < 0) & (x >= 0) & (x < width) & (y >= 0) & (y < height)
+    where = candidates[inside]
+    col = np.floor(x[inside]).astype(np.int64)
+    row = np.floor(y[inside]).astype(np.int64)
     if neighbourhood == 3:
         best_row, best_col = row.copy(), col.copy()
-        best = np.full(shape, np.inf)
+        best = np.full(where.size, np.inf)
+        hit_shape = truth.hit_shape.ravel()[where]
+        truth_reflection = truth.reflection.reshape(-1, 3)[where]
         offsets = [(0, 0)] + [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
         for dr, dc in offsets:
             r, c = row + dr, col + dc
-            on_image = defined & (r >= 0) & (r < height) & (c >= 0) & (c < width)
+            on_image = (r >= 0) & (r < height) & (c >= 0) & (c < width)
             r, c = np.clip(r, 0, height - 1), np.clip(c, 0, width - 1)
-            same_shape = on_image & (gbuffer.shape_id[r, c] == truth.hit_shape)
-            distance = np.mean(np.abs(gbuffer.color[r, c].astype(np.float64) - truth.reflection), axis=-1)
+            same_shape = on_image & (gbuffer.shape_id[r, c] == hit_shape)
+            distance = _rgb_sum(np.abs(gbuffer.color[r, c].astype(np.float64) - truth_reflection)) / 3  # the mean
             closer = same_shape & (distance < best)
             best = np.where(closer, distance, best)
             best_row, best_col = np.where(closer, r, best_row), np.where(closer, c, best_col)
         row, col = best_row, best_col
-    reflection = np.where(defined[..., None], gbuffer.color[row, col], 0.0).astype(np.float32)
+    defined = np.zeros(shape, dtype=bool)
+    defined.ravel()[where] = True
+    full_row, full_col = np.zeros(height * width, dtype=np.int64), np.zeros(height * width, dtype=np.int64)
+    full_row[where], full_col[where] = row, col
+    reflection = np.zeros((height * width, 3), dtype=np.float32)
+    reflection[where] = gbuffer.color[row, col]
+    reflection, row, col = reflection.reshape(shape + (3,)), full_row.reshape(shape), full_col.reshape(shape)
     return Oracle(reflection=reflection, defined=defined, row=row, col=col)
 
 
@@ -165,6 +174,19 @@ def noise_floor(gbuffer: GBuffer, truth: Truth, oracle: Oracle) -> np.ndarray:
     return np.where(gbuffer.reflective, math.sqrt(2.0 / math.pi) * sigma.mean(axis=-1), 0.0)
 
 
+def _reflective_noise_floor(gbuffer: GBuffer, truth: Truth, oracle: Oracle, view: "_View") -> np.ndarray:
+    """:func:`noise_floor` on the reflective pixels only, (N,) float64: the same operations."""
+    shape = gbuffer.reflective.shape + (3,)
+    _check_image("truth.reflection_stderr", truth.reflection_stderr, shape)
+    _check_image("gbuffer.color_stderr", gbuffer.color_stderr, shape)
+    truth_stderr = view.take(truth.reflection_stderr).astype(np.float64)
+    gbuffer_stderr = np.asarray(gbuffer.color_stderr, dtype=np.float64)
+    row, col = view.take(oracle.row), view.take(oracle.col)
+    at_hit = np.where(view.take(oracle.defined)[:, None], gbuffer_stderr[row, col], 0.0)
+    sigma = np.sqrt(np.square(truth_stderr) + np.square(at_hit))
+    return math.sqrt(2.0 / math.pi) * sigma.mean(axis=-1)
+
+
 class _Sums(NamedTuple):
     """Per class code: pixels and sums over their channels of each kind of error."""
 
@@ -176,17 +198,56 @@ class _Sums(NamedTuple):
     display_composite: np.ndarray
 
 
-def _error_sums(codes: np.ndarray, difference: np.ndarray, fresnel: np.ndarray, display_difference: np.ndarray,
-                display_composite_difference: np.ndarray) -> _Sums:
-    """Sums per class code in one pass (np.bincount) instead of a mask per cell."""
-    def per_code(values):
-        return np.bincount(codes, weights=values.reshape(-1, 3).sum(axis=1), minlength=_CODES)
+class _PixelErrors(NamedTuple):
+    """One estimate's errors on the reflective pixels (compact, in row-major order): the sums over
+    RGB of each kind of error (N,) float64, the (N,) error map values, and the displayed composite
+    of the reflective pixels (N, 3) float64."""
 
+    absolute: np.ndarray
+    squared: np.ndarray
+    fresnel: np.ndarray
+    display: np.ndarray
+    display_composite: np.ndarray
+    error: np.ndarray
+    shown: np.ndarray
+
+
+def _pixel_errors(reflection: np.ndarray, composite: np.ndarray, view: "_View") -> _PixelErrors:
+    """What :func:`_error_sums` adds up, per reflective pixel, of one estimate ((N, 3) float32 each)."""
+    from .images import tonemap
+
+    difference = reflection.astype(np.float64) - view.reference
     absolute = np.abs(difference)
-    return _Sums(pixels=np.bincount(codes, minlength=_CODES).astype(np.float64), absolute=per_code(absolute),
-                 squared=per_code(np.square(difference)), fresnel=per_code(fresnel * absolute),
-                 display=per_code(np.abs(display_difference)),
-                 display_composite=per_code(np.abs(display_composite_difference)))
+    shown = tonemap(composite, exposure=view.exposure)
+    total = _rgb_sum(absolute)
+    return _PixelErrors(absolute=total, squared=_rgb_sum(np.square(difference)),
+                        fresnel=_rgb_sum(view.fresnel * absolute),
+                        display=_rgb_sum(np.abs(tonemap(reflection, exposure=view.exposure) - view.reference_display)),
+                        display_composite=_rgb_sum(np.abs(shown - view.composite_display)),
+                        error=total / 3, shown=shown)
+
+
+def _rgb_sum(values: np.ndarray) -> np.ndarray:
+    """``values.sum(axis=1)`` of (N, 3) values, in its order ((r + g) + b), several times faster.
+
+    ``/ 3`` of it is ``values.mean(axis=-1)``, the error map's value.
+    """
+    return (values[:, 0] + values[:, 1]) + values[:, 2]
+
+
+def _error_sums(codes: np.ndarray, pixel: _PixelErrors) -> _Sums:
+    """Sums per class code in one pass each (np.bincount) instead of a mask per cell.
+
+    ``codes`` (N,) int64 holds the class code of each pixel of ``pixel`` (0: not counted).
+    ``np.bincount`` adds the weights of a code in index order, so dropping the pixels of code 0
+    leaves every other sum bit for bit the same as over the whole image.
+    """
+    def per_code(weights):
+        return np.bincount(codes, weights=weights, minlength=_CODES)
+
+    return _Sums(pixels=np.bincount(codes, minlength=_CODES).astype(np.float64), absolute=per_code(pixel.absolute),
+                 squared=per_code(pixel.squared), fresnel=per_code(pixel.fresnel), display=per_code(pixel.display),
+                 display_composite=per_code(pixel.display_composite))
 
 
 def _stats(sums: _Sums, codes: list[int], data_range: float) -> ErrorStats:
@@ -252,38 +313,130 @@ def _reflective_crop(reflective: np.ndarray, margin: int = 8) -> tuple[slice, sl
             slice(max(cols.min() - margin, 0), min(cols.max() + margin + 1, w)))
 
 
-def _image_metrics(reference: np.ndarray, test: np.ndarray, reflective: np.ndarray,
-                   perceptual: bool = True) -> ImageMetrics:
-    """PSNR, SSIM and FLIP of two displayed composites ((H, W, 3) in [0, 1]) over the reflective pixels.
+def _perceptual_metrics(reference: np.ndarray, test: np.ndarray, mask: np.ndarray) -> tuple[float | None, float]:
+    """SSIM and FLIP of two displayed crops ((h, w, 3) float32 in [0, 1]), means over ``mask``.
 
-    PSNR: scikit-image's definition on the reflective pixels' values, data
-    range 1. SSIM: the mean over the reflective pixels of scikit-image's SSIM
-    map (data range 1). FLIP: NVIDIA's LDR FLIP, mean over the reflective
-    pixels. SSIM and FLIP run on the reflective pixels' bounding box plus a
-    margin (:func:`_reflective_crop`).
+    SSIM: the mean over ``mask`` of scikit-image's SSIM map (data range 1;
+    None where the crop is under its 7 x 7 window). FLIP: NVIDIA's LDR FLIP,
+    mean over ``mask``.
     """
-    if not reflective.any():
-        return ImageMetrics(psnr=None, ssim=None, flip=None)
-    mse = float(np.mean(np.square(reference[reflective] - test[reflective])))
-    psnr = None if mse == 0 else float(10.0 * np.log10(1.0 / mse))
-    if not perceptual:
-        return ImageMetrics(psnr=psnr, ssim=None, flip=None)
     import flip_evaluator
     from skimage.metrics import structural_similarity
 
-    rows, cols = _reflective_crop(reflective)
-    mask = reflective[rows, cols]
-    reference = np.ascontiguousarray(reference[rows, cols], dtype=np.float32)
-    test = np.ascontiguousarray(test[rows, cols], dtype=np.float32)
     ssim = None
-    if min(reflective.shape) >= 7:
+    if min(mask.shape) >= 7:
         _, ssim_map = structural_similarity(reference, test, data_range=1.0, channel_axis=-1, full=True)
         ssim = float(ssim_map[mask].mean())
     # flip_evaluator calls sys.exit on bad arguments: these are HxWx3 float32 in [0, 1].
     error_map, _, _ = flip_evaluator.evaluate(reference, test, "LDR", inputsRGB=True, applyMagma=False,
                                               computeMeanError=False)
     flip = float(np.asarray(error_map).reshape(reference.shape[:2])[mask].mean())
-    return ImageMetrics(psnr=psnr, ssim=ssim, flip=flip)
+    return ssim, flip
+
+
+def _psnr(reference: np.ndarray, test: np.ndarray) -> float | None:
+    """scikit-image's PSNR (data range 1) of two displayed pixel lists ((N, 3) float64)."""
+    mse = float(np.mean(np.square(reference - test)))
+    return None if mse == 0 else float(10.0 * np.log10(1.0 / mse))
+
+
+class _View:
+    """What every :func:`compare` of one view and exposure shares: the reflective pixels (compact,
+    row-major), the truth there (linear and displayed), the crop the perceptual metrics see, and
+    caches of what does not depend on the SSR method (keyed by name) and of the image metrics of
+    every displayed composite met so far (keyed by a digest of its pixels).
+
+    The crop (:func:`_reflective_crop`) is displayed once: off the reflective pixels every
+    variant's composite is the G-buffer colour (:func:`ssrtruth.optics.composite`), so each
+    variant's displayed crop is that base with its reflective pixels set.
+    """
+
+    def __init__(self, gbuffer: GBuffer, truth: Truth, exposure: float):
+        from .images import tonemap
+
+        reflective = gbuffer.reflective
+        self.exposure = exposure
+        self.index = np.flatnonzero(reflective)
+        reference = self.take(truth.reflection)
+        self.reference = reference.astype(np.float64)
+        self.reference_display = tonemap(reference, exposure=exposure)
+        self.fresnel32 = self.take(truth.fresnel)
+        self.fresnel = self.fresnel32.astype(np.float64)
+        self.color = self.take(gbuffer.color)
+        self.estimates: dict = {}
+        self.digests: dict = {}
+        self.image_metrics: dict = {}
+        if self.index.size == 0:
+            self.crop = self.crop_mask = self.crop_reference = self.crop_base = None
+            self.composite_display = tonemap(self.take(truth.composite), exposure=exposure)
+            return
+        self.crop = _reflective_crop(reflective)
+        self.crop_mask = reflective[self.crop]
+        crop_reference = tonemap(truth.composite[self.crop], exposure=exposure)
+        self.composite_display = crop_reference[self.crop_mask]
+        self.crop_reference = np.ascontiguousarray(crop_reference, dtype=np.float32)
+        self.crop_base = tonemap(gbuffer.color[self.crop], exposure=exposure)
+
+    def take(self, image: np.ndarray) -> np.ndarray:
+        """The reflective pixels of an (H, W, C) or (H, W) image, (N, C) or (N,)."""
+        height, width = image.shape[:2]
+        # np.take: several times faster than indexing with the same array.
+        if image.ndim == 3:
+            return np.take(image.reshape(height * width, -1), self.index, axis=0)
+        return np.take(image.ravel(), self.index)
+
+    def spread(self, values: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        """(N,) values on the reflective pixels -> (H, W) float32, 0 elsewhere."""
+        out = np.zeros(shape[0] * shape[1], dtype=np.float32)
+        np.put(out, self.index, values)
+        return out.reshape(shape)
+
+    def crop_of(self, shown: np.ndarray) -> np.ndarray:
+        """The displayed crop, (h, w, 3) float32, of a composite displayed on the reflective pixels."""
+        crop = self.crop_base.copy()
+        crop[self.crop_mask] = shown
+        return crop.astype(np.float32)
+
+
+def _displayed(view: _View, composite: np.ndarray) -> np.ndarray:
+    """The displayed composite on the reflective pixels, (N, 3) float64 (as :func:`_pixel_errors`)."""
+    from .images import tonemap
+
+    return tonemap(view.take(composite), exposure=view.exposure)
+
+
+def _digest(values: np.ndarray) -> bytes:
+    import hashlib
+
+    return hashlib.blake2b(np.ascontiguousarray(values).data, digest_size=16).digest()
+
+
+def _composite_metrics(view: _View, displayed: dict, perceptual: bool) -> dict:
+    """ImageMetrics of every variant's displayed composite (``displayed``: variant -> (digest,
+    (N, 3) displayed reflective pixels)), each distinct composite measured once per view: a
+    composite met before (the fallbacks alone for every method, or two variants that agree) is
+    looked up by its digest."""
+    if view.index.size == 0:
+        return {v: ImageMetrics(psnr=None, ssim=None, flip=None) for v in displayed}
+    todo = {}
+    for digest, shown in displayed.values():
+        key = (digest, perceptual)
+        if key not in view.image_metrics and key not in todo:
+            todo[key] = shown
+    if todo:
+        from concurrent.futures import ThreadPoolExecutor
+
+        psnr = {key: _psnr(view.composite_display, shown) for key, shown in todo.items()}
+        if perceptual:
+            # FLIP (OpenMP) and SSIM release the GIL for most of their time.
+            with ThreadPoolExecutor(max_workers=2) as pool:
+                futures = {key: pool.submit(_perceptual_metrics, view.crop_reference, view.crop_of(shown),
+                                            view.crop_mask) for key, shown in todo.items()}
+                perceptual_values = {key: future.result() for key, future in futures.items()}
+        for key in todo:
+            ssim, flip = perceptual_values[key] if perceptual else (None, None)
+            view.image_metrics[key] = ImageMetrics(psnr=psnr[key], ssim=ssim, flip=flip)
+    return {v: view.image_metrics[(digest, perceptual)] for v, (digest, _) in displayed.items()}
 
 
 def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
@@ -308,11 +461,16 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         default :func:`ssrtruth.images.auto_exposure` of the truth's composite.
     shared : dict, optional
         One dict passed to every call on the same view: what does not depend
-        on the SSR method (the fallbacks, their composite metrics and the
-        oracles; so pass one ``tolerance`` to every call sharing it) is
-        computed once.
+        on the SSR method (the truth's categories, the fallbacks and their
+        errors, the oracles, the noise floor, the displayed truth; so pass
+        one ``tolerance`` to every call sharing it) is computed once, and
+        each distinct displayed composite gets its PSNR, SSIM and FLIP once
+        (looked up by a digest of its pixels: the fallbacks alone for every
+        method, or SSR+CM where it equals CM).
     perceptual : bool
-        Compute SSIM and FLIP (the slowest metrics).
+        Compute SSIM and FLIP (the slowest metrics: about 2.3 s of CPU for
+        FLIP and 0.2 s for SSIM per distinct composite of a 1280x720 view,
+        on its reflective pixels' bounding box, on a 2-core EPYC).
 
     Returns
     -------
@@ -337,11 +495,18 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         layers.
     """
     from .fallback import fallback_layers, resolve_variants
-    from .images import auto_exposure, tonemap
+    from .images import auto_exposure
+
+    from .categories import truth_categories
 
     tolerance = tolerance or ErrorTolerance()
-    classes = classes or classify(gbuffer, truth, trace, tolerance=tolerance)
     shared = {} if shared is None else shared
+    if classes is None:
+        # The truth's categories do not depend on the SSR method: once per view and tolerance.
+        key = ("categories", tolerance.category)
+        if key not in shared:
+            shared[key] = truth_categories(gbuffer, truth, tolerance=tolerance.category)
+        classes = classify(gbuffer, truth, trace, tolerance=tolerance, categories=shared[key])
     if "fallbacks" not in shared:
         shared["fallbacks"] = fallback_layers(gbuffer, cubemap)
     resolved = resolve_variants(gbuffer, trace, cubemap, blend_mode=blend_mode, blur=blur,
@@ -363,41 +528,85 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
               "outcome": {k: (v / total if total else 0.0) for k, v in counts["outcome"].items()}}
 
     exposure = exposure or auto_exposure(truth.composite)
-    reference = truth.reflection
-    data_range = float(max(reference[reflective].max() if total else 1.0, 1e-6))
-    fresnel = truth.fresnel.astype(np.float64)
-    reference_display, composite_display = tonemap(reference, exposure=exposure), tonemap(truth.composite,
-                                                                                          exposure=exposure)
-    codes = classes.code.ravel().astype(np.int64)
+    # Everything below works on the reflective pixels only (compact, row-major): off them every
+    # error is 0 and every class code is 0, which no statistic reads.
+    view = shared.get(("view", exposure))
+    if view is None:
+        view = shared[("view", exposure)] = _View(gbuffer, truth, exposure)
+    shape = reflective.shape
+    data_range = float(max(view.reference.max() if total else 1.0, 1e-6))
+    codes = view.take(classes.code).astype(np.int64)
 
-    def measure(reflection, composite, defined):
-        """VariantError, per-code sums, error map and displayed composite of one estimate."""
-        difference = reflection.astype(np.float64) - reference
-        shown = tonemap(composite, exposure=exposure)
-        where = codes if defined is None else np.where(defined.ravel(), codes, 0)
-        sums = _error_sums(where, difference, fresnel, tonemap(reflection, exposure=exposure) - reference_display,
-                           shown - composite_display)
-        mask = reflective if defined is None else defined
-        error = np.where(mask, np.abs(difference).mean(axis=-1), 0.0).astype(np.float32)
-        return _variant_error(sums, data_range), sums, error, shown
+    def estimate(reflection, composite, defined=None):
+        """_PixelErrors of one estimate ((H, W, 3) or, for the oracles, already compact), with its
+        error map spread over the image (0 off ``defined``) and, for the perceptual metrics, the
+        digest of its displayed composite."""
+        if reflection.ndim == 3:
+            reflection, composite = view.take(reflection), view.take(composite)
+        pixel = _pixel_errors(reflection, composite, view)
+        error = view.spread(pixel.error if defined is None else np.where(defined, pixel.error, 0.0), shape)
+        return pixel, error, _digest(pixel.shown) if perceptual and defined is None else None
 
-    reflection_error, errors, absolute_sums, shown = {}, {}, {}, {}
+    def oracle_estimate(oracle):
+        # (1 - F) base + F reflection on the reflective pixels, as optics.composite.
+        fresnel, reflection = view.fresnel32, view.take(oracle.reflection)
+        return estimate(reflection, (1.0 - fresnel) * view.color + fresnel * reflection, view.take(oracle.defined))
+
+    from concurrent.futures import ThreadPoolExecutor
+
+    # The estimates are independent and numpy releases the GIL in its loops: two at a time. The
+    # fallbacks alone and the oracles do not depend on the SSR method: computed once per view.
+    own = [v for v in VARIANTS if v not in ("cm", "pccm")]
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        futures = {v: pool.submit(estimate, resolved.reflection[v], resolved.composite[v]) for v in own}
+        futures.update({("variant", v): pool.submit(estimate, resolved.reflection[v], resolved.composite[v])
+                        for v in ("cm", "pccm") if ("variant", v) not in view.estimates})
+        # No oracle where the truth's hit is not on screen (like SSR, it has nothing there). The
+        # categories, hence the oracles, do not depend on the SSR method: computed once per `shared`.
+        if "oracles" not in shared:
+            on_screen = reflective & (category != Category.ESCAPED) & (category != Category.OFFSCREEN)
+            shared["oracles"] = {name: oracle_reflection(gbuffer, truth, neighbourhood=side, mask=on_screen)
+                                 for name, side in ORACLES.items()}
+        oracles = shared["oracles"]
+        futures.update({("oracle", name): pool.submit(oracle_estimate, oracle) for name, oracle in oracles.items()
+                        if ("oracle", name) not in view.estimates})
+        done = {key: future.result() for key, future in futures.items()}
+    for key, (pixel, error, digest) in done.items():
+        if isinstance(key, tuple):  # keep the sums' weights for the next method, not the pixels' values
+            view.estimates[key] = (pixel._replace(error=None, shown=None), error, digest)
+
+    # Perceptual metrics cost about a second per image: the digest of each displayed composite
+    # finds one met before (SSR+CM equals CM where SSR has no hit), measured once. PSNR alone is
+    # not worth it: then only the fallbacks alone are looked up, by name.
+    reflection_error, errors, absolute_sums, displayed = {}, {}, {}, {}
     for variant in VARIANTS:
-        reflection_error[variant], sums, errors[variant], shown[variant] = measure(
-            resolved.reflection[variant], resolved.composite[variant], None)
+        if variant in own:
+            pixel, errors[variant], digest = done[variant]
+            shown, key = pixel.shown, digest if perceptual else object()
+        else:
+            pixel, errors[variant], digest = view.estimates[("variant", variant)]
+            computed = done.get(("variant", variant))
+            shown = computed[0].shown if computed else None
+            if perceptual and digest is None:  # first met without the perceptual metrics
+                if variant not in view.digests:
+                    shown = _displayed(view, resolved.composite[variant]) if shown is None else shown
+                    view.digests[variant] = _digest(shown)
+                digest = view.digests[variant]
+            key = digest if perceptual else ("variant", variant)
+            if shown is None and (key, perceptual) not in view.image_metrics:
+                shown = _displayed(view, resolved.composite[variant])
+        sums = _error_sums(codes, pixel)
+        reflection_error[variant] = _variant_error(sums, data_range)
         absolute_sums[variant] = sums.absolute
-    # No oracle where the truth's hit is not on screen (like SSR, it has nothing there). The
-    # categories, hence the oracles, do not depend on the SSR method: computed once per `shared`.
-    if "oracles" not in shared:
-        on_screen = reflective & (category != Category.ESCAPED) & (category != Category.OFFSCREEN)
-        shared["oracles"] = {name: oracle_reflection(gbuffer, truth, neighbourhood=side, mask=on_screen)
-                             for name, side in ORACLES.items()}
-    oracles = shared["oracles"]
+        displayed[variant] = (key, shown)
     for name, oracle in oracles.items():
-        oracle_composite = composite_of(gbuffer.color, oracle.reflection, truth.fresnel, reflective)
-        reflection_error[name], _, errors[name], _ = measure(oracle.reflection, oracle_composite, oracle.defined)
+        pixel, errors[name], _ = view.estimates[("oracle", name)]
+        defined = view.take(oracle.defined)
+        reflection_error[name] = _variant_error(_error_sums(np.where(defined, codes, 0), pixel), data_range)
 
-    floor = _noise_floor(noise_floor(gbuffer, truth, oracles["oracle"]), codes)
+    if "noise" not in view.estimates:
+        view.estimates["noise"] = _reflective_noise_floor(gbuffer, truth, oracles["oracle"], view)
+    floor = _noise_floor(view.estimates["noise"], codes)
 
     recovered = {}
     for variant in FALLBACK_VARIANTS:
@@ -408,17 +617,7 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
             per_category[cname] = None if base == 0 else float((base - absolute_sums[variant][cell].sum()) / base)
         recovered[variant] = per_category
 
-    from concurrent.futures import ThreadPoolExecutor
-
-    # CM and PCCM alone do not depend on the SSR method.
-    todo = [v for v in VARIANTS if not (v in ("cm", "pccm") and v in shared)]
-    with ThreadPoolExecutor(max_workers=2) as pool:  # FLIP and SSIM release the GIL for most of their time
-        futures = {v: pool.submit(_image_metrics, composite_display, shown[v], reflective, perceptual)
-                   for v in todo}
-        composite = {v: f.result() for v, f in futures.items()}
-    for v in ("cm", "pccm"):
-        composite[v] = shared.setdefault(v, composite.get(v))
-    composite = {v: composite[v] for v in VARIANTS}
+    composite = _composite_metrics(view, displayed, perceptual)
     visible = counts["category"]["visible"]
     steps = trace.steps[reflective]
     metrics = MethodMetrics(

@@ -23,7 +23,7 @@ from .buffers import Cubemap, GBuffer, Truth
 from .camera import Camera
 from .exceptions import InputError
 
-__all__ = ["write_exr", "read_exr", "save_gbuffer", "load_gbuffer", "save_truth", "load_truth",
+__all__ = ["write_exr", "read_exr", "image_size", "save_gbuffer", "load_gbuffer", "save_truth", "load_truth",
            "save_cubemap", "load_cubemap", "save_trace", "load_trace", "trace_timing_path", "common_attributes", "PREFIX",
            "VOLATILE_KEYS"]
 
@@ -36,8 +36,12 @@ VOLATILE_KEYS = ("seconds", "created", "timings", "date")
 def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray], attributes: dict | None = None) -> None:
     """Write 2-D channels (float32 -> FLOAT, uint32 -> UINT) with ZIP compression.
 
-    ``attributes`` values may be str, float, int or (4, 4) float32 arrays; keys
-    without a namespace get the ``ssrtruth:`` prefix.
+    A C-contiguous (H, W, 3) float32 value named ``"x"`` is written as the
+    channels ``x.R``, ``x.G``, ``x.B`` straight from the interleaved array
+    (OpenEXR's binding splits it; the file is the one the three planes give,
+    byte for byte, without their copies). ``attributes`` values may be str,
+    float, int or (4, 4) float32 arrays; keys without a namespace get the
+    ``ssrtruth:`` prefix.
     """
     import OpenEXR
 
@@ -48,7 +52,12 @@ def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray], attribut
         if ":" not in key and key not in ("worldToCamera", "worldToNDC"):
             key = PREFIX + key
         header[key] = value
-    shapes = {v.shape for v in channels.values()}
+    for name, value in channels.items():
+        if value.ndim == 3 and not (value.shape[2] == 3 and value.dtype == np.float32
+                                    and value.flags["C_CONTIGUOUS"]):
+            raise ValueError(f"write_exr: channel {name!r} is {value.dtype} {value.shape}; an interleaved layer "
+                             "must be C-contiguous float32 (H, W, 3)")
+    shapes = {v.shape[:2] for v in channels.values()}
     if len(shapes) != 1:
         raise ValueError(f"write_exr: channels have different shapes {sorted(shapes)}")
     OpenEXR.File(header, dict(channels)).write(str(path))
@@ -71,6 +80,29 @@ def read_exr(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
         raise InputError(f"{path}: not a readable EXR file ({first})") from None
     attributes = {k[len(PREFIX):] if k.startswith(PREFIX) else k: v for k, v in header.items()}
     return channels, attributes
+
+
+def image_size(path: str | os.PathLike) -> tuple[int, int]:
+    """``(width, height)`` of an EXR file from its header alone (no pixels read: cheap at any size).
+
+    Raises
+    ------
+    InputError
+        The file is missing or not a readable EXR file.
+    """
+    import OpenEXR
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    try:
+        with _quiet_output():
+            header = OpenEXR.File(str(path), header_only=True).header()
+        (x0, y0), (x1, y1) = header["dataWindow"]
+        return int(x1) - int(x0) + 1, int(y1) - int(y0) + 1
+    except Exception as exc:  # OpenEXR raises bare RuntimeError/IOError variants
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"{path}: not a readable EXR file ({first})") from None
 
 
 class _quiet_output:
@@ -201,7 +233,7 @@ def _check_exposure(meta: dict, path) -> None:
 def save_gbuffer(path, gbuffer: GBuffer, *, metadata: dict | None = None) -> None:
     meta = dict(metadata or {})
     meta["shape_names"] = list(gbuffer.shape_names)
-    write_exr(path, gbuffer.to_channels(), common_attributes(gbuffer.camera, GBuffer.KIND, meta))
+    write_exr(path, gbuffer.to_channels(interleaved=True), common_attributes(gbuffer.camera, GBuffer.KIND, meta))
 
 
 def load_gbuffer(path) -> tuple[GBuffer, dict]:
@@ -222,7 +254,7 @@ def save_truth(path, truth: Truth, camera: Camera, *, metadata: dict | None = No
     meta = dict(metadata or {})
     if shape_names is not None:
         meta["shape_names"] = list(shape_names)
-    write_exr(path, truth.to_channels(), common_attributes(camera, Truth.KIND, meta))
+    write_exr(path, truth.to_channels(interleaved=True), common_attributes(camera, Truth.KIND, meta))
 
 
 def load_truth(path) -> tuple[Truth, dict]:
@@ -248,7 +280,7 @@ def save_cubemap(path, cubemap: Cubemap, *, metadata: dict | None = None, camera
     else:
         meta["kind"] = Cubemap.KIND
         attrs = {k: (v if isinstance(v, str) else json.dumps(v)) for k, v in meta.items() if k not in VOLATILE_KEYS}
-    write_exr(path, cubemap.to_channels(), attrs)
+    write_exr(path, cubemap.to_channels(interleaved=True), attrs)
 
 
 def load_cubemap(path) -> tuple[Cubemap, dict]:
@@ -288,10 +320,9 @@ def save_trace(path, trace, camera: Camera, *, extra_layers: dict | None = None,
     if shape_names is not None:
         meta["shape_names"] = list(shape_names)
     meta.update(method=trace.method, params=trace.params.to_dict())
-    channels = trace.to_channels()
+    channels = trace.to_channels(interleaved=True)
     for name, image in (extra_layers or {}).items():
-        for c, channel in enumerate("RGB"):
-            channels[f"{name}.{channel}"] = np.ascontiguousarray(image[..., c], dtype=np.float32)
+        channels[name] = np.ascontiguousarray(image, dtype=np.float32)  # written as name.R/G/B, no copy
     write_exr(path, channels, common_attributes(camera, trace.KIND, meta))
 
 

@@ -14,7 +14,7 @@ import numpy as np
 from .buffers import Cubemap, GBuffer, Trace
 from .cube import direction_to_texel
 from .exceptions import InputError
-from .optics import composite, reflect, schlick_fresnel
+from .optics import reflect, schlick_fresnel
 from .vocabulary import VARIANTS, check_blend
 
 __all__ = ["Resolved", "cubemap_lookup", "pccm_directions", "fallback_layers", "reflection_world",
@@ -46,18 +46,26 @@ def pccm_directions(positions: np.ndarray, directions: np.ndarray, probe, box_mi
     # come back from float32 view space a hair outside it. Points within a
     # relative 1e-4 of the box count as inside and are clamped onto it.
     slack = 1e-4 * float(np.max(hi - lo))
-    near_box = np.all((x >= lo - slack) & (x <= hi + slack), axis=-1)
+    near = (x >= lo - slack) & (x <= hi + slack)
+    near_box = near[..., 0] & near[..., 1] & near[..., 2]
     x = np.clip(x, lo, hi)
     with np.errstate(divide="ignore", invalid="ignore"):
         far_plane = np.where(d > 0, hi, lo)
         t_axes = np.where(d != 0, (far_plane - x) / d, np.inf)
-    t_exit = np.min(t_axes, axis=-1)
+    t_exit = np.minimum(np.minimum(t_axes[..., 0], t_axes[..., 1]), t_axes[..., 2])
     inside = near_box & np.isfinite(t_exit) & (t_exit >= 0)
     exit_point = x + d * np.where(inside, t_exit, 0.0)[..., None]
     corrected = exit_point - np.asarray(probe, dtype=np.float64)
-    length = np.linalg.norm(corrected, axis=-1, keepdims=True)
+    length = _length(corrected)
     corrected = np.where(length > 1e-12, corrected / np.maximum(length, 1e-12), d)
-    return np.where(inside[..., None], corrected, d / np.linalg.norm(d, axis=-1, keepdims=True))
+    return np.where(inside[..., None], corrected, d / _length(d))
+
+
+def _length(v: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(v, axis=-1, keepdims=True)`` of (..., 3) float64 vectors, in its order of
+    operations (``sqrt((x x + y y) + z z)``), several times faster than its reduction."""
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    return np.sqrt((x * x + y * y) + z * z)[..., None]
 
 
 def _view_directions(gbuffer: GBuffer) -> np.ndarray:
@@ -79,6 +87,15 @@ def fresnel(gbuffer: GBuffer) -> np.ndarray:
     """Schlick F of every pixel from the G-buffer (the truth's F, computed as a renderer would)."""
     cos_theta = -np.sum(gbuffer.normal * _view_directions(gbuffer), axis=-1)
     return np.where(gbuffer.reflective[..., None], schlick_fresnel(gbuffer.r0, cos_theta), 0.0).astype(np.float32)
+
+
+def _fresnel_of(normal: np.ndarray, position: np.ndarray, r0: np.ndarray) -> np.ndarray:
+    """:func:`fresnel` of some pixels: their (N, 3) normals, view-space positions and R0; (N, 3) float32."""
+    p = position.astype(np.float64)
+    view = p / np.maximum(_length(p), 1e-30)
+    product = normal * view
+    cos_theta = -((product[:, 0] + product[:, 1]) + product[:, 2])  # -np.sum(axis=-1), in its order
+    return np.asarray(schlick_fresnel(r0, cos_theta), dtype=np.float32)
 
 
 def blur_along_screen_y(gbuffer: GBuffer, trace: Trace, *, pixels_per_metre: float) -> np.ndarray:
@@ -133,6 +150,21 @@ def blend(ssr_color: np.ndarray, hit: np.ndarray, confidence: np.ndarray, fallba
     return c * ssr_color + (1.0 - c) * fallback
 
 
+def put_rows(out: np.ndarray, index: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``out[index] = values`` for (M, C) ``out`` and (N, C) ``values`` of its dtype; returns ``out``.
+
+    Each row moves as one opaque item (a void view): a few times faster than
+    numpy's row-wise fancy assignment, the same bytes.
+    """
+    values = np.ascontiguousarray(values, dtype=out.dtype)
+    if out.ndim == 2 and out.flags.c_contiguous and values.ndim == 2 and values.shape[1] == out.shape[1]:
+        row = np.dtype((np.void, out.dtype.itemsize * out.shape[1]))
+        out.view(row).reshape(-1)[index] = values.view(row).reshape(-1)
+    else:
+        out[index] = values
+    return out
+
+
 @dataclass(eq=False)
 class Resolved:
     """Reflection layer and composite of every variant, (H, W, 3) float32 each."""
@@ -149,12 +181,17 @@ def fallback_layers(gbuffer: GBuffer, cubemap: Cubemap) -> tuple[np.ndarray, np.
     them to :func:`resolve_variants` for each method.
     """
     reflective = gbuffer.reflective
-    positions, directions = reflection_world(gbuffer)
+    # reflection_world on the reflective pixels only: the same per-pixel operations.
+    camera = gbuffer.camera
+    p = gbuffer.position[reflective].astype(np.float64)
+    view = p / np.maximum(_length(p), 1e-30)
+    r = reflect(view, gbuffer.normal[reflective].astype(np.float64))
+    r /= np.maximum(_length(r), 1e-30)
+    positions, directions = camera.view_to_world(p), camera.view_to_world_directions(r)
     cm = np.zeros_like(gbuffer.color)
     pccm = np.zeros_like(gbuffer.color)
-    cm[reflective] = cubemap_lookup(cubemap, directions[reflective])
-    corrected = pccm_directions(positions[reflective], directions[reflective], cubemap.probe, cubemap.proxy_min,
-                                cubemap.proxy_max)
+    cm[reflective] = cubemap_lookup(cubemap, directions)
+    corrected = pccm_directions(positions, directions, cubemap.probe, cubemap.proxy_min, cubemap.proxy_max)
     pccm[reflective] = cubemap_lookup(cubemap, corrected)
     return cm, pccm
 
@@ -174,17 +211,38 @@ def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_
     reflective = gbuffer.reflective
     cm, pccm = fallbacks if fallbacks is not None else fallback_layers(gbuffer, cubemap)
     ssr_color = blur_along_screen_y(gbuffer, trace, pixels_per_metre=blur) if blur else trace.color
-    fallback_color = {"none": np.zeros_like(gbuffer.color), "cm": cm, "pccm": pccm}
-    layers = {}
+    # Every layer is 0 and every composite the G-buffer colour off the reflective pixels: compute
+    # on those only (compact, row-major; the same operations on the same values), then spread.
+    height, width = reflective.shape
+    index = np.flatnonzero(reflective)
+
+    def take(image):
+        image = np.asarray(image)
+        return np.take(image.reshape(height * width, -1) if image.ndim == 3 else image.ravel(), index, axis=0)
+
+    hit = take(trace.hit)
+    ssr_color = take(ssr_color)
+    color = take(gbuffer.color)
+    fallback_color = {"none": np.zeros_like(color), "cm": take(cm), "pccm": take(pccm)}
+    f = _fresnel_of(take(gbuffer.normal), take(gbuffer.position), take(gbuffer.r0))
+
+    def spread(values, base=None):
+        out = np.zeros((height * width, 3), dtype=np.float32) if base is None else \
+            np.array(base, dtype=np.float32).reshape(height * width, 3)
+        return put_rows(out, index, values).reshape(height, width, 3)
+
+    layers, composites = {}, {}
     for name, variant in VARIANTS.items():
         behind = fallback_color[variant.fallback]
         if not variant.uses_ssr:
-            layers[name] = behind
+            layer = behind
         elif variant.fallback == "none":
-            layers[name] = np.where(trace.hit[..., None], ssr_color, 0.0)
+            layer = np.where(hit[..., None], ssr_color, 0.0)
         else:
-            layers[name] = blend(ssr_color, trace.hit, trace.confidence, behind, blend_mode)
-    layers = {k: np.where(reflective[..., None], v, 0.0).astype(np.float32) for k, v in layers.items()}
-    f = fresnel(gbuffer)
-    composites = {k: composite(gbuffer.color, v, f, reflective).astype(np.float32) for k, v in layers.items()}
+            layer = blend(ssr_color, hit, take(trace.confidence), behind, blend_mode)
+        layer = layer.astype(np.float32)
+        layers[name] = spread(layer)
+        # optics.composite on the reflective pixels.
+        composites[name] = spread(((1.0 - f) * color + f * layer).astype(np.float32), base=gbuffer.color)
+    f = spread(f)
     return Resolved(reflection=layers, composite=composites, fresnel=f)

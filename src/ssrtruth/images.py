@@ -27,8 +27,16 @@ def srgb_encode(linear: np.ndarray) -> np.ndarray:
     -------
     float64 array, same shape, in [0, 1]
     """
-    x = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
+    x = np.asarray(linear, dtype=np.float64)
+    x = np.clip(x, 0.0, 1.0, out=x if x is not linear else None)  # in place when converted
+    # The power (the costly part) only where it is used: the same operations on the same values
+    # as np.where(x <= 0.0031308, 12.92 x, 1.055 x^(1/2.4) - 0.055), NaN staying NaN.
+    high = x > 0.0031308
+    out = np.multiply(x, 12.92)
+    np.power(x, 1.0 / 2.4, out=out, where=high)
+    np.multiply(out, 1.055, out=out, where=high)
+    np.subtract(out, 0.055, out=out, where=high)
+    return out
 
 
 def srgb_decode(encoded: np.ndarray) -> np.ndarray:
@@ -96,8 +104,15 @@ def auto_exposure(radiance: np.ndarray, *, valid: np.ndarray | None = None, perc
 
 
 def tonemap(radiance: np.ndarray, *, exposure: float = 1.0) -> np.ndarray:
-    """Linear radiance -> display values in [0, 1]: exposure, clip, sRGB."""
-    return srgb_encode(np.nan_to_num(radiance, nan=0.0, posinf=1.0, neginf=0.0) * exposure)
+    """Linear radiance -> display values in [0, 1]: exposure, clip, sRGB.
+
+    NaN counts as 0, +inf as 1 and -inf as 0 before the exposure.
+    """
+    radiance = np.asarray(radiance)
+    scaled = radiance * exposure
+    if not np.isfinite(scaled).all():  # rare: only then the copy that replaces non-finite values
+        scaled = np.nan_to_num(radiance, nan=0.0, posinf=1.0, neginf=0.0) * exposure
+    return srgb_encode(scaled)
 
 
 def to_uint8(display: np.ndarray) -> np.ndarray:

@@ -18,6 +18,7 @@ from numbers import Real
 from pathlib import Path
 from typing import Sequence
 
+from . import memory
 from .exceptions import InputError
 
 __all__ = ["DEFAULT_OUTPUT", "LoadedView", "RenderedView", "load_view", "render_directory", "trace_directory",
@@ -142,6 +143,7 @@ def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None 
     _check_cubemap_size(cubemap_size)
     probe = _check_probe(probe)
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
+    memory.check_memory("render", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size)
     log.info(f"variant {backend.variant()}, view {chosen.view!r}, {chosen.camera.width}x{chosen.camera.height}")
     gbuffer, truth, cubemap, metadata = _render_ground_truth(chosen, size=size, mirror=mirror, probe=probe,
                                                              cubemap_size=cubemap_size, options=options)
@@ -252,7 +254,10 @@ def trace_directory(directory: str | os.PathLike, *, method: str = "screen", par
     _check_resolve_options(fallback, blend, blur)
     params = params or SSRParams()
     directory = _check_directory(directory)
+    memory.check_memory("trace", *exr.image_size(directory / "gbuffer.exr"),
+                        cubemap_size=exr.image_size(directory / "cubemap.exr")[0])
     log.info(f"reading {directory}")
+    check_published(directory, ["gbuffer.exr", "cubemap.exr"], interrupted_only=True)
     gbuffer, meta = exr.load_gbuffer(directory / "gbuffer.exr")
     cubemap, cube_meta = exr.load_cubemap(directory / "cubemap.exr")
     _check_same_render(directory, {k: meta.get(k) for k in ("scene", "view", "camera")}, {"cubemap.exr": cube_meta})
@@ -286,6 +291,8 @@ def load_render_directory(directory: str | os.PathLike, methods: Sequence[str] |
     directory = _check_directory(directory)
     if methods is not None:
         methods = check_methods(methods)
+    named = [f"ssr-{m}.exr" for m in (methods or METHODS)]
+    check_published(directory, ["gbuffer.exr", "truth.exr", "cubemap.exr", *named], interrupted_only=True)
     gbuffer, meta = exr.load_gbuffer(directory / "gbuffer.exr")
     truth, truth_meta = exr.load_truth(directory / "truth.exr")
     cubemap, cube_meta = exr.load_cubemap(directory / "cubemap.exr")
@@ -325,9 +332,20 @@ def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | Non
     report : ssrtruth.metrics.Report
         The report; ``report.to_dict()`` is what ``report.json`` holds.
     """
+    from . import exr
     from .outputs import write_report
     from .report import build_report
+    from .vocabulary import METHODS, check_methods
 
+    folder = _check_directory(directory)
+    # The memory check reads the sizes from the headers alone, before any pixel is loaded.
+    if methods is not None:
+        counted = check_methods(methods)
+    else:
+        counted = [m for m in METHODS if (folder / f"ssr-{m}.exr").is_file()]
+    memory.check_memory("compare", *exr.image_size(folder / "gbuffer.exr"),
+                        cubemap_size=exr.image_size(folder / "cubemap.exr")[0], methods=max(len(counted), 1),
+                        perceptual=perceptual)
     inputs = load_render_directory(directory, methods)
     for method in inputs.traces:
         log.info(f"comparing {method} with the truth")
@@ -355,6 +373,8 @@ def raster(output: str | os.PathLike, scene: str | os.PathLike | None = None, *,
     check_variant(variant)
     prepare_output_dir(output, create=False)
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
+    memory.check_memory("raster", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size,
+                        methods=len(methods))
     log.info(f"rasterizing view {chosen.view!r}: {frames} frames, methods {', '.join(methods)}")
     result = pipeline(chosen.scene, chosen.view, size, methods=methods, params=params, depth_bits=depth_bits,
                       frames=frames, variant=variant, mirror=mirror, cubemap_size=cubemap_size, shadows=shadows)
@@ -435,6 +455,8 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
         raise InputError.for_parameter("params", params, "must be an SSRParams")
     prepare_output_dir(output, create=False)
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
+    memory.check_memory("run", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size,
+                        methods=len(methods), perceptual=perceptual, gbuffer_source=gbuffer_source)
     log.info(f"rendering the ground truth of view {chosen.view!r} ({chosen.camera.width}x{chosen.camera.height})")
     gbuffer, truth, cubemap, metadata = _render_ground_truth(chosen, size=size, mirror=mirror, probe=probe,
                                                              cubemap_size=cubemap_size, options=options)
@@ -452,12 +474,13 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
                                                         params=params, fallback=fallback, blend=blend, blur=blur,
                                                         fallbacks=fallbacks, out=out)
             traces[method] = (trace, trace_metadata)
+        memory.release_memory()  # the kernels' Dr.Jit buffers, before the compare's peak
         # Scored from memory: the arrays are those just written (float32 round-trips exactly).
         inputs = RenderDirectory(directory=Path(output), gbuffer=gbuffer, metadata=metadata, truth=truth,
                                  cubemap=cubemap, traces=traces)
         for method in methods:
             log.info(f"comparing {method} with the truth")
-        scored = build_report(inputs, perceptual=perceptual)
+        scored = build_report(inputs, perceptual=perceptual, fallbacks=fallbacks)
         log.info(f"writing the report into {output}")
         html = write_report(output, scored, out=out)
         log.info(f"publishing {len(out.planned)} files into {output}")

@@ -157,17 +157,17 @@ def write_ground_truth(directory: str | os.PathLike, gbuffer: GBuffer, truth: Tr
         save_truth(into.path("truth.exr"), truth, gbuffer.camera, metadata=meta, shape_names=gbuffer.shape_names)
         save_cubemap(into.path("cubemap.exr"), cubemap, metadata=meta, camera=gbuffer.camera,
                      shape_names=gbuffer.shape_names)
-        previews = {
-            "color.png": images.tonemap(gbuffer.color, exposure=exposure),
-            "normal.png": images.normal_image(gbuffer.normal, gbuffer.valid),
-            "depth.png": images.depth_image(gbuffer.linear_depth, gbuffer.valid),
-            "reflective.png": images.mask_image(gbuffer.reflective),
-            "truth.png": images.tonemap(truth.reflection, exposure=exposure),
-            "composite.png": images.tonemap(truth.composite, exposure=exposure),
-            "cubemap.png": images.tonemap(images.cube_cross(cubemap), exposure=exposure),
+        previews = {  # made one at a time: a full-size float image each (the render's memory peak)
+            "color.png": lambda: images.tonemap(gbuffer.color, exposure=exposure),
+            "normal.png": lambda: images.normal_image(gbuffer.normal, gbuffer.valid),
+            "depth.png": lambda: images.depth_image(gbuffer.linear_depth, gbuffer.valid),
+            "reflective.png": lambda: images.mask_image(gbuffer.reflective),
+            "truth.png": lambda: images.tonemap(truth.reflection, exposure=exposure),
+            "composite.png": lambda: images.tonemap(truth.composite, exposure=exposure),
+            "cubemap.png": lambda: images.tonemap(images.cube_cross(cubemap), exposure=exposure),
         }
         for name, picture in previews.items():
-            images.save_png(into.path(name), np.asarray(picture))
+            images.save_png(into.path(name), np.asarray(picture()))
         planned = into.planned[first:]
     return planned
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import base64
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from numbers import Real
@@ -20,14 +21,14 @@ import numpy as np
 
 from .buffers import GBuffer, Truth
 from .categories import Category
-from .classes import CATEGORY_NAMES, MISSES, OUTCOME_NAMES, Outcome
-from .figures import OUTCOME_ORDER, class_bar_chart_png, format_share, outcome_label, shared_error_scale
+from .classes import CATEGORY_NAMES, CLASS_CODES, MISSES, OUTCOME_NAMES, Outcome
+from .figures import OUTCOME_ORDER, format_share, outcome_label, shared_error_scale
 from .metrics import (NONE_TOTAL, CameraSummary, CubemapSummary, DisplayTransform, Report, RoughnessSummary,
                       SceneSummary, ShadingSummary, ShapeRoughness)
 from .vocabulary import FALLBACK_VARIANTS, METHODS, VARIANTS, variant_label, variant_with_fallback
 
-__all__ = ["ScoredView", "build_report", "scene_summary", "setting_warnings", "trace_warnings", "cubemap_summary",
-           "write_html",
+__all__ = ["ScoredView", "ReportPictures", "build_report", "scene_summary", "setting_warnings", "trace_warnings",
+           "cubemap_summary", "lead_sentence", "write_pages", "write_html",
            "MISSING", "BUDGET_WARNING_SHARE", "NO_LIGHT_WARNING", "GLOSSY_TRUTH_NOTE",
            "ORACLE_NOTE", "NOISE_FLOOR_NOTE", "SHADING_NOTE", "DISPLAY_NOTE", "ORACLE_LABELS"]
 
@@ -89,6 +90,10 @@ class ScoredView:
     exposure : float
         Tone-map exposure of the render's previews, shared by the pictures
         and the report's display transform.
+    traces : dict
+        Method -> its :class:`~ssrtruth.buffers.Trace` (SSR's hit pixel and
+        steps, for the page's pixel viewer); may lack methods (the viewer
+        then shows no SSR hit or steps for them).
     """
 
     report: Report
@@ -96,13 +101,14 @@ class ScoredView:
     gbuffer: GBuffer
     truth: Truth
     exposure: float
+    traces: dict = dataclasses.field(default_factory=dict)
 
     @property
     def methods(self) -> list:
         return list(self.results)
 
 
-def build_report(inputs, *, tolerance=None, perceptual: bool = True) -> ScoredView:
+def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=None) -> ScoredView:
     """Score every trace of a read-back render directory against its truth.
 
     Parameters
@@ -111,6 +117,9 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True) -> ScoredVi
     tolerance : ErrorTolerance, optional
     perceptual : bool
         Compute SSIM and FLIP (the slowest metrics).
+    fallbacks : dict, optional
+        :func:`ssrtruth.fallback.fallback_layers` of the view, when the caller
+        has them already (``run`` does); computed here otherwise.
 
     Returns
     -------
@@ -130,7 +139,7 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True) -> ScoredVi
     gbuffer, meta, truth, cubemap = inputs.gbuffer, inputs.metadata, inputs.truth, inputs.cubemap
     exposure = float(meta.get("preview_exposure") or 1.0)
     camera = gbuffer.camera
-    results, shared = {}, {}
+    results, shared = {}, ({} if fallbacks is None else {"fallbacks": fallbacks})
     for method, (trace, trace_meta) in inputs.traces.items():
         metrics, class_map, layers = compare(gbuffer, truth, trace, cubemap, tolerance=tolerance,
                                              blend_mode=trace_meta.get("blend", "fade"),
@@ -163,7 +172,8 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True) -> ScoredVi
         cubemap=cubemap_summary(cubemap),
         warnings=setting_warnings(gbuffer, cubemap, methods),
     )
-    return ScoredView(report=report, results=results, gbuffer=gbuffer, truth=truth, exposure=exposure)
+    return ScoredView(report=report, results=results, gbuffer=gbuffer, truth=truth, exposure=exposure,
+                      traces={method: trace for method, (trace, _) in inputs.traces.items()})
 
 
 def cubemap_summary(cubemap) -> CubemapSummary | None:
@@ -365,7 +375,7 @@ _COMPARISON = (
     _Measure("steps mean", ("steps", "mean"), "steps", "lower"),
     _Measure("steps p99", ("steps", "p99"), "steps", "lower"),
     _Measure("seconds (trace)", ("seconds",), "seconds", "lower"),
-    _Measure(f"composite PSNR on reflective pixels, displayed, {variant_label(_COMPARED_VARIANT)} (dB)",
+    _Measure(f"composite PSNR on reflective pixels, displayed, {variant_label(_COMPARED_VARIANT)}",
              ("composite", _COMPARED_VARIANT, "psnr"), "psnr", "higher"),
     _Measure(f"composite FLIP, {variant_label(_COMPARED_VARIANT)}", ("composite", _COMPARED_VARIANT, "flip"),
              "flip", "lower"),
@@ -374,6 +384,8 @@ _COMPARISON = (
 #: Number formats of the comparison's kinds of values, and of their differences.
 _MEASURE_FORMATS = {"steps": ".1f", "psnr": ".2f", "flip": ".4f"}
 _CHANGE_FORMATS = {"steps": "+.1f", "psnr": "+.2f", "flip": "+.4f"}
+#: Units written after the values (and differences) of the comparison's kinds.
+_MEASURE_UNITS = {"psnr": " dB"}
 
 _MIME_SIGNATURES = ((b"\x89PNG\r\n\x1a\n", "image/png"), (b"\xff\xd8\xff", "image/jpeg"),
                     (b"GIF87a", "image/gif"), (b"GIF89a", "image/gif"))
@@ -382,6 +394,13 @@ _MIME_SIGNATURES = ((b"\x89PNG\r\n\x1a\n", "image/png"), (b"\xff\xd8\xff", "imag
 def write_pages(path_of, scored: ScoredView, data: dict) -> None:
     """Write the report's pictures and ``report.html`` (the files of
     :func:`ssrtruth.outputs.report_files` but the EXRs and the JSON).
+
+    Every picture is at the render's resolution, made as an array
+    (:mod:`ssrtruth.figures`: a look-up-table tone map, a colour-mapped error,
+    the class map over the dimmed composite) and encoded by
+    :func:`~ssrtruth.figures.png_bytes` on two threads; no matplotlib figure.
+    The page embeds the very same PNG bytes, and its viewer's per-pixel data
+    (:func:`ssrtruth.viewer.pack_viewer`).
 
     Parameters
     ----------
@@ -392,28 +411,126 @@ def write_pages(path_of, scored: ScoredView, data: dict) -> None:
     data : dict
         ``scored.report.to_dict()`` (serialised once by the caller).
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     from . import figures
+    from .viewer import pack_viewer
 
-    report, truth, gbuffer = scored.report, scored.truth, scored.gbuffer
-    reflective, vmax = gbuffer.reflective, report.error_scale
-    ssr_variants = [name for name, v in VARIANTS.items() if v.uses_ssr]
-    pictures = {}
-    for method, (_, classes, layers) in scored.results.items():
-        path = path_of(f"classes-{method}.png")
-        figures.save_class_map(path, classes, title=f"{report.scene} / {report.view}: {method}")
-        pictures[f"classes ({method})"] = path
-        path = path_of(f"panels-{method}.png")
-        figures.save_panels(path, truth=truth.composite, variants={v: layers["composite"][v] for v in ssr_variants},
-                            error=layers["error"]["ssr"], reflective=reflective, exposure=scored.exposure, vmax=vmax)
-        pictures[f"panels ({method})"] = path
-        for name, variant in VARIANTS.items():
-            path = path_of(f"error-{method}-{variant.file_suffix}.png")
-            figures.save_error_heatmap(path, layers["error"][name], reflective, vmax=vmax, title=f"{method}: {name}")
-            pictures[f"error of {name} ({method})"] = path
-    write_html(path_of("report.html"), data, pictures)
+    gbuffer, truth, exposure = scored.gbuffer, scored.truth, scored.exposure
+    reflective, vmax = gbuffer.reflective, scored.report.error_scale
+    shown = {}  # variant -> [(radiance, display image)]: the fallbacks alone are the same under every method
+
+    def display(radiance, name):
+        radiance = np.asarray(radiance)
+        for earlier, image in shown.get(name, ()):
+            if earlier is radiance or np.array_equal(earlier, radiance):
+                return image
+        image = figures.display_image(radiance, exposure=exposure)
+        shown.setdefault(name, []).append((radiance, image))
+        return image
+
+    def panels(layers):
+        return figures.png_bytes(figures.panel_row([display(truth.composite, "truth"),
+                                                    *(display(layers["composite"][v], v) for v in VARIANTS)]))
+
+    def errors(layers, name):
+        return figures.png_bytes(figures.error_image(layers["error"][name], reflective, vmax=vmax))
+
+    background = figures.dimmed_image(display(truth.composite, "truth"))
+    with ThreadPoolExecutor(max_workers=2) as pool:  # numpy and zlib let go of the GIL
+        jobs = {}
+        for method, (_, classes, layers) in scored.results.items():
+            jobs[f"panels-{method}.png"] = pool.submit(panels, layers)
+            jobs[f"classes-{method}.png"] = pool.submit(
+                lambda classes=classes: figures.png_bytes(figures.class_overlay_image(classes, background)))
+            for name, variant in VARIANTS.items():
+                jobs[f"error-{method}-{variant.file_suffix}.png"] = pool.submit(errors, layers, name)
+        packed = pack_viewer(scored)
+        files = {name: job.result() for name, job in jobs.items()}
+    for name, content in files.items():
+        with open(path_of(name), "wb") as handle:
+            handle.write(content)
+    pictures = {method: ReportPictures(
+        panels=files[f"panels-{method}.png"], classes=files[f"classes-{method}.png"],
+        errors={name: files[f"error-{method}-{v.file_suffix}.png"] for name, v in VARIANTS.items()})
+        for method in scored.results}
+    write_html(path_of("report.html"), data, {}, pictures=pictures, viewer=packed)
 
 
-def write_html(path, report: Report | dict, images: dict) -> None:
+@dataclass(frozen=True)
+class ReportPictures:
+    """One method's pictures on the page, as PNG bytes (what :func:`write_pages` writes).
+
+    Attributes
+    ----------
+    panels : bytes
+        ``panels-<method>.png``: truth | each variant of
+        :data:`~ssrtruth.vocabulary.VARIANTS`, at the render's resolution,
+        :data:`~ssrtruth.figures.PANEL_GAP` apart.
+    classes : bytes
+        ``classes-<method>.png``: the class map over the dimmed composite.
+    errors : dict
+        Variant -> ``error-<method>-<suffix>.png``, one colour scale.
+    """
+
+    panels: bytes
+    classes: bytes
+    errors: dict
+
+
+def lead_sentence(method: str, metrics) -> str:
+    """The answer for one method, in one sentence, from its metrics.
+
+    Parameters
+    ----------
+    method : str
+    metrics : MethodMetrics or dict
+        Or its ``to_dict()`` (report.json's entry): uses
+        ``correct_share_of_visible``, ``shares.category`` (escaped,
+        offscreen), ``recovered["ssr+pccm"]`` and ``wrong_share``.
+
+    Returns
+    -------
+    str
+        ``"screen finds 99.7 % of visible reflections; 76.5 % of reflective
+        pixels are off-screen or escaped, and SSR + PCCM recovers 70.9 % of
+        the escaped error and 36.2 % of the off-screen error; 3.1 % of
+        reflective pixels get a wrong hit."``, shares as
+        :func:`~ssrtruth.figures.format_share` writes them; a clause whose
+        value is missing is left out, and so is the recovered error of a
+        category without pixels.
+    """
+    data = metrics.to_dict() if hasattr(metrics, "to_dict") else (metrics or {})
+    parts = []
+    found = data.get("correct_share_of_visible")
+    if _present(found):
+        parts.append(f"{method} finds {format_share(found)} of visible reflections")
+    else:
+        parts.append(f"{method} has no visible reflection to find")
+    shares = _lookup(data, ("shares", "category")) or {}
+    escaped, offscreen = shares.get(CATEGORY_NAMES[Category.ESCAPED]), shares.get(CATEGORY_NAMES[Category.OFFSCREEN])
+    if _present(escaped) and _present(offscreen):
+        clause = f"{format_share(escaped + offscreen)} of reflective pixels are off-screen or escaped"
+        recovered = _lookup(data, ("recovered", _COMPARED_VARIANT)) or {}
+        pieces = [f"{format_share(recovered[name])} of the {label} error"
+                  for name, share, label in ((CATEGORY_NAMES[Category.ESCAPED], escaped, "escaped"),
+                                             (CATEGORY_NAMES[Category.OFFSCREEN], offscreen, "off-screen"))
+                  if share > 0 and _present(recovered.get(name))]
+        if pieces:
+            clause += f", and {variant_label(_COMPARED_VARIANT)} recovers " + " and ".join(pieces)
+        parts.append(clause)
+    wrong = data.get("wrong_share")
+    if _present(wrong):
+        parts.append(f"{format_share(wrong)} of reflective pixels get a wrong hit")
+    return "; ".join(parts) + "."
+
+
+def _present(value) -> bool:
+    return isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def write_html(path, report: Report | dict, images: dict, *, pictures: dict | None = None,
+               viewer: dict | None = None) -> None:
     """Write one self-contained HTML page of a report (opens offline).
 
     Parameters
@@ -426,48 +543,153 @@ def write_html(path, report: Report | dict, images: dict) -> None:
         and renders as an en dash; a method whose metrics are None says so.
     images : dict
         Caption -> path of a PNG (or JPEG/GIF) file; each is embedded as a
-        base64 data URI, in the given order.
+        base64 data URI, in the given order, under "More pictures".
+    pictures : dict, optional
+        Method -> :class:`ReportPictures`: the lead's class maps and panels,
+        the viewer's layers and the error heatmaps (each embedded once).
+    viewer : dict, optional
+        :func:`ssrtruth.viewer.pack_viewer` of the view: the pixel readout's
+        data (without it the viewer still flips between pictures).
 
     Notes
     -----
     The page is ``templates/report.html.j2``, autoescaped: every text from
     ``report`` and ``images`` is escaped; it has no external CSS, script,
-    font or image. The bar chart of classes per method comes from
-    :func:`ssrtruth.figures.class_bar_chart_png`; the table comparing the SSR
-    methods appears when at least two have metrics; the "Scene" section (with
+    font or image: its one script is the package's ``templates/viewer.js``,
+    inlined. It leads with the answer: one sentence per method
+    (:func:`lead_sentence`), the viewer (the truth's composite first; flip
+    with the buttons or the arrow keys, slide the truth over the shown
+    layer, hover a pixel to read its class, hits, steps and errors), each
+    method's class map with its legend and its panels at the render's
+    resolution. Below: the report's ``warnings`` come first, in a box under
+    the title; the header's table (cubemap, shading :data:`SHADING_NOTE`,
+    display transform :data:`DISPLAY_NOTE`); the "Scene" section (with
     :data:`GLOSSY_TRUTH_NOTE`) when the report has ``defaults``,
-    ``roughness`` or ``gbuffer_source``. The report's ``warnings`` come first,
-    in a box under the title; the header's table states the cubemap (size,
-    probe, box proxy) where the report has it. The header states the shading
-    (:data:`SHADING_NOTE`) and the display transform (:data:`DISPLAY_NOTE`);
-    each method's error tables have oracle rows (:data:`ORACLE_NOTE`) and a
-    noise-floor row (:data:`NOISE_FLOOR_NOTE`).
+    ``roughness`` or ``gbuffer_source``; each method's tables with oracle
+    rows (:data:`ORACLE_NOTE`) and a noise-floor row
+    (:data:`NOISE_FLOOR_NOTE`); the classes per method as stacked bars; the
+    table comparing the SSR methods when at least two have metrics; the
+    error heatmaps under one colour bar. Every share is of the reflective
+    pixels.
     """
+    import markupsafe
+
+    from . import figures
+    from .classes import class_color
+
     data = report.to_dict() if isinstance(report, Report) else report
     methods = data.get("methods") or {}
-    pictures = []
+    extra = []
     for caption, image_path in images.items():
         with open(image_path, "rb") as handle:
-            pictures.append((str(caption), _data_uri(handle.read(), str(caption))))
-    chart = _data_uri(class_bar_chart_png(methods), "class bar chart") if methods else None
+            extra.append((str(caption), _data_uri(handle.read(), str(caption))))
+    size = data.get("size")
+    width, height = (int(size[0]), int(size[1])) if _is_size(size) else (0, 0)
+    zoom = max(1, 640 // width) if width else 1
+    shown, config = [], None
+    if pictures and width and height:
+        config = {"width": width, "height": height, "zoom": zoom, "methods": [],
+                  "classes": {str(code): [figures.class_name(code), _hex(class_color(code))]
+                              for code in (0, *CLASS_CODES)},
+                  "variants": [[name, v.label] for name, v in VARIANTS.items()]}
+        for number, (method, picture) in enumerate(pictures.items()):
+            ids = {"panels": f"picture-{number}-panels", "classes": f"picture-{number}-classes"}
+            layers = [{"key": "truth", "label": "truth", "image": ids["panels"], "x": 0}]
+            layers += [{"key": name, "label": v.label, "image": ids["panels"],
+                        "x": (k + 1) * (width + figures.PANEL_GAP)} for k, (name, v) in enumerate(VARIANTS.items())]
+            layers.append({"key": "classes", "label": "classes", "image": ids["classes"], "x": 0})
+            errors = []
+            for k, (name, content) in enumerate(picture.errors.items()):
+                ids[f"error-{name}"] = f"picture-{number}-error-{k}"
+                layers.append({"key": f"error:{name}", "label": f"error of {variant_label(name)}",
+                               "image": ids[f"error-{name}"], "x": 0})
+                errors.append((variant_label(name), ids[f"error-{name}"], _data_uri(content, f"error {name}")))
+            config["methods"].append({"name": method, "label": _method_label(method), "layers": layers})
+            classes = methods.get(method) if isinstance(methods.get(method), dict) else {}
+            shown.append({"method": method, "label": _method_label(method),
+                          "panels": (ids["panels"], _data_uri(picture.panels, "panels")),
+                          "classes": (ids["classes"], _data_uri(picture.classes, "classes")),
+                          "legend": _legend(classes), "errors": errors})
+    sentences = [(name, lead_sentence(name, metrics)) for name, metrics in methods.items()
+                 if isinstance(metrics, dict)]
     page = _environment().get_template("report.html.j2").render(
-        report=data, methods=methods, compared=_compared(methods), measures=_COMPARISON, chart=chart,
-        images=pictures, categories=list(CATEGORY_NAMES.values()), no_oracle=_NO_ORACLE, missing=MISSING,
+        report=data, methods=methods, compared=_compared(methods), measures=_COMPARISON, bars=_class_bars(methods),
+        images=extra, categories=list(CATEGORY_NAMES.values()), no_oracle=_NO_ORACLE, missing=MISSING,
+        sentences=sentences, shown=shown, width=width, height=height, zoom=zoom,
+        panel_labels=["truth", *(v.label for v in VARIANTS.values())], panel_gap=figures.PANEL_GAP,
+        error_colors=figures.error_scale_colors(9), error_scale=data.get("error_scale"),
+        viewer_config=markupsafe.Markup(_script_json(config)) if config else None,
+        viewer_data=markupsafe.Markup(_script_json(viewer)) if (config and viewer) else None,
+        viewer_script=markupsafe.Markup(_viewer_script()) if config else None,
+        variant_rows=[(name, v.label) for name, v in VARIANTS.items()],
         notes={"glossy": GLOSSY_TRUTH_NOTE, "oracle": ORACLE_NOTE, "noise": NOISE_FLOOR_NOTE,
                "shading": SHADING_NOTE, "display": DISPLAY_NOTE})
     with open(path, "w", encoding="utf-8") as handle:
         handle.write(page)
 
 
+def _is_size(size) -> bool:
+    return (isinstance(size, (list, tuple)) and len(size) == 2
+            and all(isinstance(v, Real) and not isinstance(v, bool) and v >= 1 for v in size))
+
+
+def _hex(rgb) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*rgb)
+
+
+def _script_json(value) -> str:
+    """JSON for a ``<script type="application/json">`` block: ``<``, ``>`` and ``&`` escaped, so no text
+    in it can close the block or open a comment."""
+    import json
+
+    text = json.dumps(value, separators=(",", ":"), allow_nan=False)
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+
+
+def _viewer_script() -> str:
+    """The viewer's script, ``templates/viewer.js`` of the package."""
+    from importlib.resources import files
+
+    text = files("ssrtruth").joinpath("templates", "viewer.js").read_text(encoding="utf-8")
+    if "</script" in text.lower():
+        raise ValueError("templates/viewer.js: must not contain '</script'")
+    return text
+
+
+def _legend(metrics: dict) -> list[tuple[str, str, int, float | None]]:
+    """(colour, label, pixels, share of reflective) of the classes a method's confusion has, in legend order."""
+    from .classes import class_color
+
+    total = _lookup(metrics, ("counts", "reflective"))
+    out = []
+    codes = {names: code for code, names in CLASS_CODES.items()}
+    for label, category, outcome, count in _classes_present(metrics.get("confusion")):
+        out.append((_hex(class_color(codes[(category, outcome)])), label, count,
+                    count / total if isinstance(total, Real) and total else None))
+    return out
+
+
+def _class_bars(methods: dict) -> list[tuple[str, list[tuple[str, str, float]]]]:
+    """(method, [(colour, label, share of reflective)]) of the stacked bars of classes per method."""
+    bars = []
+    for name, metrics in methods.items():
+        entries = _legend(metrics) if isinstance(metrics, dict) else []
+        bars.append((name, [(colour, label, share) for colour, label, _, share in entries if share]))
+    return bars
+
+
+@functools.lru_cache(maxsize=1)
 def _environment():
     import jinja2
 
     # Chainable: a report dict may lack any part, and a lookup into a missing
-    # part is itself missing (an en dash) instead of an error.
+    # part is itself missing (an en dash) instead of an error. The compiled
+    # template is kept in Jinja's cache in the temporary directory: compiling
+    # it takes a third of a second, loading it a few milliseconds.
     environment = jinja2.Environment(loader=jinja2.PackageLoader("ssrtruth", "templates"), autoescape=True,
                                      undefined=jinja2.ChainableUndefined, trim_blocks=True, lstrip_blocks=True,
-                                     keep_trailing_newline=True)
-    environment.filters.update(text=_text, number=_number, percent=_percent, seconds=_seconds,
+                                     keep_trailing_newline=True, bytecode_cache=_bytecode_cache())
+    environment.filters.update(text=_text, number=_number, percent=_percent, seconds=_seconds, steps=_steps,
                                share_of=_share_of, measure=_measure, change=_change, method_label=_method_label,
                                variant_label=_estimate_label, parameters=_parameters, vector=_vector_text)
     environment.globals.update(lookup=_lookup, variants=_variants, oracles=_oracles,
@@ -476,10 +698,24 @@ def _environment():
     return environment
 
 
+def _bytecode_cache():
+    """Jinja's file cache of compiled templates (``$TMPDIR/_jinja2-cache-<uid>``), None where it cannot be made."""
+    import jinja2
+
+    try:
+        return jinja2.FileSystemBytecodeCache()
+    except (OSError, RuntimeError):
+        return None
+
+
 def _data_uri(data: bytes, what: str) -> str:
+    """A data URI of image bytes; marked safe (base64 and a known MIME type: nothing to escape), so the
+    template does not scan megabytes of it."""
+    import markupsafe
+
     for signature, mime in _MIME_SIGNATURES:
         if data.startswith(signature):
-            return f"data:{mime};base64,{base64.b64encode(data).decode('ascii')}"
+            return markupsafe.Markup(f"data:{mime};base64,{base64.b64encode(data).decode('ascii')}")
     raise ValueError(f"image {what!r}: not a PNG, JPEG or GIF file")
 
 
@@ -525,6 +761,13 @@ def _seconds(value) -> str:
     return f"{value * 1e3:.3g} ms" if abs(value) < 1 else f"{value:.3g} s"
 
 
+def _steps(value) -> str:
+    """Steps: an integer as an integer (a p99 of whole steps), a mean with one decimal."""
+    if _missing(value) or not isinstance(value, Real):
+        return _text(value)
+    return str(int(value)) if float(value).is_integer() else f"{float(value):.1f}"
+
+
 def _share_of(count, total):
     """``count / total``, or None where either is not a number or ``total`` is 0."""
     if _missing(count) or _missing(total) or not isinstance(count, Real) or not isinstance(total, Real):
@@ -538,7 +781,9 @@ def _measure(value, kind: str) -> str:
         return _percent(value)
     if kind == "seconds":
         return _seconds(value)
-    return _number(value, _MEASURE_FORMATS[kind])
+    if kind == "steps":
+        return _steps(value)
+    return _number(value, _MEASURE_FORMATS[kind], _MEASURE_UNITS.get(kind, ""))
 
 
 def _change(first, second, kind: str) -> str:
@@ -550,7 +795,9 @@ def _change(first, second, kind: str) -> str:
         return f"{100.0 * difference:+.1f} pp"
     if kind == "seconds":
         return f"{difference * 1e3:+.3g} ms" if abs(difference) < 1 else f"{difference:+.3g} s"
-    return format(difference, _CHANGE_FORMATS[kind])
+    if kind == "steps" and float(difference).is_integer():
+        return f"{int(difference):+d}"  # integers as integers
+    return format(difference, _CHANGE_FORMATS[kind]) + _MEASURE_UNITS.get(kind, "")
 
 
 def _vector_text(values) -> str:

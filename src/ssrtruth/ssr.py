@@ -59,6 +59,18 @@ def check_gbuffer(gbuffer: GBuffer, camera: Camera | None = None, *, source: str
                          f"(off by up to {depth_error:.2e})")
 
 
+def _release_cached_blocks() -> None:
+    """Return Dr.Jit's cached blocks to the system: the kernel's inputs (uploaded depth, positions,
+    normals, colours) and loop state are free once it returns, but Dr.Jit keeps freed blocks for
+    re-use, so they would stay resident for the rest of the run (the outputs are numpy views and
+    stay allocated)."""
+    import sys
+
+    drjit = sys.modules.get("drjit")
+    if drjit is not None:
+        drjit.flush_malloc_cache()
+
+
 def trace(gbuffer: GBuffer, camera: Camera | None = None, *, method: str = "screen",
           params: SSRParams | None = None) -> Trace:
     """Trace the reflective pixels of a G-buffer with an SSR method.
@@ -88,6 +100,7 @@ def trace(gbuffer: GBuffer, camera: Camera | None = None, *, method: str = "scre
     start = time.perf_counter()
     out = kernel(gbuffer, params, method=method)
     seconds = time.perf_counter() - start
+    _release_cached_blocks()
     h, w = camera.height, camera.width
     return Trace(method=method, params=params, hit=out["hit"].reshape(h, w),
                  hit_pixel=out["hit_pixel"].reshape(h, w, 2), hit_position=out["hit_position"].reshape(h, w, 3),

@@ -18,11 +18,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ssrtruth.cube import texel_directions
-from ssrtruth.gt.materials import shape_materials
+from ssrtruth.exceptions import InputError
 
-from .context import RasterError
+from .materials import shape_materials
 
-__all__ = ["DrawItem", "Light", "RasterScene", "raster_scene", "TESSELLATION"]
+
+class UnsupportedGeometryError(InputError):
+    """A shape or light that cannot be drawn as triangles and punctual lights (the
+    rasterizer and the glTF export both need that). One line."""
+
+
+__all__ = ["DrawItem", "Light", "RasterScene", "raster_scene", "environment_faces", "TESSELLATION",
+           "UnsupportedGeometryError"]
 
 #: Sphere tessellation (longitude, latitude segments) and disk segments. With
 #: 256 segments per turn a chord lies at most r (1 - cos(pi/256)) = 7.5e-5 r
@@ -180,7 +187,8 @@ def _shape_kind(shape) -> str:
 def _to_world(mi, shape) -> np.ndarray:
     params = mi.traverse(shape)
     if "to_world" not in params:
-        raise RasterError(f"shape {shape.id()!r} ({_shape_kind(shape)}): has no transform the rasterizer can read")
+        raise UnsupportedGeometryError(f"shape {shape.id()!r} ({_shape_kind(shape)}): has no transform the "
+                                       "rasterizer can read")
     return _matrix(params["to_world"])
 
 
@@ -262,7 +270,7 @@ def _lights(mi, scene, environment_lighting: bool, warnings: list) -> list:
             if environment_lighting:
                 warnings.append(f"raster: environment {name!r} is seen in the background but lights nothing")
         else:
-            raise RasterError(f"light {name!r} ({kind}): not supported by the rasterizer "
+            raise UnsupportedGeometryError(f"light {name!r} ({kind}): not supported by the rasterizer "
                               "(point, spot, directional, area and environment lights are)")
     return lights
 
@@ -278,7 +286,7 @@ def raster_scene(scene, *, mirror=None) -> RasterScene:
 
     Raises
     ------
-    RasterError
+    UnsupportedGeometryError
         A shape or light the rasterizer cannot show, named.
     """
     import drjit as dr
@@ -298,7 +306,7 @@ def raster_scene(scene, *, mirror=None) -> RasterScene:
         elif kind == "Disk":
             corners = _disk_corners(_to_world(mi, shape))
         else:
-            raise RasterError(f"shape {name!r} ({kind}): not supported by the rasterizer "
+            raise UnsupportedGeometryError(f"shape {name!r} ({kind}): not supported by the rasterizer "
                               "(meshes, rectangles, cubes, spheres and disks are)")
         if len(corners) == 0:
             continue

@@ -1,0 +1,115 @@
+"""The min-depth pyramid pass of the ``hiz`` method: one compute dispatch per
+mip level of a mipmapped R32F texture (``raster/shaders/hiz_pyramid_compute.glsl``).
+
+The GPU twin of :func:`ssrtruth.kernels.pyramid.min_depth_pyramid`: linear
+depth, ``+inf`` on the background, each coarser texel the minimum of the 2x2
+below. The texture's rows are top-down and its size is padded to a multiple of
+``2^(levels - 1)`` with ``+inf``, so level ``l`` texel ``(c, r)`` is exactly
+the numpy pyramid's ``[r, c]`` (and ``+inf`` past it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .context import RasterError, check_errors
+from .programs import _with_defines, shader_source
+
+__all__ = ["uses_pyramid", "pyramid_size", "pyramid_pass", "read_pyramid"]
+
+SHADER = "hiz_pyramid_compute"
+_PROGRAMS_KEY = "ssrtruth.hiz.programs"
+_TEXTURES_KEY = "ssrtruth.hiz.pyramids"
+_GROUP = 8  # local_size_x, local_size_y of the shader
+
+
+def uses_pyramid(method) -> bool:
+    """Whether a :class:`~ssrtruth.vocabulary.Method`'s GLSL pass reads the min-depth pyramid."""
+    return dict(method.glsl_defines).get("SSR_METHOD_HIZ") == 1
+
+
+def pyramid_size(width: int, height: int, levels: int) -> tuple[int, int]:
+    """Level 0 texels ``(W', H')``: the image size rounded up to a multiple of ``2^(levels - 1)``."""
+    cell = 1 << (levels - 1)
+    return -(-width // cell) * cell, -(-height // cell) * cell
+
+
+def _compute(ctx, level0: bool):
+    programs = ctx.extra.setdefault(_PROGRAMS_KEY, {})
+    if level0 not in programs:
+        source = _with_defines(shader_source(SHADER), {"HIZ_LEVEL0": 1} if level0 else {})
+        try:
+            programs[level0] = ctx.compute_shader(source)
+        except Exception as exc:  # moderngl.Error carries the compiler log
+            raise RasterError(f"shader {SHADER}: does not compile: {str(exc).strip().splitlines()[-1]}") from None
+    return programs[level0]
+
+
+def _texture(ctx, size: tuple[int, int], levels: int):
+    """The pyramid texture for this size and level count, kept in ``ctx.extra`` across frames."""
+    import moderngl
+
+    cache = ctx.extra.setdefault(_TEXTURES_KEY, {})
+    key = (size, levels)
+    if key not in cache:
+        texture = ctx.texture(pyramid_size(*size, levels), 1, dtype="f4")
+        texture.build_mipmaps(0, levels - 1)  # allocates levels 0 .. levels - 1 (their values are overwritten)
+        texture.filter = (moderngl.NEAREST_MIPMAP_NEAREST, moderngl.NEAREST)
+        texture.repeat_x = texture.repeat_y = False
+        cache[key] = texture
+    return cache[key]
+
+
+def pyramid_pass(ctx, textures, *, levels: int):
+    """Build the min-depth pyramid of a G-buffer on the GPU.
+
+    Parameters
+    ----------
+    ctx : moderngl.Context
+    textures : ssrtruth.raster.textures.GBufferTextures
+        Reads ``position`` (w: valid) and ``linear_depth``.
+    levels : int
+        Mip levels, between 1 and :func:`ssrtruth.ssr_params.hiz_level_limit`
+        of the size (``SSRParams.hiz_levels``, resolved).
+
+    Returns
+    -------
+    moderngl.Texture
+        R32F, ``levels`` mip levels, top-down rows, padded (:func:`pyramid_size`);
+        owned by the context (reused by the next pass of the same size and levels).
+    """
+    from ssrtruth.exceptions import InputError
+    from ssrtruth.ssr_params import hiz_level_limit
+
+    width, height = textures.camera.size
+    limit = hiz_level_limit(width, height)
+    if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or not 1 <= levels <= limit:
+        raise InputError.for_parameter("hiz_levels", levels, f"must be an integer between 1 and {limit} for a "
+                                       f"{width}x{height} image")
+    texture = _texture(ctx, (width, height), int(levels))
+    first = _compute(ctx, True)
+    textures.position.use(location=0)
+    textures.linear_depth.use(location=1)
+    for name, value in (("position_texture", 0), ("depth_texture", 1), ("size", (width, height))):
+        if name in first:
+            first[name].value = value
+    level_width, level_height = texture.size
+    for level in range(levels):
+        if level:
+            texture.bind_to_image(1, read=True, write=False, level=level - 1)
+        texture.bind_to_image(0, read=False, write=True, level=level)
+        (first if level == 0 else _compute(ctx, False)).run(-(-level_width // _GROUP), -(-level_height // _GROUP))
+        ctx.memory_barrier()  # the next level reads this one
+        level_width, level_height = max(1, level_width // 2), max(1, level_height // 2)
+    check_errors(ctx, "the hiz pyramid pass")
+    return texture
+
+
+def read_pyramid(texture, levels: int) -> list[np.ndarray]:
+    """The pyramid's levels as (H'/2^l, W'/2^l) float32 arrays (top-down rows, padding included)."""
+    width, height = texture.size
+    out = []
+    for level in range(levels):
+        w, h = max(1, width >> level), max(1, height >> level)
+        out.append(np.frombuffer(texture.read(level=level), dtype=np.float32).reshape(h, w).copy())
+    return out

@@ -1,0 +1,192 @@
+"""Plain-numpy reference of the ``hiz`` march and its min-depth pyramid.
+
+Written from the specification in :mod:`ssrtruth.ssr_params` only (never from
+:mod:`ssrtruth.kernels.hiz`), one Python loop per ray, in float64, so that the
+tests can check the Dr.Jit kernel pixel for pixel. The pyramid here is the
+brute-force minimum over each texel's footprint, not the 2x2 recursion of
+:func:`ssrtruth.kernels.pyramid.min_depth_pyramid`, so it checks that too.
+Where the specification leaves a choice open, the choice is marked ``# reading:``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ssrtruth.ssr_params import HIZ_CROSS_EPSILON, NEAR_CLIP_MARGIN
+from ssrtruth.vocabulary import EndReason
+
+__all__ = ["brute_force_pyramid", "reference_trace_hiz"]
+
+
+def brute_force_pyramid(depth: np.ndarray, levels: int) -> list[np.ndarray]:
+    """Level ``l`` texel ``(r, c)``: the minimum of ``depth`` over rows
+    ``[r 2^l, (r+1) 2^l)`` and columns ``[c 2^l, (c+1) 2^l)`` (clipped to the image)."""
+    height, width = depth.shape
+    pyramid = []
+    for level in range(levels):
+        cell = 1 << level
+        rows, cols = -(-height // cell), -(-width // cell)
+        texels = np.empty((rows, cols), dtype=np.float64)
+        for r in range(rows):
+            for c in range(cols):
+                texels[r, c] = depth[r * cell:(r + 1) * cell, c * cell:(c + 1) * cell].min()
+        pyramid.append(texels)
+    return pyramid
+
+
+def _march(pyramid, window, camera, params, x0, y0, dx, dy, k0, dk, width, height):
+    """The specification's traversal for one ray. Returns ``(k, s_hit, reason)``."""
+    top = params.hiz_levels - 1
+    ndc = params.depth == "ndc"
+    eps = HIZ_CROSS_EPSILON
+
+    def point(s):
+        return x0 + s * dx, y0 + s * dy, k0 + s * dk
+
+    def off(x, y):
+        return not (0.0 <= x < width and 0.0 <= y < height)
+
+    def cell_exit(s, level):
+        size = float(1 << level)
+        x, y, _ = point(s)
+        cx, cy = math.floor(x / size), math.floor(y / size)
+        tx = ((cx + (1 if dx >= 0 else 0)) * size + (eps if dx >= 0 else -eps) - x0) / dx if dx != 0 else math.inf
+        ty = ((cy + (1 if dy >= 0 else 0)) * size + (eps if dy >= 0 else -eps) - y0) / dy if dy != 0 else math.inf
+        return min(tx, ty)
+
+    def plane(zmin):
+        return (1.0 / zmin - k0) / dk if dk < 0 else math.inf
+
+    k, level, front = 0, 0, True
+    s = cell_exit(0.0, 0)  # leave the origin's own pixel
+    if s > 1.0:
+        return 0, None, EndReason.END
+    if off(*point(s)[:2]):
+        return 0, None, EndReason.OFFSCREEN
+    reason = None
+    while True:
+        k += 1
+        x, y, kk = point(s)
+        size = 1 << level
+        row, col = math.floor(y) // size, math.floor(x) // size
+        zmin = pyramid[level][row][col]
+        ray = 1.0 / kk
+        behind = ray >= zmin
+        moved = True
+        if level == 0 and math.hypot(x - x0, y - y0) < params.min_hit_distance:
+            front = True  # too near the origin to start a hit: cross the pixel
+            s = cell_exit(s, 0)
+        elif behind:
+            if level > 0:
+                level -= 1
+                moved = False
+            else:
+                if ndc:
+                    # reading: the ray's window depth is that of view z = -1/k, as `screen`
+                    delta = camera.window_depth(-1.0 / kk) - window[row][col]
+                else:
+                    delta = ray - zmin
+                if front and delta <= params.thickness:
+                    return k, s, EndReason.HIT
+                front = False
+                s = cell_exit(s, 0)
+        else:
+            front = True
+            s_plane, s_exit = plane(zmin), cell_exit(s, level)
+            if min(s_plane, s_exit) > 1.0:
+                reason = EndReason.END
+                break
+            if s_plane < s_exit:
+                if level == 0:
+                    if off(*point(s_plane)[:2]):
+                        # in the overshoot band past the pixel's edge, off the screen
+                        reason = EndReason.OFFSCREEN
+                        break
+                    return k, s_plane, EndReason.HIT
+                s = s_plane
+                level -= 1
+            else:
+                s = s_exit
+                level = min(level + 1, top)
+        if moved:
+            if s > 1.0:
+                reason = EndReason.END
+                break
+            if off(*point(s)[:2]):
+                reason = EndReason.OFFSCREEN
+                break
+        if k >= params.max_steps:
+            reason = EndReason.BUDGET
+            break
+    return k, None, (reason if front else EndReason.THICKNESS)
+
+
+def reference_trace_hiz(gbuffer, *, params) -> dict:
+    """Run the ``hiz`` march of the specification on every reflective pixel.
+
+    Parameters
+    ----------
+    gbuffer : ssrtruth.buffers.GBuffer
+    params : ssrtruth.ssr_params.SSRParams
+        ``None`` fields are resolved from ``gbuffer.camera``.
+
+    Returns
+    -------
+    dict of numpy arrays
+        As :func:`ssr_reference.reference_trace`: ``hit``, ``hit_pixel``
+        (H, W, 2), ``hit_position`` (H, W, 3), ``march_steps`` (depth reads),
+        ``refine_steps`` (0), ``color``, ``confidence``, ``end_reason``.
+    """
+    camera = gbuffer.camera
+    p = params.resolved(camera)
+    height, width = gbuffer.height, gbuffer.width
+    valid = np.asarray(gbuffer.valid, dtype=bool)
+    linear = np.where(valid, np.asarray(gbuffer.linear_depth, dtype=np.float64), np.inf)
+    # reading: the pyramid holds the float32 depths the G-buffer stores (exactly representable in float64)
+    pyramid = [level.tolist() for level in brute_force_pyramid(linear, p.hiz_levels)]
+    window = np.where(valid, np.asarray(gbuffer.depth, dtype=np.float64), np.inf).tolist()
+    position = np.asarray(gbuffer.position, dtype=np.float64)
+    normal = np.asarray(gbuffer.normal, dtype=np.float64)
+    colour = np.asarray(gbuffer.color, dtype=np.float64)
+    near = float(camera.near)
+
+    out = {"hit": np.zeros((height, width), dtype=bool), "hit_pixel": np.full((height, width, 2), np.nan),
+           "hit_position": np.zeros((height, width, 3)), "march_steps": np.zeros((height, width), dtype=np.int64),
+           "refine_steps": np.zeros((height, width), dtype=np.int64), "color": np.zeros((height, width, 3)),
+           "confidence": np.zeros((height, width)),
+           "end_reason": np.full((height, width), int(EndReason.NOT_TRACED), dtype=np.int64)}
+    for i, j in zip(*np.nonzero(np.asarray(gbuffer.reflective, dtype=bool))):
+        P, N = position[i, j], normal[i, j]
+        V = P / np.linalg.norm(P)
+        R = V - 2.0 * np.dot(N, V) * N
+        R = R / np.linalg.norm(R)
+        L = float(p.max_distance)
+        if R[2] > 0.0:
+            L = min(L, (-NEAR_CLIP_MARGIN * near - P[2]) / R[2])
+        if not L > 0.0:
+            out["end_reason"][i, j] = EndReason.END
+            continue
+        E = P + L * R
+        x0, y0, _ = camera.project(*P)
+        x1, y1, _ = camera.project(*E)
+        k0, k1 = 1.0 / -P[2], 1.0 / -E[2]
+        k, s_hit, reason = _march(pyramid, window, camera, p, x0, y0, x1 - x0, y1 - y0, k0, k1 - k0, width, height)
+        out["march_steps"][i, j] = k
+        out["end_reason"][i, j] = reason
+        if s_hit is None:
+            continue
+        x, y = x0 + s_hit * (x1 - x0), y0 + s_hit * (y1 - y0)
+        assert 0 <= x < width and 0 <= y < height, f"hit off the screen at pixel {(i, j)}: {(x, y)}"
+        kk = k0 + s_hit * (k1 - k0)
+        out["hit"][i, j] = True
+        out["hit_pixel"][i, j] = (x, y)
+        out["hit_position"][i, j] = (P * k0 + s_hit * (E * k1 - P * k0)) / kk
+        out["color"][i, j] = colour[math.floor(y), math.floor(x)]
+        if p.edge_fade > 0:
+            edge = min(x, width - x, y, height - y)
+            out["confidence"][i, j] = min(1.0, max(0.0, edge / (p.edge_fade * min(width, height))))
+        else:
+            out["confidence"][i, j] = 1.0
+    return out
