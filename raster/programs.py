@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from functools import lru_cache
 from importlib import resources
 
@@ -12,13 +13,39 @@ from .context import RasterError
 __all__ = ["shader_source", "program", "set_uniforms", "fullscreen_pass"]
 
 
+_INCLUDE = re.compile(r'^[ \t]*#include[ \t]+"([^"]+)\.glsl"[ \t]*$', re.MULTILINE)
+
+
+def _read_shader(name: str):
+    resource = resources.files("ssrtruth.raster").joinpath("shaders", f"{name}.glsl")
+    return resource.read_text() if resource.is_file() else None
+
+
 @lru_cache(maxsize=None)
 def shader_source(name: str) -> str:
-    """The text of ``raster/shaders/<name>.glsl``."""
-    resource = resources.files("ssrtruth.raster").joinpath("shaders", f"{name}.glsl")
-    if not resource.is_file():
+    """The text of ``raster/shaders/<name>.glsl``, its ``#include "other.glsl"``
+    lines replaced by those files (from the same folder; each at most once,
+    later includes of it dropped, as an include guard would)."""
+    source = _read_shader(name)
+    if source is None:
         raise RasterError(f"shader {name!r}: no such file in ssrtruth.raster/shaders")
-    return resource.read_text()
+    included: set[str] = set()
+
+    def expand(text: str) -> str:
+        def replace(match) -> str:
+            other = match.group(1)
+            if other in included:
+                return ""
+            included.add(other)
+            body = _read_shader(other)
+            if body is None:
+                raise RasterError(f"shader {name!r}: includes {other + '.glsl'!r}, no such file in "
+                                  "ssrtruth.raster/shaders")
+            return expand(body).rstrip("\n")
+
+        return _INCLUDE.sub(replace, text)
+
+    return expand(source)
 
 
 def _with_defines(source: str, defines: dict) -> str:

@@ -9,6 +9,7 @@ choice open, the choice taken is marked ``# reading:``.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -18,7 +19,99 @@ from ssrtruth.vocabulary import EndReason
 #: The methods this reference implements (the thesis's two marches).
 METHODS = ("screen", "view")
 
-__all__ = ["reference_trace", "reference_pccm_direction"]
+__all__ = ["reference_trace", "reference_pccm_direction", "ReferenceRay", "empty_result", "reference_rays",
+           "record_hit", "occluding_depth"]
+
+#: The outputs of every reference: name -> (trailing shape, dtype, value where there is no hit).
+_OUTPUTS = {
+    "hit": ((), bool, False),
+    "hit_pixel": ((2,), np.float64, np.nan),
+    "hit_position": ((3,), np.float64, 0.0),
+    "march_steps": ((), np.int64, 0),
+    "refine_steps": ((), np.int64, 0),
+    "color": ((3,), np.float64, 0.0),
+    "confidence": ((), np.float64, 0.0),
+    "end_reason": ((), np.int64, int(EndReason.NOT_TRACED)),
+}
+
+
+def empty_result(height: int, width: int) -> dict:
+    """The outputs of :func:`reference_trace` for an image none of whose pixels is traced."""
+    return {name: np.full((height, width, *shape), fill, dtype=dtype) for name, (shape, dtype, fill) in _OUTPUTS.items()}
+
+
+def occluding_depth(gbuffer, depth: str) -> list:
+    """The depth the marches compare with, float64 nested lists [row][column]:
+    window depth (``"ndc"``) or linear depth, +inf on background (it never occludes)."""
+    scene = np.asarray(gbuffer.depth if depth == "ndc" else gbuffer.linear_depth, dtype=np.float64)
+    return np.where(np.asarray(gbuffer.valid, dtype=bool), scene, np.inf).tolist()
+
+
+@dataclass(frozen=True)
+class ReferenceRay:
+    """One pixel's mirror ray, float64 (:func:`reference_rays`): origin ``P`` and unit
+    direction ``R`` (3,), length ``L``, end ``E = P + L R``, the screen points of both
+    ends ``(x0, y0)``, ``(x1, y1)`` and their ``k = 1 / -z``."""
+
+    P: np.ndarray
+    R: np.ndarray
+    L: float
+    E: np.ndarray
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    k0: float
+    k1: float
+
+
+def reference_rays(gbuffer, params, end_reason: np.ndarray):
+    """The specification's set-up, pixel by pixel: yields ``(i, j, ray)`` for every
+    reflective pixel whose ray is usable (``L > 0``) and writes ``END`` into
+    ``end_reason[i, j]`` for the others (they end at once: no hit, 0 steps).
+
+    ``params`` must be resolved for ``gbuffer.camera``.
+    """
+    camera = gbuffer.camera
+    near = float(camera.near)
+    position = np.asarray(gbuffer.position, dtype=np.float64)
+    normal = np.asarray(gbuffer.normal, dtype=np.float64)
+    for i, j in zip(*np.nonzero(np.asarray(gbuffer.reflective, dtype=bool))):
+        P = position[i, j]
+        N = normal[i, j]
+        V = P / np.linalg.norm(P)
+        R = V - 2.0 * np.dot(N, V) * N
+        # reading: "(unit)" means R is normalised after the reflection (N is
+        # used as stored; |N| = 1 up to float32 rounding).
+        R = R / np.linalg.norm(R)
+        L = float(params.max_distance)
+        if R[2] > 0.0:
+            L = min(L, (-NEAR_CLIP_MARGIN * near - P[2]) / R[2])
+        if not L > 0.0:
+            end_reason[i, j] = EndReason.END
+            continue
+        E = P + L * R
+        x0, y0, _ = camera.project(*P)
+        x1, y1, _ = camera.project(*E)
+        yield i, j, ReferenceRay(P=P, R=R, L=L, E=E, x0=x0, y0=y0, x1=x1, y1=y1, k0=1.0 / -P[2], k1=1.0 / -E[2])
+
+
+def record_hit(out: dict, i, j, x: float, y: float, position, gbuffer, params, *, pixel=None) -> None:
+    """Write a hit at screen point ``(x, y)`` and view-space ``position`` into the
+    outputs ``out`` at pixel ``(i, j)``: the colour of pixel ``pixel`` (row, column;
+    default ``(floor(y), floor(x))``) and the edge-fade confidence."""
+    height, width = gbuffer.height, gbuffer.width
+    if pixel is None:
+        pixel = (math.floor(y), math.floor(x))
+    out["hit"][i, j] = True
+    out["hit_pixel"][i, j] = (x, y)
+    out["hit_position"][i, j] = position
+    out["color"][i, j] = np.asarray(gbuffer.color[pixel], dtype=np.float64)
+    if params.edge_fade == 0:
+        out["confidence"][i, j] = 1.0
+    else:
+        e = min(x, width - x, y, height - y)
+        out["confidence"][i, j] = min(1.0, max(0.0, e / (params.edge_fade * min(width, height))))
 
 
 def _march(sample, ds, s_end, scene, width, height, params, origin, phase=0.0):
@@ -123,47 +216,17 @@ def reference_trace(gbuffer, *, method, params) -> dict:
     camera = gbuffer.camera
     p = params.resolved(camera)
     height, width = gbuffer.height, gbuffer.width
-    near = float(camera.near)
     ndc = p.depth == "ndc"
+    scene = occluding_depth(gbuffer, p.depth)
+    out = empty_result(height, width)
 
-    position = np.asarray(gbuffer.position, dtype=np.float64)
-    normal = np.asarray(gbuffer.normal, dtype=np.float64)
-    colour = np.asarray(gbuffer.color, dtype=np.float64)
-    scene = np.asarray(gbuffer.depth if ndc else gbuffer.linear_depth, dtype=np.float64)
-    scene = np.where(np.asarray(gbuffer.valid, dtype=bool), scene, np.inf).tolist()  # background never occludes
-
-    hit = np.zeros((height, width), dtype=bool)
-    hit_pixel = np.full((height, width, 2), np.nan)
-    hit_position = np.zeros((height, width, 3))
-    march_steps = np.zeros((height, width), dtype=np.int64)
-    refine_steps = np.zeros((height, width), dtype=np.int64)
-    hit_colour = np.zeros((height, width, 3))
-    confidence = np.zeros((height, width))
-    end_reason = np.full((height, width), int(EndReason.NOT_TRACED), dtype=np.int64)
-
-    for i, j in zip(*np.nonzero(np.asarray(gbuffer.reflective, dtype=bool))):
-        P = position[i, j]
-        N = normal[i, j]
-        V = P / np.linalg.norm(P)
-        R = V - 2.0 * np.dot(N, V) * N
-        # reading: "(unit)" means R is normalised after the reflection (N is
-        # used as stored; |N| = 1 up to float32 rounding).
-        R = R / np.linalg.norm(R)
-        px, py, pz = (float(v) for v in P)
-        rx, ry, rz = (float(v) for v in R)
-
-        L = float(p.max_distance)
-        if rz > 0.0:
-            L = min(L, (-NEAR_CLIP_MARGIN * near - pz) / rz)
-        if not L > 0.0:
-            end_reason[i, j] = EndReason.END  # ends at once: no hit, 0 steps
-            continue
-
+    for i, j, ray in reference_rays(gbuffer, p, out["end_reason"]):
+        px, py, pz = (float(v) for v in ray.P)
+        rx, ry, rz = (float(v) for v in ray.R)
+        L = ray.L
         if method == "screen":
-            ex, ey, ez = px + L * rx, py + L * ry, pz + L * rz
-            x0, y0, _ = camera.project(px, py, pz)
-            x1, y1, _ = camera.project(ex, ey, ez)
-            k0, k1 = 1.0 / -pz, 1.0 / -ez
+            ex, ey, ez = (float(v) for v in ray.E)
+            x0, y0, x1, y1, k0, k1 = ray.x0, ray.y0, ray.x1, ray.y1, ray.k0, ray.k1
             D = max(abs(x1 - x0), abs(y1 - y0), 1e-6)
             ds, s_end = 1.0 / D, 1.0
 
@@ -191,38 +254,20 @@ def reference_trace(gbuffer, *, method, params) -> dict:
                 sx, sy, _ = camera.project(x, y, z)
                 return sx, sy, (camera.window_depth(z) if ndc else -z)
 
-        origin = camera.project(px, py, pz)[:2]
+        origin = (ray.x0, ray.y0)
         phase = SCREEN_PHASE if method == "screen" else 0.0
         k, b, s_hit, reason = _march(sample, ds, s_end, scene, width, height, p, origin, phase)
-        march_steps[i, j] = k
-        refine_steps[i, j] = b
-        end_reason[i, j] = reason
+        out["march_steps"][i, j] = k
+        out["refine_steps"][i, j] = b
+        out["end_reason"][i, j] = reason
         if s_hit is None:
             continue
         if method == "screen":
             hx, hy, _ = screen_point(s_hit)
         else:
             hx, hy, _ = camera.project(*point(s_hit))
-        hit[i, j] = True
-        hit_pixel[i, j] = (hx, hy)
-        hit_position[i, j] = point(s_hit)
-        hit_colour[i, j] = colour[math.floor(hy), math.floor(hx)]
-        if p.edge_fade == 0:
-            confidence[i, j] = 1.0
-        else:
-            e = min(hx, width - hx, hy, height - hy)
-            confidence[i, j] = min(1.0, e / (p.edge_fade * min(width, height)))
-
-    return {
-        "hit": hit,
-        "hit_pixel": hit_pixel,
-        "hit_position": hit_position,
-        "march_steps": march_steps,
-        "refine_steps": refine_steps,
-        "color": hit_colour,
-        "confidence": confidence,
-        "end_reason": end_reason,
-    }
+        record_hit(out, i, j, hx, hy, point(s_hit), gbuffer, p)
+    return out
 
 
 def reference_pccm_direction(position_world, direction_world, probe, box_min, box_max) -> np.ndarray:

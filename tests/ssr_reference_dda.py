@@ -12,8 +12,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from ssr_reference import empty_result, occluding_depth, record_hit, reference_rays
 
-from ssrtruth.ssr_params import DDA_JITTER_PATTERN, NEAR_CLIP_MARGIN, SCREEN_PHASE
+from ssrtruth.ssr_params import DDA_JITTER_PATTERN, SCREEN_PHASE
 from ssrtruth.vocabulary import EndReason
 
 __all__ = ["reference_dda_trace"]
@@ -93,51 +94,22 @@ def reference_dda_trace(gbuffer, *, params) -> dict:
     camera = gbuffer.camera
     p = params.resolved(camera)
     height, width = gbuffer.height, gbuffer.width
-    near = float(camera.near)
     ndc = p.depth == "ndc"
-    stride = float(p.stride)
     # reading: the kernels take jitter and stride as float32 (opaque inputs);
     # the reference uses the same rounded values, in float64 from there on.
-    stride = float(np.float32(stride))
+    stride = float(np.float32(p.stride))
     jitter = float(np.float32(p.jitter))
     pattern = np.asarray(DDA_JITTER_PATTERN, dtype=np.float64) / 16.0
-
-    position = np.asarray(gbuffer.position, dtype=np.float64)
-    normal = np.asarray(gbuffer.normal, dtype=np.float64)
-    colour = np.asarray(gbuffer.color, dtype=np.float64)
-    scene = np.asarray(gbuffer.depth if ndc else gbuffer.linear_depth, dtype=np.float64)
-    scene = np.where(np.asarray(gbuffer.valid, dtype=bool), scene, np.inf).tolist()  # background never occludes
-
-    hit = np.zeros((height, width), dtype=bool)
-    hit_pixel = np.full((height, width, 2), np.nan)
-    hit_position = np.zeros((height, width, 3))
-    march_steps = np.zeros((height, width), dtype=np.int64)
-    refine_steps = np.zeros((height, width), dtype=np.int64)
-    hit_colour = np.zeros((height, width, 3))
-    confidence = np.zeros((height, width))
-    end_reason = np.full((height, width), int(EndReason.NOT_TRACED), dtype=np.int64)
+    scene = occluding_depth(gbuffer, p.depth)
+    out = empty_result(height, width)
 
     def scene_at(x, y):
         if not (0.0 <= x < width and 0.0 <= y < height):
             return None
         return scene[math.floor(y)][math.floor(x)]
 
-    for i, j in zip(*np.nonzero(np.asarray(gbuffer.reflective, dtype=bool))):
-        P = position[i, j]
-        N = normal[i, j]
-        V = P / np.linalg.norm(P)
-        R = V - 2.0 * np.dot(N, V) * N
-        R = R / np.linalg.norm(R)
-        L = float(p.max_distance)
-        if R[2] > 0.0:
-            L = min(L, (-NEAR_CLIP_MARGIN * near - P[2]) / R[2])
-        if not L > 0.0:
-            end_reason[i, j] = EndReason.END
-            continue
-        E = P + L * R
-        x0, y0, _ = camera.project(*P)
-        x1, y1, _ = camera.project(*E)
-        k0, k1 = 1.0 / -P[2], 1.0 / -E[2]
+    for i, j, ray in reference_rays(gbuffer, p, out["end_reason"]):
+        P, E, x0, y0, x1, y1, k0, k1 = ray.P, ray.E, ray.x0, ray.y0, ray.x1, ray.y1, ray.k0, ray.k1
         D = max(abs(x1 - x0), abs(y1 - y0), 1e-6)
         dx, dy, dk = (x1 - x0) / D, (y1 - y0) / D, (k1 - k0) / D
 
@@ -154,29 +126,9 @@ def reference_dda_trace(gbuffer, *, params) -> dict:
 
         offset = jitter * pattern[i % 4, j % 4]
         k, b, u_hit, reason = _march(D, stride, offset, sample, ray_depth, scene_at, p, (x0, y0))
-        march_steps[i, j] = k
-        refine_steps[i, j] = b
-        end_reason[i, j] = reason
-        if u_hit is None:
-            continue
-        hx, hy = sample(u_hit)
-        hit[i, j] = True
-        hit_pixel[i, j] = (hx, hy)
-        hit_position[i, j] = point(u_hit)
-        hit_colour[i, j] = colour[math.floor(hy), math.floor(hx)]
-        if p.edge_fade == 0:
-            confidence[i, j] = 1.0
-        else:
-            e = min(hx, width - hx, hy, height - hy)
-            confidence[i, j] = min(1.0, e / (p.edge_fade * min(width, height)))
-
-    return {
-        "hit": hit,
-        "hit_pixel": hit_pixel,
-        "hit_position": hit_position,
-        "march_steps": march_steps,
-        "refine_steps": refine_steps,
-        "color": hit_colour,
-        "confidence": confidence,
-        "end_reason": end_reason,
-    }
+        out["march_steps"][i, j] = k
+        out["refine_steps"][i, j] = b
+        out["end_reason"][i, j] = reason
+        if u_hit is not None:
+            record_hit(out, i, j, *sample(u_hit), point(u_hit), gbuffer, p)
+    return out

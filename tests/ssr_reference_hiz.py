@@ -13,8 +13,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from ssr_reference import empty_result, record_hit, reference_rays
 
-from ssrtruth.ssr_params import HIZ_CROSS_EPSILON, NEAR_CLIP_MARGIN
+from ssrtruth.ssr_params import HIZ_CROSS_EPSILON
 from ssrtruth.vocabulary import EndReason
 
 __all__ = ["brute_force_pyramid", "reference_trace_hiz"]
@@ -147,31 +148,9 @@ def reference_trace_hiz(gbuffer, *, params) -> dict:
     # reading: the pyramid holds the float32 depths the G-buffer stores (exactly representable in float64)
     pyramid = [level.tolist() for level in brute_force_pyramid(linear, p.hiz_levels)]
     window = np.where(valid, np.asarray(gbuffer.depth, dtype=np.float64), np.inf).tolist()
-    position = np.asarray(gbuffer.position, dtype=np.float64)
-    normal = np.asarray(gbuffer.normal, dtype=np.float64)
-    colour = np.asarray(gbuffer.color, dtype=np.float64)
-    near = float(camera.near)
-
-    out = {"hit": np.zeros((height, width), dtype=bool), "hit_pixel": np.full((height, width, 2), np.nan),
-           "hit_position": np.zeros((height, width, 3)), "march_steps": np.zeros((height, width), dtype=np.int64),
-           "refine_steps": np.zeros((height, width), dtype=np.int64), "color": np.zeros((height, width, 3)),
-           "confidence": np.zeros((height, width)),
-           "end_reason": np.full((height, width), int(EndReason.NOT_TRACED), dtype=np.int64)}
-    for i, j in zip(*np.nonzero(np.asarray(gbuffer.reflective, dtype=bool))):
-        P, N = position[i, j], normal[i, j]
-        V = P / np.linalg.norm(P)
-        R = V - 2.0 * np.dot(N, V) * N
-        R = R / np.linalg.norm(R)
-        L = float(p.max_distance)
-        if R[2] > 0.0:
-            L = min(L, (-NEAR_CLIP_MARGIN * near - P[2]) / R[2])
-        if not L > 0.0:
-            out["end_reason"][i, j] = EndReason.END
-            continue
-        E = P + L * R
-        x0, y0, _ = camera.project(*P)
-        x1, y1, _ = camera.project(*E)
-        k0, k1 = 1.0 / -P[2], 1.0 / -E[2]
+    out = empty_result(height, width)
+    for i, j, ray in reference_rays(gbuffer, p, out["end_reason"]):
+        P, E, x0, y0, x1, y1, k0, k1 = ray.P, ray.E, ray.x0, ray.y0, ray.x1, ray.y1, ray.k0, ray.k1
         k, s_hit, reason = _march(pyramid, window, camera, p, x0, y0, x1 - x0, y1 - y0, k0, k1 - k0, width, height)
         out["march_steps"][i, j] = k
         out["end_reason"][i, j] = reason
@@ -180,13 +159,5 @@ def reference_trace_hiz(gbuffer, *, params) -> dict:
         x, y = x0 + s_hit * (x1 - x0), y0 + s_hit * (y1 - y0)
         assert 0 <= x < width and 0 <= y < height, f"hit off the screen at pixel {(i, j)}: {(x, y)}"
         kk = k0 + s_hit * (k1 - k0)
-        out["hit"][i, j] = True
-        out["hit_pixel"][i, j] = (x, y)
-        out["hit_position"][i, j] = (P * k0 + s_hit * (E * k1 - P * k0)) / kk
-        out["color"][i, j] = colour[math.floor(y), math.floor(x)]
-        if p.edge_fade > 0:
-            edge = min(x, width - x, y, height - y)
-            out["confidence"][i, j] = min(1.0, max(0.0, edge / (p.edge_fade * min(width, height))))
-        else:
-            out["confidence"][i, j] = 1.0
+        record_hit(out, i, j, x, y, (P * k0 + s_hit * (E * k1 - P * k0)) / kk, gbuffer, p)
     return out

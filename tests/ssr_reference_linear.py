@@ -12,8 +12,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from ssr_reference import empty_result, record_hit, reference_rays
 
-from ssrtruth.ssr_params import NEAR_CLIP_MARGIN
 from ssrtruth.vocabulary import EndReason
 
 __all__ = ["reference_trace_linear", "reference_jitter"]
@@ -56,12 +56,7 @@ def reference_trace_linear(gbuffer, *, params) -> dict:
     camera = gbuffer.camera
     p = params.resolved(camera)
     height, width = gbuffer.height, gbuffer.width
-    near = float(camera.near)
     ndc = p.depth == "ndc"
-
-    position = np.asarray(gbuffer.position, dtype=np.float64)
-    normal = np.asarray(gbuffer.normal, dtype=np.float64)
-    colour = np.asarray(gbuffer.color, dtype=np.float64)
     valid = np.asarray(gbuffer.valid, dtype=bool)
     if ndc:
         texture = np.where(valid, np.asarray(gbuffer.depth, dtype=np.float64), 1.0)
@@ -78,31 +73,9 @@ def reference_trace_linear(gbuffer, *, params) -> dict:
             return value
         return math.inf if value == 0.0 else 1.0 / value
 
-    hit = np.zeros((height, width), dtype=bool)
-    hit_pixel = np.full((height, width, 2), np.nan)
-    hit_position = np.zeros((height, width, 3))
-    march_steps = np.zeros((height, width), dtype=np.int64)
-    refine_steps = np.zeros((height, width), dtype=np.int64)
-    hit_colour = np.zeros((height, width, 3))
-    confidence = np.zeros((height, width))
-    end_reason = np.full((height, width), int(EndReason.NOT_TRACED), dtype=np.int64)
-
-    for i, j in zip(*np.nonzero(np.asarray(gbuffer.reflective, dtype=bool))):
-        P = position[i, j]
-        N = normal[i, j]
-        V = P / np.linalg.norm(P)
-        R = V - 2.0 * np.dot(N, V) * N
-        R = R / np.linalg.norm(R)
-        L = float(p.max_distance)
-        if R[2] > 0.0:
-            L = min(L, (-NEAR_CLIP_MARGIN * near - P[2]) / R[2])
-        if not L > 0.0:
-            end_reason[i, j] = EndReason.END
-            continue
-        E = P + L * R
-        x0, y0, _ = camera.project(*P)
-        x1, y1, _ = camera.project(*E)
-        k0, k1 = 1.0 / -P[2], 1.0 / -E[2]
+    out = empty_result(height, width)
+    for i, j, ray in reference_rays(gbuffer, p, out["end_reason"]):
+        P, E, x0, y0, x1, y1, k0, k1 = ray.P, ray.E, ray.x0, ray.y0, ray.x1, ray.y1, ray.k0, ray.k1
         dx, dy = x1 - x0, y1 - y0
         cx = ((width - x0) / dx if dx > 0 else math.inf) if dx >= 0 else -x0 / dx
         cy = ((height - y0) / dy if dy > 0 else math.inf) if dy >= 0 else -y0 / dy
@@ -159,25 +132,17 @@ def reference_trace_linear(gbuffer, *, params) -> dict:
                 d = sample(t)
                 if abs(d[0]) < 0.9 * lo[0]:
                     hit_t, best = t, d
-        march_steps[i, j] = k
-        refine_steps[i, j] = b
+        out["march_steps"][i, j] = k
+        out["refine_steps"][i, j] = b
         accepted = found and best[1] < p.thickness and best[0] < p.thickness
         if not accepted:
-            end_reason[i, j] = (EndReason.THICKNESS if found else
-                                EndReason.OFFSCREEN if c < 1.0 else EndReason.END)
+            out["end_reason"][i, j] = (EndReason.THICKNESS if found else
+                                       EndReason.OFFSCREEN if c < 1.0 else EndReason.END)
             continue
-        end_reason[i, j] = EndReason.HIT
+        out["end_reason"][i, j] = EndReason.HIT
         hx, hy, _ = point(hit_t)
         kk = k0 + hit_t * seg_k
-        hit[i, j] = True
-        hit_pixel[i, j] = (hx, hy)
-        hit_position[i, j] = (P * k0 + hit_t * c * (E * k1 - P * k0)) / kk
-        hit_colour[i, j] = colour[min(max(math.floor(hy), 0), height - 1), min(max(math.floor(hx), 0), width - 1)]
-        if p.edge_fade == 0:
-            confidence[i, j] = 1.0
-        else:
-            e = min(hx, width - hx, hy, height - hy)
-            confidence[i, j] = min(1.0, max(0.0, e / (p.edge_fade * min(width, height))))
-
-    return {"hit": hit, "hit_pixel": hit_pixel, "hit_position": hit_position, "march_steps": march_steps,
-            "refine_steps": refine_steps, "color": hit_colour, "confidence": confidence, "end_reason": end_reason}
+        # The colour's pixel, clamped into the image.
+        pixel = (min(max(math.floor(hy), 0), height - 1), min(max(math.floor(hx), 0), width - 1))
+        record_hit(out, i, j, hx, hy, (P * k0 + hit_t * c * (E * k1 - P * k0)) / kk, gbuffer, p, pixel=pixel)
+    return out

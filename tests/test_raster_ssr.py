@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import save_failure_images
+from ssr_checks import upload_cache
 from tolerances import RASTER_SSR
 
 from ssrtruth.exceptions import InputError
@@ -37,20 +38,7 @@ VARIANTS = (
 def uploaded(_gl_session, render_cache):
     """``get(scene) -> (gbuffer, GBufferTextures)``: the 320x180 Mitsuba G-buffer
     and its upload, once per module."""
-    from ssrtruth.raster.textures import upload_gbuffer
-
-    cache = {}
-
-    def get(scene: str):
-        if scene not in cache:
-            gbuffer = render_cache(scene)[1]
-            cache[scene] = (gbuffer, upload_gbuffer(_gl_session, gbuffer))
-        return cache[scene]
-
-    yield get
-    with _gl_session:  # current, as in gl_context (tests/conftest.py)
-        for _, textures in cache.values():
-            textures.release()
+    yield from upload_cache(_gl_session, render_cache)
 
 
 def _agreement(glsl, drjit, reflective) -> dict:
@@ -179,3 +167,37 @@ def test_unknown_method_is_one_line(gl_context, uploaded):
     with pytest.raises(InputError) as error:
         ssr_pass(gl_context, textures, method="nonsense")
     assert "\n" not in str(error.value) and "'nonsense'" in str(error.value)
+
+
+def test_shader_includes_are_expanded_once(monkeypatch):
+    """``#include "name.glsl"`` lines are replaced by that file (nested includes
+    too); a file included twice appears once."""
+    from ssrtruth.raster import programs
+
+    files = {"main": '#version 430\n#include "a.glsl"\n#include "b.glsl"\nvoid main() {}\n',
+             "a": "float a;\n", "b": '#include "a.glsl"\nfloat b;\n'}
+    monkeypatch.setattr(programs, "_read_shader", files.get)
+    source = programs.shader_source.__wrapped__("main")  # uncached: the files are this test's
+    assert source == "#version 430\nfloat a;\n\nfloat b;\nvoid main() {}\n"
+
+
+def test_missing_include_is_one_line_naming_both(monkeypatch):
+    from ssrtruth.raster import RasterError, programs
+
+    files = {"main": '#version 430\n#include "absent.glsl"\n'}
+    monkeypatch.setattr(programs, "_read_shader", files.get)
+    with pytest.raises(RasterError) as error:
+        programs.shader_source.__wrapped__("main")
+    message = str(error.value)
+    assert "\n" not in message and "'main'" in message and "'absent.glsl'" in message
+
+
+@pytest.mark.parametrize("shader", ["ssr_fragment", "dda_fragment", "hiz_fragment", "linear_fragment"])
+def test_ssr_shaders_share_the_common_part(shader):
+    """Each SSR fragment shader includes ssr_common.glsl, and nothing is left to the GLSL compiler's
+    (unsupported) #include."""
+    from ssrtruth.raster.programs import shader_source
+
+    source = shader_source(shader)
+    assert "bool mirror_ray(ivec2 texel" in source and source.count("float fused(") == 2  # the two FMA variants
+    assert not any(line.lstrip().startswith("#include") for line in source.splitlines())

@@ -236,7 +236,8 @@ def test_oracle_equals_the_whole_image_computation(neighbourhood):
     expected = oracle_reference(gbuffer, truth, neighbourhood=neighbourhood, mask=mask)
     assert oracle.defined.sum() > 100  # most of the 40 x 30 x 0.6 x 0.8 x 0.8 pixels: a real check
     for got, want in zip(oracle, expected):
-        assert got.dtype == want.dtype
+        # The indices became int32 after this reference was written (half the memory): same values.
+        assert got.dtype == (np.int32 if want.dtype == np.int64 else want.dtype)
         np.testing.assert_array_equal(got, want)
 
 

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from conftest import save_failure_images
+from ssr_checks import assert_kernel_reused, glsl_and_drjit, reference_agreement
 from ssr_reference_dda import reference_dda_trace
 from test_ssr_reference import (FLOOR, MISS_REASONS, PILLAR, WALL, check_reported_hits, floor_mirror_truth,
                                 make_scene, normal_for, only_pixel, pixel_distance)
@@ -190,18 +191,6 @@ def small_gbuffers(render_cache):
             for scene, view in (("mirror-sphere", "front"), ("atrium", "nave"), ("table-room", "table"))}
 
 
-def _compare(ours, reference, reflective) -> dict:
-    both = ours.hit & reference["hit"]
-    same_steps = (ours.march_steps == reference["march_steps"]) & (ours.refine_steps == reference["refine_steps"])
-    return {
-        "hit": float((ours.hit == reference["hit"])[reflective].mean()),
-        "steps": float(same_steps[reflective].mean()),
-        "reason": float((ours.end_reason == reference["end_reason"])[reflective].mean()),
-        "pixel": np.abs(ours.hit_pixel[both] - reference["hit_pixel"][both]).max(axis=-1),
-        "both": both,
-    }
-
-
 @pytest.mark.parametrize("scene, params", CASES, ids=[f"{s}-{i}" for i, (s, _) in enumerate(CASES)])
 def test_kernel_matches_reference(request, small_gbuffers, scene, params):
     from ssrtruth.ssr import trace
@@ -210,10 +199,10 @@ def test_kernel_matches_reference(request, small_gbuffers, scene, params):
     ours = trace(gbuffer, method="dda", params=params)
     reference = reference_dda_trace(gbuffer, params=params)
     reflective = gbuffer.reflective
-    m = _compare(ours, reference, reflective)
+    m = reference_agreement(ours, reference, reflective)
     if min(m["hit"], m["steps"], m["reason"]) < KERNEL.agreement:
         save_failure_images(f"ssr-dda-{request.node.callspec.id}", ours=ours.hit, reference=reference["hit"],
-                            steps_differ=(ours.march_steps != reference["march_steps"]) & reflective)
+                            steps_differ=m["steps_differ"])
     assert reference["hit"][reflective].mean() > 0.2, "the case should have hits to compare"
     assert m["hit"] >= KERNEL.agreement, f"hit masks agree on {m['hit']:.4f} of reflective pixels"
     assert m["steps"] >= KERNEL.agreement, f"step counts agree on {m['steps']:.4f} of reflective pixels"
@@ -244,29 +233,19 @@ def test_kernel_matches_reference_on_random_rays(params):
     reflective = gbuffer.reflective
     reasons = set(np.unique(reference["end_reason"][reflective]))
     assert {EndReason.HIT, EndReason.OFFSCREEN, EndReason.END} <= reasons
-    m = _compare(ours, reference, reflective)
+    m = reference_agreement(ours, reference, reflective)
     assert m["hit"] >= KERNEL.agreement and m["steps"] >= KERNEL.agreement
     assert m["reason"] >= KERNEL.end_reason_agreement
 
 
 def test_new_parameter_values_reuse_the_compiled_kernel(small_gbuffers):
-    import drjit as dr
-
     from ssrtruth.ssr import trace
 
     gbuffer = small_gbuffers["atrium"]
     trace(gbuffer, method="dda", params=SSRParams(stride=2.0, jitter=0.5))
-    dr.set_flag(dr.JitFlag.KernelHistory, True)
-    try:
-        dr.kernel_history()  # clear
-        result = trace(gbuffer, method="dda", params=SSRParams(stride=1.0, jitter=0.25, thickness=0.3,
-                                                               max_steps=90, binary_steps=3))
-        launched = [k for k in dr.kernel_history() if "cache_hit" in k]
-    finally:
-        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    result = assert_kernel_reused(gbuffer, "dda", SSRParams(stride=1.0, jitter=0.25, thickness=0.3, max_steps=90,
+                                                             binary_steps=3))
     assert result.hit.any()
-    assert any(k["operation_count"] > 100 for k in launched), "the march kernel should have run"
-    assert all(k["cache_hit"] for k in launched)
 
 
 # ------------------------------------------------------------ bad input
@@ -303,17 +282,8 @@ GL_CASES = [
 @pytest.mark.gl
 @pytest.mark.parametrize("scene, params", GL_CASES, ids=[f"{s}-{i}" for i, (s, _) in enumerate(GL_CASES)])
 def test_glsl_matches_drjit(request, gl_context, render_cache, scene, params):
-    from ssrtruth.raster.ssr import trace as glsl_trace
-    from ssrtruth.raster.textures import upload_gbuffer
-    from ssrtruth.ssr import trace
-
     gbuffer = render_cache(scene)[1]
-    textures = upload_gbuffer(gl_context, gbuffer)
-    try:
-        glsl = glsl_trace(gl_context, textures, method="dda", params=params)
-    finally:
-        textures.release()
-    drjit = trace(gbuffer, method="dda", params=params)
+    glsl, drjit = glsl_and_drjit(gl_context, gbuffer, "dda", params)
     reflective = gbuffer.reflective
     both = glsl.hit & drjit.hit
     hit_share = (glsl.hit == drjit.hit)[reflective].mean()

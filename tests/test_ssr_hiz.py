@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from conftest import save_failure_images
+from ssr_checks import assert_kernel_reused, reference_agreement, upload_cache
 from ssr_reference_hiz import brute_force_pyramid, reference_trace_hiz
 from ssrtruth.exceptions import InputError
 from ssrtruth.kernels.pyramid import flatten_pyramid, min_depth_pyramid
@@ -118,11 +119,8 @@ CASES = [
 
 
 def _compare(ours, reference, reflective):
-    same_hit = (ours.hit == reference["hit"])[reflective].mean()
-    same_steps = ((ours.march_steps == reference["march_steps"])
-                  & (ours.refine_steps == reference["refine_steps"]))[reflective].mean()
-    same_reason = (ours.end_reason == reference["end_reason"])[reflective].mean()
-    return same_hit, same_steps, same_reason
+    m = reference_agreement(ours, reference, reflective)
+    return m["hit"], m["steps"], m["reason"]
 
 
 @pytest.mark.parametrize("scene, params", CASES, ids=[f"{s}-{i}" for i, (s, _) in enumerate(CASES)])
@@ -199,23 +197,13 @@ def test_every_end_reason_on_random_rays(params):
 
 
 def test_new_parameter_values_reuse_the_compiled_kernel(small_gbuffers):
-    import drjit as dr
-
     from ssrtruth.ssr import trace
 
     gbuffer = small_gbuffers["atrium"]
     trace(gbuffer, method="hiz", params=SSRParams(thickness=0.2, max_steps=100, hiz_levels=5))
-    dr.set_flag(dr.JitFlag.KernelHistory, True)
-    try:
-        dr.kernel_history()  # clear
-        result = trace(gbuffer, method="hiz", params=SSRParams(thickness=0.3, max_steps=120, hiz_levels=7,
-                                                               edge_fade=0.2, min_hit_distance=1.5))
-        launched = [k for k in dr.kernel_history() if "cache_hit" in k]
-    finally:
-        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    result = assert_kernel_reused(gbuffer, "hiz", SSRParams(thickness=0.3, max_steps=120, hiz_levels=7,
+                                                             edge_fade=0.2, min_hit_distance=1.5))
     assert result.hit.any()
-    assert any(k["operation_count"] > 100 for k in launched), "the march kernel should have run"
-    assert all(k["cache_hit"] for k in launched), [(k["cache_hit"], k["operation_count"]) for k in launched]
 
 
 def test_fewer_depth_reads_than_screen_for_the_same_hits(render_cache):
@@ -248,20 +236,7 @@ GL_VARIANTS = (
 @pytest.fixture(scope="module")
 def uploaded(_gl_session, render_cache):
     """``get(scene) -> (gbuffer, GBufferTextures)`` at 320x180, once per module."""
-    from ssrtruth.raster.textures import upload_gbuffer
-
-    cache = {}
-
-    def get(scene: str):
-        if scene not in cache:
-            gbuffer = render_cache(scene)[1]
-            cache[scene] = (gbuffer, upload_gbuffer(_gl_session, gbuffer))
-        return cache[scene]
-
-    yield get
-    with _gl_session:
-        for _, textures in cache.values():
-            textures.release()
+    yield from upload_cache(_gl_session, render_cache)
 
 
 def test_glsl_pyramid_equals_numpy(gl_context, uploaded):

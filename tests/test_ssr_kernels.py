@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import save_failure_images
+from ssr_checks import assert_kernel_reused, reference_agreement
 from ssr_reference import reference_trace
 from ssrtruth.exceptions import InputError
 from ssrtruth.ssr import trace
@@ -52,16 +53,12 @@ def test_kernel_matches_reference(request, small_gbuffers, scene, method, params
     ours = trace(gbuffer, method=method, params=params)
     reference = reference_trace(gbuffer, method=method, params=params)
     reflective = gbuffer.reflective
-    same_hit = ours.hit == reference["hit"]
-    same_steps = (ours.march_steps == reference["march_steps"]) & (ours.refine_steps == reference["refine_steps"])
-    same_reason = ours.end_reason == reference["end_reason"]
-    hit_share = same_hit[reflective].mean()
-    steps_share = same_steps[reflective].mean()
-    reason_share = same_reason[reflective].mean()
+    m = reference_agreement(ours, reference, reflective)
+    hit_share, steps_share, reason_share = m["hit"], m["steps"], m["reason"]
     if hit_share < KERNEL.agreement or steps_share < KERNEL.agreement or reason_share < KERNEL.end_reason_agreement:
         # One folder per case (two cases share scene and method; xdist may run them at once).
         save_failure_images(f"ssr-{request.node.callspec.id}", ours=ours.hit, reference=reference["hit"],
-                            steps_differ=~same_steps & reflective, reasons_differ=~same_reason & reflective)
+                            steps_differ=m["steps_differ"], reasons_differ=m["reasons_differ"])
     assert reference["hit"][reflective].mean() > 0.2, "the case should have hits to compare"
     assert hit_share >= KERNEL.agreement, f"hit masks agree on {hit_share:.4f} of reflective pixels"
     assert steps_share >= KERNEL.agreement, f"step counts agree on {steps_share:.4f} of reflective pixels"
@@ -69,8 +66,7 @@ def test_kernel_matches_reference(request, small_gbuffers, scene, method, params
         f"end reasons agree on {reason_share:.4f} of reflective pixels"
     assert ours.end_reason.dtype == np.int32 and np.all(ours.end_reason[~reflective] == EndReason.NOT_TRACED)
     assert np.all(ours.march_steps <= params.resolved(gbuffer.camera).max_steps)
-    both = ours.hit & reference["hit"]
-    pixel_error = np.abs(ours.hit_pixel[both] - reference["hit_pixel"][both]).max(axis=-1)
+    both, pixel_error = m["both"], m["pixel"]
     within = np.mean(pixel_error <= KERNEL.hit_pixel_px)
     assert within >= KERNEL.hit_pixel_share, \
         f"hit pixels within {KERNEL.hit_pixel_px} px on {within:.4f} of common hits"
@@ -122,22 +118,11 @@ def test_kernel_matches_reference_on_every_end_reason(method, params):
 
 @pytest.mark.parametrize("method", ["screen", "view"])
 def test_new_parameter_values_reuse_the_compiled_kernel(small_gbuffers, method):
-    import drjit as dr
-
     gbuffer = small_gbuffers["atrium"]
     trace(gbuffer, method=method, params=SSRParams(thickness=0.2, max_steps=100, view_step=0.3))
-    dr.set_flag(dr.JitFlag.KernelHistory, True)
-    try:
-        dr.kernel_history()  # clear
-        result = trace(gbuffer, method=method,
-                       params=SSRParams(thickness=0.3, max_steps=120, binary_steps=5, view_step=0.2,
-                                        edge_fade=0.2, min_hit_distance=1.5))
-        launched = [k for k in dr.kernel_history() if "cache_hit" in k]
-    finally:
-        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    result = assert_kernel_reused(gbuffer, method, SSRParams(thickness=0.3, max_steps=120, binary_steps=5,
+                                                            view_step=0.2, edge_fade=0.2, min_hit_distance=1.5))
     assert result.hit.any()
-    assert any(k["operation_count"] > 100 for k in launched), "the march kernel should have run"
-    assert all(k["cache_hit"] for k in launched), [(k["cache_hit"], k["operation_count"], k["size"]) for k in launched]
 
 
 @pytest.mark.parametrize("kwargs, message", [

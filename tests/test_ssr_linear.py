@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ssr_checks import assert_kernel_reused, glsl_and_drjit
 from ssr_reference_linear import reference_jitter, reference_trace_linear
 from test_ssr_reference import (FLOOR, MISS_REASONS, PILLAR, WALL, H, W, check_reported_hits, floor_mirror_truth,
                                 make_pillar_ray, make_scene, random_rays_scene, wall_contact)
@@ -312,28 +313,18 @@ def test_kernel_background_skips_the_secant():
 
 @pytest.mark.mitsuba
 def test_new_parameter_values_reuse_the_compiled_kernel(small_gbuffers):
-    import drjit as dr
-
-    from ssrtruth.ssr import trace
-
     """Every parameter is an opaque kernel input; an exponent of 1 (Bevy's default,
     the power skipped) and any other exponent are the two compiled variants."""
+    from ssrtruth.ssr import trace
+
     gbuffer = small_gbuffers["atrium"]
     for exponent in (1.0, 2.0):
         trace(gbuffer, method="linear", params=SSRParams(linear_exponent=exponent))
     for exponent in (1.0, 1.5):
-        dr.set_flag(dr.JitFlag.KernelHistory, True)
-        try:
-            dr.kernel_history()  # clear
-            result = trace(gbuffer, method="linear",
-                           params=SSRParams(thickness=0.3, linear_steps=24, bisection_steps=6, use_secant=False,
-                                            linear_exponent=exponent, linear_jitter=False, max_distance=30.0))
-            launched = [k for k in dr.kernel_history() if "cache_hit" in k]
-        finally:
-            dr.set_flag(dr.JitFlag.KernelHistory, False)
+        result = assert_kernel_reused(gbuffer, "linear", SSRParams(
+            thickness=0.3, linear_steps=24, bisection_steps=6, use_secant=False, linear_exponent=exponent,
+            linear_jitter=False, max_distance=30.0))
         assert result.hit.any() and result.march_steps.max() <= 24
-        assert any(k["operation_count"] > 100 for k in launched), "the march kernel should have run"
-        assert all(k["cache_hit"] for k in launched), [(k["cache_hit"], k["operation_count"]) for k in launched]
 
 
 # ----------------------------------------------------------- GLSL vs Dr.Jit
@@ -354,17 +345,8 @@ GL_CASES = [
 @pytest.mark.mitsuba
 @pytest.mark.parametrize("scene, params", GL_CASES, ids=[f"{s}-{i}" for i, (s, _) in enumerate(GL_CASES)])
 def test_glsl_matches_drjit(gl_context, render_cache, scene, params):
-    from ssrtruth.raster.ssr import trace as glsl_trace
-    from ssrtruth.raster.textures import upload_gbuffer
-    from ssrtruth.ssr import trace
-
     gbuffer = render_cache(scene)[1]
-    textures = upload_gbuffer(gl_context, gbuffer)
-    try:
-        glsl = glsl_trace(gl_context, textures, method="linear", params=params)
-    finally:
-        textures.release()
-    drjit = trace(gbuffer, method="linear", params=params)
+    glsl, drjit = glsl_and_drjit(gl_context, gbuffer, "linear", params)
     reflective = gbuffer.reflective
     both = glsl.hit & drjit.hit
     assert both.any()

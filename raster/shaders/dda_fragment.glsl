@@ -1,20 +1,20 @@
 #version 430
 // The `dda` march of ssrtruth.ssr_params (McGuire & Mara 2014, JCGT 3(4)),
 // step for step as the Dr.Jit kernel ssrtruth.kernels.dda.march runs it, one
-// fragment per pixel (drawn with `fullscreen_vertex`), with the outputs of
-// ssr_fragment.glsl.
+// fragment per pixel (drawn with `fullscreen_vertex`); inputs, outputs, set-up
+// and arithmetic from ssr_common.glsl.
 //
 // Compile-time variants (program(..., defines=...)):
 //   SSR_METHOD_DDA      the march (the registry's define; required)
 //   SSR_DEPTH_NDC       compare window depth (default: linear)
 //   SSR_EXACT_FMA       the driver's fma() is not fused (llvmpipe): emulate it
-//                       in double precision, as ssr_fragment.glsl does
+//                       in double precision (ssr_common.glsl)
 // Every numeric parameter is a uniform, so new values do not recompile.
 //
 // Coordinates: the project's pixel coordinates (x right, y DOWN from the top,
 // as Camera.project); project pixel (row r, column c) is texel (c, H - 1 - r).
 //
-// Arithmetic: float32 as Dr.Jit runs it (see ssr_fragment.glsl): every local
+// Arithmetic: float32 as Dr.Jit runs it (see ssr_common.glsl): every local
 // `precise`, fused() where the kernel calls dr.fma, the correctly rounded
 // 1 / sqrt where Dr.Jit uses its rsqrt (1 ulp apart on some inputs).
 
@@ -22,79 +22,17 @@
 #error "define SSR_METHOD_DDA"
 #endif
 
-// ---------------------------------------------------------------- inputs
-uniform sampler2D position_texture;  // xyz: view-space position; w: 1 = valid
-uniform sampler2D normal_texture;    // xyz: view-space unit normal; w: 1 = reflective
-uniform sampler2D depth_texture;     // r: linear depth (metres) or window depth (SSR_DEPTH_NDC)
-uniform sampler2D color_texture;     // rgb: colour fetched at the hit
+#include "ssr_common.glsl"
 
-uniform ivec2 size;                  // (W, H) pixels
-uniform vec2 size_float;             // (W, H) as floats
-uniform vec2 projection_scale;       // (f / aspect, f), f = 1 / tan(fov_y / 2)
-uniform vec2 window_depth_terms;     // ((far + near) / (far - near), 2 far near / (far - near))
-uniform float near_limit;            // -NEAR_CLIP_MARGIN * near
-
+// The march's own parameters.
 uniform float phase;                 // SCREEN_PHASE: samples sit a third of a pixel off centres
 uniform int max_steps;
 uniform int binary_steps;            // bisection rounds, where stride > 1
-uniform float thickness;             // metres (linear) or window-depth units (ndc)
-uniform float max_distance;          // metres
-uniform float min_hit_distance_squared;  // pixels^2
-uniform float edge_fade_scale;       // 1 / (edge_fade min(W, H)); 0: no edge fade
 uniform float stride;                // pixels per step along the major axis, >= 1
 uniform float jitter;                // largest per-pixel offset, in strides
 
-layout(location = 0) out vec4 result;        // hit x, hit y (pixels), hit 0/1, confidence
-layout(location = 1) out vec4 hit_position;  // xyz: view-space point of the ray at the hit
-layout(location = 2) out ivec4 steps;        // march steps, refinement steps, end reason, 0
-layout(location = 3) out vec4 hit_color;     // rgb: colour at pixel (floor(y), floor(x))
-
 // DDA_JITTER_PATTERN of ssrtruth.ssr_params, row-major [row % 4][column % 4].
 const int JITTER_PATTERN[16] = int[16](0, 8, 2, 10, 12, 4, 14, 6, 3, 11, 1, 9, 15, 7, 13, 5);
-const float INFINITY = uintBitsToFloat(0x7f800000u);
-
-// ------------------------------------------------------------ arithmetic
-#ifdef SSR_EXACT_FMA
-float fused(float a, float b, float c) {
-    precise double product = double(a) * double(b);
-    precise double sum = product + double(c);
-    return float(sum);
-}
-#else
-float fused(float a, float b, float c) {
-    precise float value = fma(a, b, c);
-    return value;
-}
-#endif
-
-// Dr.Jit's squared_norm / dot: fma(z, z', fma(y, y', x x')).
-float dot_fused(vec3 a, vec3 b) {
-    precise float xx = a.x * b.x;
-    precise float value = fused(a.z, b.z, fused(a.y, b.y, xx));
-    return value;
-}
-
-vec3 normalized(vec3 v) {
-    precise float squared = dot_fused(v, v);
-    precise double root = sqrt(double(squared));
-    precise float inverse = float(1.0LF / root);
-    precise vec3 unit = v * inverse;
-    return unit;
-}
-
-float window_depth(float z_view) {
-    precise float ratio = window_depth_terms.y / z_view;
-    precise float sum = window_depth_terms.x + ratio;
-    precise float depth = sum * 0.5 + 0.5;
-    return depth;
-}
-
-vec2 project(vec3 q) {
-    precise float inverse_w = 1.0 / -q.z;
-    precise float px = (q.x * projection_scale.x * inverse_w * 0.5 + 0.5) * size_float.x;
-    precise float py = (0.5 - q.y * projection_scale.y * inverse_w * 0.5) * size_float.y;
-    return vec2(px, py);
-}
 
 // ------------------------------------------------------------ the segment
 vec3 P, E;           // view-space origin and end of the clipped ray
@@ -111,13 +49,7 @@ vec2 point_at(float u) {
 
 float ray_depth(float u) {
     precise float k = fused(u, dk, k0);
-#ifdef SSR_DEPTH_NDC
-    precise float z = -1.0 / k;
-    precise float depth = window_depth(z);
-#else
-    precise float depth = 1.0 / k;
-#endif
-    return depth;
+    return depth_of_k(k);
 }
 
 vec3 position_at(float u) {
@@ -142,39 +74,11 @@ float scene_at(vec2 p, out bool off) {
     return valid ? texelFetch(depth_texture, texel, 0).r : INFINITY;
 }
 
-bool near_origin(vec2 p) {
-    precise float dx = p.x - origin.x;
-    precise float dy = p.y - origin.y;
-    precise float distance_squared = dx * dx + dy * dy;
-    return distance_squared < min_hit_distance_squared;
-}
-
 void main() {
     ivec2 texel = ivec2(gl_FragCoord.xy);
-    result = vec4(0.0);
-    hit_position = vec4(0.0);
-    steps = ivec4(0);
-    hit_color = vec4(0.0);
-
-    vec4 normal_sample = texelFetch(normal_texture, texel, 0);
-    if (normal_sample.w == 0.0) {
-        return;  // not reflective: not traced
-    }
-    P = texelFetch(position_texture, texel, 0).xyz;
-    vec3 N = normal_sample.xyz;
-    precise vec3 V = normalized(P);
-    precise float two_n_dot_v = 2.0 * dot_fused(N, V);
-    precise vec3 mirrored = V - two_n_dot_v * N;
-    vec3 R = normalized(mirrored);
-
-    // Clip to the near plane (rays towards the camera).
-    float L = max_distance;
-    if (R.z > 0.0) {
-        precise float limit = (near_limit - P.z) / R.z;
-        L = min(max_distance, limit);
-    }
-    if (!(L > 0.0)) {
-        steps = ivec4(0, 0, END_REASON_END, 0);
+    vec3 R;
+    float L;
+    if (!mirror_ray(texel, P, R, L)) {
         return;
     }
     precise vec3 end_point = P + R * L;
@@ -225,7 +129,7 @@ void main() {
         float lo = min(z_prev, z_next);
         float hi = max(z_prev, z_next);
         z_prev = z_next;
-        if (near_origin(p) || hi < scene) {
+        if (near_origin(p, origin) || hi < scene) {
             front = true;
             continue;  // in front
         }
@@ -263,16 +167,6 @@ void main() {
         steps = ivec4(k - 1, b, front ? reason : END_REASON_THICKNESS, 0);
         return;
     }
-    steps = ivec4(k, b, END_REASON_HIT, 0);
     vec2 point = point_at(u_hit);
-    float confidence = 1.0;
-    if (edge_fade_scale > 0.0) {
-        precise float edge = min(min(point.x, size_float.x - point.x), min(point.y, size_float.y - point.y));
-        precise float scaled = edge * edge_fade_scale;
-        confidence = min(max(scaled, 0.0), 1.0);
-    }
-    result = vec4(point, 1.0, confidence);
-    hit_position = vec4(position_at(u_hit), 1.0);
-    ivec2 fetch = ivec2(int(floor(point.x)), size.y - 1 - int(floor(point.y)));
-    hit_color = vec4(texelFetch(color_texture, fetch, 0).rgb, 1.0);
+    write_hit(k, b, point, position_at(u_hit), pixel_of(point));
 }

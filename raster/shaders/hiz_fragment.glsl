@@ -16,92 +16,22 @@
 // (c, H - 1 - r); the pyramid's rows are top-down: level l texel (cx, cy)
 // is the cell of pixels [cy 2^l, (cy+1) 2^l) x [cx 2^l, (cx+1) 2^l).
 //
-// Arithmetic: float32 as Dr.Jit runs it, as ssr_fragment.glsl (the helpers
-// below are its own): every local `precise`, fused() where Dr.Jit uses fma.
+// Arithmetic: float32 as Dr.Jit runs it, with the helpers of ssr_common.glsl:
+// every local `precise`, fused() where Dr.Jit uses fma.
 
 #ifndef SSR_METHOD_HIZ
 #error "hiz_fragment.glsl runs the hiz march only (define SSR_METHOD_HIZ)"
 #endif
 
-// ---------------------------------------------------------------- inputs
-uniform sampler2D position_texture;  // xyz: view-space position; w: 1 = valid
-uniform sampler2D normal_texture;    // xyz: view-space unit normal; w: 1 = reflective
-uniform sampler2D depth_texture;     // r: window depth (read by SSR_DEPTH_NDC only)
-uniform sampler2D color_texture;     // rgb: colour fetched at the hit
+#include "ssr_common.glsl"
+
+// The march's own inputs (depth_texture is read by SSR_DEPTH_NDC only; steps.y stays 0: no refinement).
 uniform sampler2D pyramid_texture;   // r: min linear depth, `levels` mips, top-down rows
-
-uniform ivec2 size;                  // (W, H) pixels
-uniform vec2 size_float;             // (W, H) as floats
-uniform vec2 projection_scale;       // (f / aspect, f), f = 1 / tan(fov_y / 2)
-uniform vec2 window_depth_terms;     // ((far + near) / (far - near), 2 far near / (far - near))
-uniform float near_limit;            // -NEAR_CLIP_MARGIN * near
-
 uniform int max_steps;               // depth reads, any level
 uniform int top_level;               // hiz_levels - 1
 uniform float cross_epsilon;         // HIZ_CROSS_EPSILON, pixels
-uniform float thickness;             // metres (linear) or window-depth units (ndc)
-uniform float max_distance;          // metres
-uniform float min_hit_distance_squared;  // pixels^2
-uniform float edge_fade_scale;       // 1 / (edge_fade min(W, H)); 0: no edge fade
-
-// --------------------------------------------------------------- outputs
-layout(location = 0) out vec4 result;        // hit x, hit y (pixels), hit 0/1, confidence
-layout(location = 1) out vec4 hit_position;  // xyz: view-space point of the ray at the hit
-layout(location = 2) out ivec4 steps;        // depth reads, 0 (no refinement), end reason, 0
-layout(location = 3) out vec4 hit_color;     // rgb: colour at pixel (floor(y), floor(x))
-
-// ------------------------------------------------------------ arithmetic
-#ifdef SSR_EXACT_FMA
-// The product of two floats is exact in double; one rounding to double and
-// one to float (a double rounding that differs from fma about once in 2^29).
-float fused(float a, float b, float c) {
-    precise double product = double(a) * double(b);
-    precise double sum = product + double(c);
-    return float(sum);
-}
-#else
-float fused(float a, float b, float c) {
-    precise float value = fma(a, b, c);
-    return value;
-}
-#endif
-
-// Dr.Jit's squared_norm / dot: fma(z, z', fma(y, y', x x')).
-float dot_fused(vec3 a, vec3 b) {
-    precise float xx = a.x * b.x;
-    precise float value = fused(a.z, b.z, fused(a.y, b.y, xx));
-    return value;
-}
-
-// v / |v|. Dr.Jit multiplies by its rsqrt (on AVX-512: rsqrt14 and one Newton
-// step), which cannot be reproduced here; the correctly rounded 1 / sqrt (from
-// double; twice per pixel, so cheap everywhere) is what it returns most often.
-vec3 normalized(vec3 v) {
-    precise float squared = dot_fused(v, v);
-    precise double root = sqrt(double(squared));
-    precise float inverse = float(1.0LF / root);
-    precise vec3 unit = v * inverse;
-    return unit;
-}
-
-float window_depth(float z_view) {
-    precise float ratio = window_depth_terms.y / z_view;
-    precise float sum = window_depth_terms.x + ratio;
-    precise float depth = sum * 0.5 + 0.5;
-    return depth;
-}
-
-// Camera.project without the depth: screen pixels, row 0 at the top.
-vec2 project(vec3 q) {
-    precise float inverse_w = 1.0 / -q.z;
-    precise float px = (q.x * projection_scale.x * inverse_w * 0.5 + 0.5) * size_float.x;
-    precise float py = (0.5 - q.y * projection_scale.y * inverse_w * 0.5) * size_float.y;
-    return vec2(px, py);
-}
 
 // ------------------------------------------------------------ the ray
-const float INFINITY = uintBitsToFloat(0x7f800000u);
-
 vec3 P, E;               // view-space origin and end
 vec2 start;              // (x0, y0) = project(P)
 vec2 delta_xy;           // (x1 - x0, y1 - y0)
@@ -150,38 +80,11 @@ float cell_exit(vec2 cell, float cell_size) {
     return min(tx, ty);
 }
 
-bool near_origin(vec2 point) {
-    precise float dx = point.x - start.x;
-    precise float dy = point.y - start.y;
-    precise float distance_squared = dx * dx + dy * dy;
-    return distance_squared < min_hit_distance_squared;
-}
-
 void main() {
     ivec2 texel = ivec2(gl_FragCoord.xy);
-    result = vec4(0.0);
-    hit_position = vec4(0.0);
-    steps = ivec4(0);
-    hit_color = vec4(0.0);
-
-    vec4 normal_sample = texelFetch(normal_texture, texel, 0);
-    if (normal_sample.w == 0.0) {
-        return;  // not reflective: not traced
-    }
-    P = texelFetch(position_texture, texel, 0).xyz;
-    vec3 N = normal_sample.xyz;
-    precise vec3 V = normalized(P);
-    precise float two_n_dot_v = 2.0 * dot_fused(N, V);
-    precise vec3 mirrored = V - two_n_dot_v * N;
-    vec3 R = normalized(mirrored);
-
-    float L = max_distance;
-    if (R.z > 0.0) {
-        precise float limit = (near_limit - P.z) / R.z;
-        L = min(max_distance, limit);
-    }
-    if (!(L > 0.0)) {
-        steps = ivec4(0, 0, END_REASON_END, 0);
+    vec3 R;
+    float L;
+    if (!mirror_ray(texel, P, R, L)) {
         return;
     }
     E = P + R * L;
@@ -221,7 +124,7 @@ void main() {
         precise float ray_depth = 1.0 / here.z;
         bool behind = ray_depth >= zmin;
         bool moved = true;
-        if (level == 0 && near_origin(here.xy)) {
+        if (level == 0 && near_origin(here.xy, start)) {
             front = true;  // self-intersection guard: cross the pixel
             s = cell_exit(cell, 1.0);
         } else if (behind) {
@@ -292,16 +195,6 @@ void main() {
         steps = ivec4(k, 0, front ? reason : END_REASON_THICKNESS, 0);
         return;
     }
-    steps = ivec4(k, 0, END_REASON_HIT, 0);
     vec2 point = point_at(s).xy;
-    float confidence = 1.0;
-    if (edge_fade_scale > 0.0) {
-        precise float edge = min(min(point.x, size_float.x - point.x), min(point.y, size_float.y - point.y));
-        precise float scaled_edge = edge * edge_fade_scale;
-        confidence = min(max(scaled_edge, 0.0), 1.0);
-    }
-    result = vec4(point, 1.0, confidence);
-    hit_position = vec4(position_at(s), 1.0);
-    ivec2 fetch = ivec2(int(floor(point.x)), size.y - 1 - int(floor(point.y)));
-    hit_color = vec4(texelFetch(color_texture, fetch, 0).rgb, 1.0);
+    write_hit(k, 0, point, position_at(s), pixel_of(point));
 }

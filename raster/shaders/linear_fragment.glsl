@@ -11,7 +11,7 @@
 //   SSR_EXACT_FMA       the driver's fma() is not fused: emulate it in double
 // Every numeric parameter is a uniform, so new values do not recompile.
 //
-// Coordinates and arithmetic as ssr_fragment.glsl: project pixel (row r, column
+// Coordinates and arithmetic as ssr_common.glsl (included): project pixel (row r, column
 // c) is texel (c, H - 1 - r); float32 with every local `precise` so that no
 // driver contracts a * b + c where Dr.Jit does not, fused() where Dr.Jit fuses
 // (dot products). The bilinear filter is done by hand from four texelFetch()es
@@ -22,78 +22,18 @@
 #error "define SSR_METHOD_LINEAR"
 #endif
 
-// ---------------------------------------------------------------- inputs
-uniform sampler2D position_texture;  // xyz: view-space position; w: 1 = valid
-uniform sampler2D normal_texture;    // xyz: view-space unit normal; w: 1 = reflective
-uniform sampler2D depth_texture;     // r: linear depth (metres) or window depth (SSR_DEPTH_NDC)
-uniform sampler2D color_texture;     // rgb: colour fetched at the hit
+#include "ssr_common.glsl"
 
-uniform ivec2 size;                  // (W, H) pixels
-uniform vec2 size_float;             // (W, H) as floats
-uniform vec2 projection_scale;       // (f / aspect, f), f = 1 / tan(fov_y / 2)
-uniform vec2 window_depth_terms;     // ((far + near) / (far - near), 2 far near / (far - near))
-uniform float near_limit;            // -NEAR_CLIP_MARGIN * near
-
+// The march's own parameters.
 uniform int linear_steps;
 uniform float linear_exponent;
 uniform int bisection_steps;
 uniform int use_secant;              // 0 / 1
 uniform int linear_jitter;           // 0 / 1
-uniform float thickness;             // metres (linear) or window-depth units (ndc)
-uniform float max_distance;          // metres
-uniform float edge_fade_scale;       // 1 / (edge_fade min(W, H)); 0: no edge fade
 
 // Bevy's constants (ssrtruth.kernels.linear.BEVY_DEPTH_BIAS, SECANT_IMPROVEMENT).
 const float DEPTH_BIAS_FACTOR = 1.000002;
 const float SECANT_IMPROVEMENT = 0.9;
-
-// --------------------------------------------------------------- outputs
-layout(location = 0) out vec4 result;        // hit x, hit y (pixels), hit 0/1, confidence
-layout(location = 1) out vec4 hit_position;  // xyz: view-space point of the ray at the hit
-layout(location = 2) out ivec4 steps;        // march steps, refinement steps, end reason, 0
-layout(location = 3) out vec4 hit_color;     // rgb: colour at pixel (floor(y), floor(x)), clamped
-
-// ------------------------------------------------------------ arithmetic
-#ifdef SSR_EXACT_FMA
-float fused(float a, float b, float c) {
-    precise double product = double(a) * double(b);
-    precise double sum = product + double(c);
-    return float(sum);
-}
-#else
-float fused(float a, float b, float c) {
-    precise float value = fma(a, b, c);
-    return value;
-}
-#endif
-
-float dot_fused(vec3 a, vec3 b) {
-    precise float xx = a.x * b.x;
-    precise float value = fused(a.z, b.z, fused(a.y, b.y, xx));
-    return value;
-}
-
-vec3 normalized(vec3 v) {
-    precise float squared = dot_fused(v, v);
-    precise double root = sqrt(double(squared));
-    precise float inverse = float(1.0LF / root);
-    precise vec3 unit = v * inverse;
-    return unit;
-}
-
-float window_depth(float z_view) {
-    precise float ratio = window_depth_terms.y / z_view;
-    precise float sum = window_depth_terms.x + ratio;
-    precise float depth = sum * 0.5 + 0.5;
-    return depth;
-}
-
-vec2 project(vec3 q) {
-    precise float inverse_w = 1.0 / -q.z;
-    precise float px = (q.x * projection_scale.x * inverse_w * 0.5 + 0.5) * size_float.x;
-    precise float py = (0.5 - q.y * projection_scale.y * inverse_w * 0.5) * size_float.y;
-    return vec2(px, py);
-}
 
 // Bevy's ssr.wgsl procedural noise (PCG rand_f), frame 0.
 float rand_f(inout uint state) {
@@ -108,19 +48,11 @@ vec2 start;      // (x0, y0)
 vec2 segment;    // (Dx, Dy): the screen-clipped segment
 float k0, segment_k;
 
-const float INFINITY = uintBitsToFloat(0x7f800000u);
-
 vec3 point_at(float t) {
     precise float k = k0 + t * segment_k;
     precise float x = start.x + t * segment.x;
     precise float y = start.y + t * segment.y;
-#ifdef SSR_DEPTH_NDC
-    precise float z = -1.0 / k;
-    precise float ray_depth = window_depth(z);
-#else
-    precise float ray_depth = 1.0 / k;
-#endif
-    return vec3(x, y, ray_depth);
+    return vec3(x, y, depth_of_k(k));
 }
 
 // T at project pixel (row, col), clamped into the image: inverse linear depth
@@ -173,29 +105,9 @@ vec2 sample_at(float t) {
 
 void main() {
     ivec2 texel = ivec2(gl_FragCoord.xy);
-    result = vec4(0.0);
-    hit_position = vec4(0.0);
-    steps = ivec4(0);
-    hit_color = vec4(0.0);
-
-    vec4 normal_sample = texelFetch(normal_texture, texel, 0);
-    if (normal_sample.w == 0.0) {
-        return;  // not reflective: not traced
-    }
-    vec3 P = texelFetch(position_texture, texel, 0).xyz;
-    vec3 N = normal_sample.xyz;
-    precise vec3 V = normalized(P);
-    precise float two_n_dot_v = 2.0 * dot_fused(N, V);
-    precise vec3 mirrored = V - two_n_dot_v * N;
-    vec3 R = normalized(mirrored);
-
-    float L = max_distance;
-    if (R.z > 0.0) {
-        precise float limit = (near_limit - P.z) / R.z;
-        L = min(max_distance, limit);
-    }
-    if (!(L > 0.0)) {
-        steps = ivec4(0, 0, END_REASON_END, 0);
+    vec3 P, R;
+    float L;
+    if (!mirror_ray(texel, P, R, L)) {
         return;
     }
     precise vec3 E = P + R * L;
@@ -283,15 +195,7 @@ void main() {
         steps = ivec4(k, b, reason, 0);
         return;
     }
-    steps = ivec4(k, b, END_REASON_HIT, 0);
     vec2 point = point_at(hit_t).xy;
-    float confidence = 1.0;
-    if (edge_fade_scale > 0.0) {
-        precise float edge = min(min(point.x, size_float.x - point.x), min(point.y, size_float.y - point.y));
-        precise float scaled = edge * edge_fade_scale;
-        confidence = min(max(scaled, 0.0), 1.0);
-    }
-    result = vec4(point, 1.0, confidence);
     // View-space point: (P k0 + t c (E k1 - P k0)) / k, divided by one reciprocal as Dr.Jit does.
     precise float k_hit = k0 + hit_t * segment_k;
     precise vec3 a = P * k0;
@@ -299,8 +203,7 @@ void main() {
     precise float along = hit_t * clip_t;
     precise vec3 numerator = a + along * span;
     precise float inverse = 1.0 / k_hit;
-    hit_position = vec4(numerator * inverse, 1.0);
-    int row = clamp(int(floor(point.y)), 0, size.y - 1);
-    int col = clamp(int(floor(point.x)), 0, size.x - 1);
-    hit_color = vec4(texelFetch(color_texture, ivec2(col, size.y - 1 - row), 0).rgb, 1.0);
+    // The colour of the hit pixel, clamped into the image.
+    ivec2 pixel = clamp(pixel_of(point), ivec2(0), ivec2(size.y - 1, size.x - 1));
+    write_hit(k, b, point, numerator * inverse, pixel);
 }

@@ -44,83 +44,13 @@ void main() {
 #error "define exactly one of SSR_METHOD_SCREEN, SSR_METHOD_VIEW"
 #endif
 
-// ---------------------------------------------------------------- inputs
-uniform sampler2D position_texture;  // xyz: view-space position; w: 1 = valid
-uniform sampler2D normal_texture;    // xyz: view-space unit normal; w: 1 = reflective
-uniform sampler2D depth_texture;     // r: linear depth (metres) or window depth (SSR_DEPTH_NDC)
-uniform sampler2D color_texture;     // rgb: colour fetched at the hit
+#include "ssr_common.glsl"
 
-// The camera, as Camera.project and Camera.window_depth use it.
-uniform ivec2 size;                  // (W, H) pixels
-uniform vec2 size_float;             // (W, H) as floats
-uniform vec2 projection_scale;       // (f / aspect, f), f = 1 / tan(fov_y / 2)
-uniform vec2 window_depth_terms;     // ((far + near) / (far - near), 2 far near / (far - near))
-uniform float near_limit;            // -NEAR_CLIP_MARGIN * near (view z the ray must stay below)
-
-// SSRParams (resolved) and the march's constants.
+// The march's own parameters.
 uniform float phase;                 // SCREEN_PHASE (screen); unused by view
 uniform int max_steps;
 uniform int binary_steps;
-uniform float thickness;             // metres (linear) or window-depth units (ndc)
 uniform float view_step;             // metres (view)
-uniform float max_distance;          // metres
-uniform float min_hit_distance_squared;  // pixels^2
-uniform float edge_fade_scale;       // 1 / (edge_fade min(W, H)); 0: no edge fade
-
-// --------------------------------------------------------------- outputs
-layout(location = 0) out vec4 result;        // hit x, hit y (pixels), hit 0/1, confidence
-layout(location = 1) out vec4 hit_position;  // xyz: view-space point of the ray at the hit
-layout(location = 2) out ivec4 steps;        // march steps, refinement steps, end reason, 0
-layout(location = 3) out vec4 hit_color;     // rgb: colour at pixel (floor(y), floor(x))
-
-// ------------------------------------------------------------ arithmetic
-#ifdef SSR_EXACT_FMA
-// The product of two floats is exact in double; one rounding to double and
-// one to float (a double rounding that differs from fma about once in 2^29).
-float fused(float a, float b, float c) {
-    precise double product = double(a) * double(b);
-    precise double sum = product + double(c);
-    return float(sum);
-}
-#else
-float fused(float a, float b, float c) {
-    precise float value = fma(a, b, c);
-    return value;
-}
-#endif
-
-// Dr.Jit's squared_norm / dot: fma(z, z', fma(y, y', x x')).
-float dot_fused(vec3 a, vec3 b) {
-    precise float xx = a.x * b.x;
-    precise float value = fused(a.z, b.z, fused(a.y, b.y, xx));
-    return value;
-}
-
-// v / |v|. Dr.Jit multiplies by its rsqrt (on AVX-512: rsqrt14 and one Newton
-// step), which cannot be reproduced here; the correctly rounded 1 / sqrt (from
-// double; twice per pixel, so cheap everywhere) is what it returns most often.
-vec3 normalized(vec3 v) {
-    precise float squared = dot_fused(v, v);
-    precise double root = sqrt(double(squared));
-    precise float inverse = float(1.0LF / root);
-    precise vec3 unit = v * inverse;
-    return unit;
-}
-
-float window_depth(float z_view) {
-    precise float ratio = window_depth_terms.y / z_view;
-    precise float sum = window_depth_terms.x + ratio;
-    precise float depth = sum * 0.5 + 0.5;
-    return depth;
-}
-
-// Camera.project without the depth: screen pixels, row 0 at the top.
-vec2 project(vec3 q) {
-    precise float inverse_w = 1.0 / -q.z;
-    precise float px = (q.x * projection_scale.x * inverse_w * 0.5 + 0.5) * size_float.x;
-    precise float py = (0.5 - q.y * projection_scale.y * inverse_w * 0.5) * size_float.y;
-    return vec2(px, py);
-}
 
 // ------------------------------------------------------------ the ray
 vec3 P;          // view-space origin
@@ -140,8 +70,6 @@ struct Sample {
     float delta;     // ray depth - scene depth; +inf off-screen
 };
 
-const float INFINITY = uintBitsToFloat(0x7f800000u);
-
 // The screen point and the ray's depth at parameter s (screen: s in [0, 1];
 // view: metres).
 vec3 point_at(float s) {
@@ -149,13 +77,7 @@ vec3 point_at(float s) {
     precise float k = fused(s, delta_k, k0);
     precise float x = fused(s, delta_xy.x, start.x);
     precise float y = fused(s, delta_xy.y, start.y);
-#ifdef SSR_DEPTH_NDC
-    precise float z = -1.0 / k;
-    precise float ray_depth = window_depth(z);
-#else
-    precise float ray_depth = 1.0 / k;
-#endif
-    return vec3(x, y, ray_depth);
+    return vec3(x, y, depth_of_k(k));
 #else
     precise vec3 q = P + R * s;
     precise vec2 screen = project(q);
@@ -204,42 +126,9 @@ Sample sample_at(float s) {
     return result_sample;
 }
 
-bool near_origin(vec2 point) {
-    precise float dx = point.x - origin.x;
-    precise float dy = point.y - origin.y;
-    precise float distance_squared = dx * dx + dy * dy;
-    return distance_squared < min_hit_distance_squared;
-}
-
 void main() {
-    ivec2 texel = ivec2(gl_FragCoord.xy);
-    result = vec4(0.0);
-    hit_position = vec4(0.0);
-    steps = ivec4(0);
-    hit_color = vec4(0.0);
-
-    vec4 normal_sample = texelFetch(normal_texture, texel, 0);
-    if (normal_sample.w == 0.0) {
-        return;  // not reflective: not traced
-    }
-    P = texelFetch(position_texture, texel, 0).xyz;
-    vec3 N = normal_sample.xyz;
-
-    // Set-up: V = P / |P|, R = normalize(V - 2 (N . V) N), as kernels.thesis.march.
-    precise vec3 V = normalized(P);
-    precise float two_n_dot_v = 2.0 * dot_fused(N, V);
-    precise vec3 mirrored = V - two_n_dot_v * N;
-    R = normalized(mirrored);
-
-    // Shorten rays towards the camera so that their end stays in front of the near plane.
-    L = max_distance;
-    if (R.z > 0.0) {
-        precise float limit = (near_limit - P.z) / R.z;
-        L = min(max_distance, limit);
-    }
-    if (!(L > 0.0)) {
-        steps = ivec4(0, 0, END_REASON_END, 0);
-        return;  // not usable: no hit, 0 steps, ended at once
+    if (!mirror_ray(ivec2(gl_FragCoord.xy), P, R, L)) {
+        return;
     }
     origin = project(P);
 
@@ -279,7 +168,7 @@ void main() {
             reason = END_REASON_OFFSCREEN;
             break;  // left the screen: no hit
         }
-        bool crossing = current.delta >= 0.0 && !near_origin(current.point);
+        bool crossing = current.delta >= 0.0 && !near_origin(current.point, origin);
         bool enter = crossing && front;
         front = !crossing;
         if (!enter) {
@@ -312,18 +201,8 @@ void main() {
         steps = ivec4(k - 1, b, front ? reason : END_REASON_THICKNESS, 0);
         return;
     }
-    steps = ivec4(k, b, END_REASON_HIT, 0);
     vec2 point = point_at(s_hit).xy;
-    float confidence = 1.0;
-    if (edge_fade_scale > 0.0) {
-        precise float edge = min(min(point.x, size_float.x - point.x), min(point.y, size_float.y - point.y));
-        precise float scaled = edge * edge_fade_scale;
-        confidence = min(max(scaled, 0.0), 1.0);
-    }
-    result = vec4(point, 1.0, confidence);
-    hit_position = vec4(position_at(s_hit), 1.0);
-    ivec2 fetch = ivec2(int(floor(point.x)), size.y - 1 - int(floor(point.y)));
-    hit_color = vec4(texelFetch(color_texture, fetch, 0).rgb, 1.0);
+    write_hit(k, b, point, position_at(s_hit), pixel_of(point));
 }
 
 #endif

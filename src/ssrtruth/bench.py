@@ -159,15 +159,47 @@ def _reason_shares(trace, rays) -> str:
                      for reason in EndReason if reason != EndReason.NOT_TRACED)
 
 
+#: Each method's main cost parameter and the values ``bench ssr`` sweeps for its
+#: error-versus-cost table (None: the default).
+COST_SWEEPS = {
+    "screen": ("max_steps", (64, 128, 256, 512, None)),
+    "view": ("view_step", (0.2, 0.1, 0.05, None)),
+    "dda": ("stride", (8.0, 4.0, 2.0, 1.0)),
+    "hiz": ("max_steps", (32, 64, 128, None)),
+    "linear": ("linear_steps", (8, 16, 32, 64)),
+}
+
+
+def _shares(gbuffer, truth, result) -> tuple[float | None, float]:
+    """(correct share of visible pixels, wrong share of reflective pixels) of a trace."""
+    import numpy as np
+
+    from .categories import Category
+    from .classes import Outcome, classify
+
+    classes = classify(gbuffer, truth, result)
+    reflective = gbuffer.reflective
+    visible = reflective & (classes.category == Category.VISIBLE)
+    correct = float(np.mean(classes.outcome[visible] == Outcome.CORRECT)) if visible.any() else None
+    wrong = float(np.mean(classes.outcome[reflective] == Outcome.WRONG)) if reflective.any() else 0.0
+    return correct, wrong
+
+
 def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> int:
-    """Time the SSR kernels on a scene's default view; print step statistics and
-    the share of rays each :class:`~ssrtruth.vocabulary.EndReason` ended.
+    """Time the SSR kernels on a scene's default view and score them; print step statistics,
+    the share of rays each :class:`~ssrtruth.vocabulary.EndReason` ended, the correct share of
+    visible pixels and the wrong share of reflective pixels per method, an error-versus-cost
+    table over each method's main parameter (:data:`COST_SWEEPS`), and the methods issue's
+    targets (``hiz`` >= 4x fewer steps per ray than ``screen`` at a correct share within 1
+    point; ``dda`` within 10 % of ``screen``'s steps at equal correctness).
 
     The last part times the ``screen`` march at three sizes with the old fixed
     budget of 512 steps and the default ``max(W, H)`` (the thesis's), which
     grows with the screen; the budget share shows where 512 binds.
     """
     _check_count("repeat", repeat)
+    import dataclasses
+
     import numpy as np
 
     from . import backend
@@ -178,13 +210,13 @@ def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> i
 
     loaded = load_scene(scene)
     width, height = size
-    gbuffer, _ = render_views(loaded, size=size)
+    gbuffer, truth = render_views(loaded, size=size)
     reflective = gbuffer.reflective
     rays = int(reflective.sum())
     print(f"ssrtruth bench ssr: scene {loaded.name}, view {loaded.default_view}, {width}x{height}, "
           f"{rays} reflective pixels (rays), default budget max(W, H) = {max(width, height)} steps")
     print(f"machine            {_machine()}, variant {backend.variant()}")
-    warm_times = {}
+    warm_times, scored = {}, {}
     for method in METHODS:
         start = time.perf_counter()
         result = trace(gbuffer, method=method)
@@ -193,6 +225,8 @@ def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> i
         warm = statistics.median(runs)
         warm_times[method] = warm
         steps = result.steps[reflective]
+        correct, wrong = _shares(gbuffer, truth, result)
+        scored[method] = (float(steps.mean()), correct, wrong)
         print(f"{method:7s} warm {warm:.3f} s (cold {cold:.3f} s incl. checks and compile), "
               f"hits {result.hit[reflective].mean():.3f} of rays")
         print(f"        steps/ray mean {steps.mean():.1f}, p50 {np.percentile(steps, 50):.0f}, "
@@ -200,10 +234,27 @@ def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> i
               f"(march {result.march_steps[reflective].mean():.1f} + "
               f"refine {result.refine_steps[reflective].mean():.1f})")
         print(f"        ended by   {_reason_shares(result, reflective)} (share of rays)")
+        print(f"        correct {_share_text(correct)} of visible, wrong {wrong:.4f} of reflective")
         print(f"        {steps.sum() / warm / 1e9:.3f} G steps/s")
     if {"screen", "view"} <= set(warm_times):
         ratio = warm_times["view"] / warm_times["screen"]
         print(f"view/screen time   {ratio:.2f}x (the thesis measured screen-space sampling 2.1-2.5x faster)")
+    print("error versus cost  each method's main parameter swept: steps per ray (mean), correct share of "
+          "visible, wrong share of reflective, warm seconds")
+    defaults = SSRParams()
+    for method, (parameter, values) in COST_SWEEPS.items():
+        if method not in METHODS:
+            continue
+        for value in values:
+            params = dataclasses.replace(defaults, **{parameter: value})
+            result = trace(gbuffer, method=method, params=params)
+            seconds = statistics.median([trace(gbuffer, method=method, params=params).seconds
+                                         for _ in range(min(repeat, 2))])
+            correct, wrong = _shares(gbuffer, truth, result)
+            shown = "default" if value is None else value
+            print(f"  {method:7s} {parameter} {str(shown):<8s} {result.steps[reflective].mean():8.1f} steps, "
+                  f"correct {_share_text(correct)}, wrong {wrong:.4f}, {seconds:.3f} s")
+    _print_method_targets(scored)
     print("screen scaling     time per pixel relative to 1280x720, the old fixed budget of 512 steps against "
           "the default max(W, H) (the thesis's); budget: share of rays it ended")
     budgets = (("512 (old fixed)", 512), ("max(W,H) (default)", None))  # label, SSRParams.max_steps
@@ -223,6 +274,29 @@ def bench_ssr(*, scene: str = "atrium", size=(1920, 1080), repeat: int = 5) -> i
                   f"budget {ended:.3f} ({result.params.max_steps} steps)")
         del g
     return 0
+
+
+def _share_text(share: float | None) -> str:
+    return "n/a" if share is None else f"{share:.4f}"
+
+
+def _print_method_targets(scored: dict) -> None:
+    """The methods issue's targets against ``screen``, met or MISSED, from (steps, correct, wrong) per method."""
+    if "screen" not in scored:
+        return
+    steps, correct, _ = scored["screen"]
+    if "hiz" in scored and correct is not None and scored["hiz"][1] is not None:
+        ratio = steps / max(scored["hiz"][0], 1e-9)
+        gap = (correct - scored["hiz"][1]) * 100
+        met = ratio >= 4 and gap <= 1
+        print(f"target hiz         {ratio:.1f}x fewer steps per ray than screen, correct share {gap:+.2f} points "
+              f"below: {'met' if met else 'MISSED'} (>= 4x at <= 1 point)")
+    if "dda" in scored and correct is not None and scored["dda"][1] is not None:
+        change = (scored["dda"][0] / steps - 1) * 100
+        gap = (correct - scored["dda"][1]) * 100
+        met = abs(change) <= 10 and gap <= 0.1
+        print(f"target dda         {change:+.1f} % steps per ray against screen, correct share {gap:+.2f} points "
+              f"below: {'met' if met else 'MISSED'} (within 10 % at equal correctness, 0.1 point)")
 
 
 #: The stages of ``ssrtruth run`` that :func:`bench_run` times: (label, module, function,

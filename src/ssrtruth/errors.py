@@ -49,7 +49,7 @@ class Oracle(NamedTuple):
         The G-buffer colour it fetched (linear radiance); 0 where undefined.
     defined : (H, W) bool
         The pixels it exists on.
-    row, col : (H, W) int64
+    row, col : (H, W) int32
         The G-buffer pixel it fetched; 0 where undefined.
     """
 
@@ -131,7 +131,8 @@ def oracle_reflection(gbuffer: GBuffer, truth: Truth, *, neighbourhood: int = 1,
         row, col = best_row, best_col
     defined = np.zeros(shape, dtype=bool)
     defined.ravel()[where] = True
-    full_row, full_col = np.zeros(height * width, dtype=np.int64), np.zeros(height * width, dtype=np.int64)
+    # int32: an image has at most 8192 rows and columns; half the memory of int64 at full size.
+    full_row, full_col = np.zeros(height * width, dtype=np.int32), np.zeros(height * width, dtype=np.int32)
     full_row[where], full_col[where] = row, col
     reflection = np.zeros((height * width, 3), dtype=np.float32)
     reflection[where] = gbuffer.color[row, col]
@@ -494,7 +495,7 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         absolute reflection error, 0 where undefined), for pictures and EXR
         layers.
     """
-    from .fallback import fallback_layers, resolve_variants
+    from .fallback import Resolved, fallback_layers, resolve_variants
     from .images import auto_exposure
 
     from .categories import truth_categories
@@ -509,8 +510,13 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         classes = classify(gbuffer, truth, trace, tolerance=tolerance, categories=shared[key])
     if "fallbacks" not in shared:
         shared["fallbacks"] = fallback_layers(gbuffer, cubemap)
+    # The fallbacks alone do not depend on the trace: made for the first method, then reused.
     resolved = resolve_variants(gbuffer, trace, cubemap, blend_mode=blend_mode, blur=blur,
-                                fallbacks=shared["fallbacks"])
+                                fallbacks=shared["fallbacks"], alone=shared.get("alone"))
+    if "alone" not in shared:
+        kept = [v for v, spec in VARIANTS.items() if not spec.uses_ssr]
+        shared["alone"] = Resolved(reflection={v: resolved.reflection[v] for v in kept},
+                                   composite={v: resolved.composite[v] for v in kept}, fresnel=resolved.fresnel)
     reflective = gbuffer.reflective
     category = classes.category
     total = int(reflective.sum())

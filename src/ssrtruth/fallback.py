@@ -197,7 +197,8 @@ def fallback_layers(gbuffer: GBuffer, cubemap: Cubemap) -> tuple[np.ndarray, np.
 
 
 def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_mode: str = "fade",
-                     blur: float = 0.0, fallbacks: tuple[np.ndarray, np.ndarray] | None = None) -> Resolved:
+                     blur: float = 0.0, fallbacks: tuple[np.ndarray, np.ndarray] | None = None,
+                     alone: Resolved | None = None) -> Resolved:
     """Reflection layers and composites of every variant of :data:`ssrtruth.vocabulary.VARIANTS`.
 
     ``ssr`` is SSR alone (black without a hit); ``ssr+cm`` and ``ssr+pccm``
@@ -205,7 +206,9 @@ def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_
     ``blend_mode``; ``cm`` and ``pccm`` are the fallbacks alone. Every
     composite uses the same Schlick F, so composite errors come from the
     reflection term alone. ``fallbacks`` may pass :func:`fallback_layers`
-    computed once for several methods.
+    computed once for several methods; ``alone`` an earlier result of the
+    same view, whose fallback-alone variants and Fresnel (they depend on no
+    trace) are reused, the very arrays, instead of made again.
     """
     check_blend(blend_mode)
     reflective = gbuffer.reflective
@@ -233,6 +236,9 @@ def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_
 
     layers, composites = {}, {}
     for name, variant in VARIANTS.items():
+        if alone is not None and not variant.uses_ssr:
+            layers[name], composites[name] = alone.reflection[name], alone.composite[name]
+            continue
         behind = fallback_color[variant.fallback]
         if not variant.uses_ssr:
             layer = behind
@@ -244,5 +250,5 @@ def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_
         layers[name] = spread(layer)
         # optics.composite on the reflective pixels.
         composites[name] = spread(((1.0 - f) * color + f * layer).astype(np.float32), base=gbuffer.color)
-    f = spread(f)
+    f = alone.fresnel if alone is not None else spread(f)
     return Resolved(reflection=layers, composite=composites, fresnel=f)

@@ -147,7 +147,9 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=N
                                              shared=shared, perceptual=perceptual)
         if trace_meta.get("fallback") is not None:
             metrics = dataclasses.replace(metrics, fallback=str(trace_meta["fallback"]))
-        results[method] = (metrics, class_map, layers)
+        # The report needs the composites and the error maps; the reflection and oracle layers
+        # (a full-size RGB image per variant) go now, not after the last method (memory).
+        results[method] = (metrics, class_map, {k: layers[k] for k in ("composite", "error")})
     summary = scene_summary(gbuffer, meta)
     shading = meta.get("shading")
     methods = {m: r[0] for m, r in results.items()}

@@ -14,11 +14,14 @@ the tests.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ssrtruth._array import clip, minimum
 
-__all__ = ["OUTPUTS", "edge_confidence", "empty_outputs", "scatter_outputs"]
+__all__ = ["OUTPUTS", "Ray", "edge_confidence", "empty_outputs", "hit_outputs", "occluding_depth", "ray_setup",
+           "scatter_outputs"]
 
 #: Output name -> (channels, dtype, value where the pixel has no hit).
 OUTPUTS = {
@@ -87,3 +90,122 @@ def scatter_outputs(xp, dr, index_of_ray, pixels: int, *, hit, x, y, position, m
                 dr.scatter(results[key], value[c], index_of_ray * channels + c)
     dr.eval(*results.values())
     return {key: value.numpy() for key, value in results.items()}
+
+
+@dataclass(frozen=True, eq=False)
+class Ray:
+    """The mirror rays of a G-buffer's reflective pixels, one Dr.Jit lane per ray
+    (:func:`ray_setup`).
+
+    Attributes
+    ----------
+    pixels : (n,) uint32 numpy array
+        Row-major pixel index of each ray (``row * W + column``).
+    index : UInt32
+        ``pixels`` on the device (the gather and scatter index).
+    origin, direction : Array3f
+        View-space point P of the pixel and unit mirror direction R.
+    length : Float
+        Ray length L (scene units): ``max_distance``, shortened for rays towards
+        the camera so that the end stays in front of the near plane.
+    usable : Bool
+        ``L > 0``; the other rays end at once (no hit, 0 steps, reason ``END``).
+    end : Array3f
+        ``P + R L``.
+    x0, y0, x1, y1 : Float
+        Screen points (pixels) of P and of the end, as :meth:`Camera.project`.
+    k0, k1 : Float
+        ``1 / -z`` of P and of the end.
+    """
+
+    pixels: np.ndarray
+    index: object
+    origin: object
+    direction: object
+    length: object
+    usable: object
+    end: object
+    x0: object
+    y0: object
+    x1: object
+    y1: object
+    k0: object
+    k1: object
+
+    @property
+    def count(self) -> int:
+        """The number of rays."""
+        return int(self.pixels.size)
+
+
+def ray_setup(xp, dr, gbuffer, params) -> Ray | None:
+    """The common set-up of every march (Dr.Jit): gather the position and normal
+    of the reflective pixels, mirror the view direction, shorten the ray before
+    the near plane, and project both ends.
+
+    Parameters
+    ----------
+    xp : module
+        The Dr.Jit array module (:func:`ssrtruth.backend.array_module`).
+    dr : module
+        ``drjit``.
+    gbuffer : GBuffer
+    params : SSRParams
+        Resolved; ``max_distance`` enters through ``dr.opaque`` (new values reuse the kernel).
+
+    Returns
+    -------
+    Ray or None
+        None where no pixel is reflective.
+    """
+    from ssrtruth.optics import reflect
+    from ssrtruth.ssr_params import NEAR_CLIP_MARGIN
+
+    Float, UInt32, Array3f = xp.Float, xp.UInt32, xp.Array3f
+    camera = gbuffer.camera
+    pixels = np.flatnonzero(gbuffer.reflective).astype(np.uint32)
+    if pixels.size == 0:
+        return None
+    index = UInt32(pixels)
+    p = dr.gather(Array3f, Float(gbuffer.position.ravel()), index)
+    normal = dr.gather(Array3f, Float(gbuffer.normal.ravel()), index)
+    r = dr.normalize(reflect(dr.normalize(p), normal))
+    max_distance = dr.opaque(Float, params.max_distance)
+    towards_camera = r.z > 0
+    length = dr.select(towards_camera,
+                       dr.minimum(max_distance, (-NEAR_CLIP_MARGIN * camera.near - p.z) / r.z), max_distance)
+    end = p + r * length
+    x0, y0, _ = camera.project(p.x, p.y, p.z)
+    x1, y1, _ = camera.project(end.x, end.y, end.z)
+    return Ray(pixels=pixels, index=index, origin=p, direction=r, length=length, usable=length > 0, end=end,
+               x0=x0, y0=y0, x1=x1, y1=y1, k0=1.0 / -p.z, k1=1.0 / -end.z)
+
+
+def occluding_depth(xp, gbuffer, depth: str):
+    """The depth a march compares with, flat (Float): ``linear_depth`` (``depth="linear"``)
+    or window ``depth`` (``"ndc"``), +inf on background (it never occludes and is never hit)."""
+    scene_depth = gbuffer.linear_depth if depth == "linear" else gbuffer.depth
+    return xp.Float(np.where(gbuffer.valid, scene_depth, np.inf).astype(np.float32).ravel())
+
+
+def hit_outputs(xp, dr, gbuffer, params, ray: Ray, *, hit, x, y, position, march_steps, refine_steps, end_reason,
+                fetch=None) -> dict:
+    """The common tail of every march: the colour at the hit pixel, the edge-fade
+    confidence, one evaluation of the per-ray results, and the scatter into full-size
+    outputs (:func:`scatter_outputs`).
+
+    ``fetch`` (UInt32) is the flat index of the pixel whose colour is fetched;
+    default: ``floor(y) * W + floor(x)`` (the hit is on screen).
+    """
+    Float, UInt32 = xp.Float, xp.UInt32
+    w, h = gbuffer.camera.width, gbuffer.camera.height
+    if fetch is None:
+        fetch = UInt32(dr.floor(y)) * w + UInt32(dr.floor(x))
+    color = dr.gather(xp.Array3f, Float(gbuffer.color.ravel()), fetch, hit)
+    fade_scale = dr.opaque(Float, 1.0 / (params.edge_fade * min(w, h))) if params.edge_fade > 0 else None
+    confidence = dr.select(hit, edge_confidence(x, y, w, h, params.edge_fade, scale=fade_scale), 0.0)
+    # The march runs in one kernel; the scatters only copy its results.
+    dr.eval(hit, march_steps, refine_steps, x, y, position, color, confidence, end_reason)
+    return scatter_outputs(xp, dr, ray.index, w * h, hit=hit, x=x, y=y, position=position,
+                           march_steps=march_steps, refine_steps=refine_steps, color=color, confidence=confidence,
+                           end_reason=end_reason)

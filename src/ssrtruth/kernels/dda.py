@@ -14,11 +14,10 @@ from __future__ import annotations
 import numpy as np
 
 from ssrtruth.buffers import GBuffer
-from ssrtruth.optics import reflect
-from ssrtruth.ssr_params import DDA_JITTER_PATTERN, NEAR_CLIP_MARGIN, SCREEN_PHASE, SSRParams
+from ssrtruth.ssr_params import DDA_JITTER_PATTERN, SCREEN_PHASE, SSRParams
 from ssrtruth.vocabulary import EndReason
 
-from . import edge_confidence, empty_outputs, scatter_outputs
+from . import empty_outputs, hit_outputs, occluding_depth, ray_setup
 
 __all__ = ["march", "jitter_offsets"]
 
@@ -59,42 +58,25 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "dda") -> dict:
     if method != "dda":
         raise ValueError(f"method {method!r}: this kernel runs 'dda' only")
     xp = backend.array_module()
-    Float, UInt32, Bool, Array3f = xp.Float, xp.UInt32, xp.Bool, xp.Array3f
+    Float, UInt32, Bool = xp.Float, xp.UInt32, xp.Bool
     camera = gbuffer.camera
     w, h = camera.width, camera.height
-    pixels = w * h
-    scene_depth = gbuffer.linear_depth if params.depth == "linear" else gbuffer.depth
-    # Background never occludes and is never hit.
-    scene_depth = np.where(gbuffer.valid, scene_depth, np.inf).astype(np.float32)
-    depth_tex = Float(scene_depth.ravel())
-    reflective = np.flatnonzero(gbuffer.reflective).astype(np.uint32)
-    if reflective.size == 0:
-        return empty_outputs(pixels)
-    index_of_ray = UInt32(reflective)
-    pattern = Float(jitter_offsets(reflective // w, reflective % w))
-    p = dr.gather(Array3f, Float(gbuffer.position.ravel()), index_of_ray)
-    normal = dr.gather(Array3f, Float(gbuffer.normal.ravel()), index_of_ray)
-    r = dr.normalize(reflect(dr.normalize(p), normal))
+    depth_tex = occluding_depth(xp, gbuffer, params.depth)
+    ray = ray_setup(xp, dr, gbuffer, params)
+    if ray is None:
+        return empty_outputs(w * h)
+    pattern = Float(jitter_offsets(ray.pixels // w, ray.pixels % w))
+    p, end, usable = ray.origin, ray.end, ray.usable
     ndc = params.depth == "ndc"
     max_steps = dr.opaque(UInt32, params.max_steps)
     binary_steps = dr.opaque(UInt32, params.binary_steps)
     thickness = dr.opaque(Float, params.thickness)
-    max_distance = dr.opaque(Float, params.max_distance)
     stride = dr.opaque(Float, params.stride)
     offset = dr.opaque(Float, params.jitter) * pattern
     refines = stride > 1.0
 
-    # Ray length, shortened so that the end stays in front of the near plane.
-    towards_camera = r.z > 0
-    length = dr.select(towards_camera,
-                       dr.minimum(max_distance, (-NEAR_CLIP_MARGIN * camera.near - p.z) / r.z), max_distance)
-    usable = length > 0
-    end = p + r * length
-
     # The clipped segment in screen space, per pixel of its major axis.
-    x0, y0, _ = camera.project(p.x, p.y, p.z)
-    x1, y1, _ = camera.project(end.x, end.y, end.z)
-    k0, k1 = 1.0 / -p.z, 1.0 / -end.z
+    x0, y0, x1, y1, k0, k1 = ray.x0, ray.y0, ray.x1, ray.y1, ray.k0, ray.k1
     span = dr.maximum(dr.maximum(dr.abs(x1 - x0), dr.abs(y1 - y0)), 1e-6)
     dx, dy, dk = (x1 - x0) / span, (y1 - y0) / span, (k1 - k0) / span
     dr.eval(x0, y0, k0, dx, dy, dk, span, offset)  # loop inputs, not recomputed per step
@@ -174,11 +156,5 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "dda") -> dict:
     # A miss's last step only detected the end (budget, segment end, off-screen) and read no depth.
     k = dr.select(hit, k, dr.maximum(k, 1) - 1)
     x, y = dr.fma(u_hit, dx, x0), dr.fma(u_hit, dy, y0)
-    q = position(u_hit)
-    fetch = UInt32(dr.floor(y)) * w + UInt32(dr.floor(x))
-    color = dr.gather(Array3f, Float(gbuffer.color.ravel()), fetch, hit)
-    fade_scale = dr.opaque(Float, 1.0 / (params.edge_fade * min(w, h))) if params.edge_fade > 0 else None
-    confidence = dr.select(hit, edge_confidence(x, y, w, h, params.edge_fade, scale=fade_scale), 0.0)
-    dr.eval(hit, k, b, x, y, q, color, confidence, reason)
-    return scatter_outputs(xp, dr, index_of_ray, pixels, hit=hit, x=x, y=y, position=q, march_steps=k,
-                           refine_steps=b, color=color, confidence=confidence, end_reason=reason)
+    return hit_outputs(xp, dr, gbuffer, params, ray, hit=hit, x=x, y=y, position=position(u_hit), march_steps=k,
+                       refine_steps=b, end_reason=reason)

@@ -17,11 +17,10 @@ from __future__ import annotations
 import numpy as np
 
 from ssrtruth.buffers import GBuffer
-from ssrtruth.optics import reflect
-from ssrtruth.ssr_params import HIZ_CROSS_EPSILON, NEAR_CLIP_MARGIN, SSRParams
+from ssrtruth.ssr_params import HIZ_CROSS_EPSILON, SSRParams
 from ssrtruth.vocabulary import EndReason
 
-from . import edge_confidence, empty_outputs, scatter_outputs
+from . import empty_outputs, hit_outputs, ray_setup
 from .pyramid import flatten_pyramid, min_depth_pyramid
 
 __all__ = ["march"]
@@ -50,13 +49,12 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "hiz") -> dict:
     if method != "hiz":
         raise ValueError(f"method {method!r}: this kernel runs 'hiz' only")
     xp = backend.array_module()
-    Float, UInt32, Bool, Array3f = xp.Float, xp.UInt32, xp.Bool, xp.Array3f
+    Float, UInt32, Bool = xp.Float, xp.UInt32, xp.Bool
     camera = gbuffer.camera
     w, h = camera.width, camera.height
-    pixels = w * h
-    reflective = np.flatnonzero(gbuffer.reflective).astype(np.uint32)
-    if reflective.size == 0:
-        return empty_outputs(pixels)
+    ray = ray_setup(xp, dr, gbuffer, params)
+    if ray is None:
+        return empty_outputs(w * h)
     levels = int(params.hiz_levels)
     # Linear depth for the traversal whatever `depth` says (see the specification).
     linear = np.where(gbuffer.valid, gbuffer.linear_depth, np.inf).astype(np.float32)
@@ -69,26 +67,15 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "hiz") -> dict:
     if ndc:
         window = Float(np.where(gbuffer.valid, gbuffer.depth, np.inf).astype(np.float32).ravel())
 
-    index_of_ray = UInt32(reflective)
-    p = dr.gather(Array3f, Float(gbuffer.position.ravel()), index_of_ray)
-    normal = dr.gather(Array3f, Float(gbuffer.normal.ravel()), index_of_ray)
-    r = dr.normalize(reflect(dr.normalize(p), normal))
+    p, end, usable = ray.origin, ray.end, ray.usable
     max_steps = dr.opaque(UInt32, params.max_steps)
     top_level = dr.opaque(UInt32, levels - 1)
     thickness = dr.opaque(Float, params.thickness)
-    max_distance = dr.opaque(Float, params.max_distance)
     epsilon = dr.opaque(Float, HIZ_CROSS_EPSILON)
     min_distance2 = dr.opaque(Float, params.min_hit_distance ** 2)
 
-    # The screen method's segment (ray shortened to stay in front of the near plane).
-    towards_camera = r.z > 0
-    length = dr.select(towards_camera,
-                       dr.minimum(max_distance, (-NEAR_CLIP_MARGIN * camera.near - p.z) / r.z), max_distance)
-    usable = length > 0
-    end = p + r * length
-    x0, y0, _ = camera.project(p.x, p.y, p.z)
-    x1, y1, _ = camera.project(end.x, end.y, end.z)
-    k0, k1 = 1.0 / -p.z, 1.0 / -end.z
+    # The screen method's segment.
+    x0, y0, x1, y1, k0, k1 = ray.x0, ray.y0, ray.x1, ray.y1, ray.k0, ray.k1
     dx, dy, dk = x1 - x0, y1 - y0, k1 - k0
     # Which far edge of a cell the ray leaves by, and the overshoot past it.
     step_x, step_y = dr.select(dx >= 0, 1.0, 0.0), dr.select(dy >= 0, 1.0, 0.0)
@@ -183,11 +170,5 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "hiz") -> dict:
     # Ended behind a surface thicker than `thickness`: it passed behind everything it met since.
     reason = dr.select(~hit & ~front, reasons[EndReason.THICKNESS], reason)
     x, y, _ = point(s_hit)
-    q = position(s_hit)
-    fetch = UInt32(dr.floor(y)) * w + UInt32(dr.floor(x))
-    color = dr.gather(Array3f, Float(gbuffer.color.ravel()), fetch, hit)
-    fade_scale = dr.opaque(Float, 1.0 / (params.edge_fade * min(w, h))) if params.edge_fade > 0 else None
-    confidence = dr.select(hit, edge_confidence(x, y, w, h, params.edge_fade, scale=fade_scale), 0.0)
-    dr.eval(hit, k, x, y, q, color, confidence, reason)
-    return scatter_outputs(xp, dr, index_of_ray, pixels, hit=hit, x=x, y=y, position=q, march_steps=k,
-                           refine_steps=dr.zeros(UInt32, n), color=color, confidence=confidence, end_reason=reason)
+    return hit_outputs(xp, dr, gbuffer, params, ray, hit=hit, x=x, y=y, position=position(s_hit), march_steps=k,
+                       refine_steps=dr.zeros(UInt32, n), end_reason=reason)

@@ -16,11 +16,10 @@ from __future__ import annotations
 import numpy as np
 
 from ssrtruth.buffers import GBuffer
-from ssrtruth.optics import reflect
-from ssrtruth.ssr_params import NEAR_CLIP_MARGIN, SSRParams
+from ssrtruth.ssr_params import SSRParams
 from ssrtruth.vocabulary import EndReason
 
-from . import edge_confidence, empty_outputs, scatter_outputs
+from . import empty_outputs, hit_outputs, ray_setup
 
 __all__ = ["march", "bevy_jitter", "depth_texture", "BEVY_DEPTH_BIAS", "SECANT_IMPROVEMENT"]
 
@@ -91,40 +90,27 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "linear") -> dic
     if method != "linear":
         raise ValueError(f"method {method!r}: this kernel runs 'linear' only")
     xp = backend.array_module()
-    Float, UInt32, Int32, Bool, Array3f = xp.Float, xp.UInt32, xp.Int32, xp.Bool, xp.Array3f
+    Float, UInt32, Int32, Bool = xp.Float, xp.UInt32, xp.Int32, xp.Bool
     camera = gbuffer.camera
     w, h = camera.width, camera.height
-    pixels = w * h
-    reflective = np.flatnonzero(gbuffer.reflective).astype(np.uint32)
-    if reflective.size == 0:
-        return empty_outputs(pixels)
+    ray = ray_setup(xp, dr, gbuffer, params)
+    if ray is None:
+        return empty_outputs(w * h)
     texture = Float(depth_texture(gbuffer, params.depth).ravel())
-    index_of_ray = UInt32(reflective)
     if params.linear_jitter:
-        jitter_host = bevy_jitter(reflective // w, reflective % w)
+        jitter_host = bevy_jitter(ray.pixels // w, ray.pixels % w)
     else:
-        jitter_host = np.ones(reflective.size, dtype=np.float32)  # Bevy's jitter = 1: no jitter
+        jitter_host = np.ones(ray.count, dtype=np.float32)  # Bevy's jitter = 1: no jitter
     jitter = Float(jitter_host)  # an array, not a literal: either choice runs the same kernel
-    p = dr.gather(Array3f, Float(gbuffer.position.ravel()), index_of_ray)
-    normal = dr.gather(Array3f, Float(gbuffer.normal.ravel()), index_of_ray)
-    r = dr.normalize(reflect(dr.normalize(p), normal))
+    p, end, usable = ray.origin, ray.end, ray.usable
     ndc = params.depth == "ndc"
     linear_steps = dr.opaque(UInt32, params.linear_steps)
     bisection_steps = dr.opaque(UInt32, params.bisection_steps)
     use_secant = dr.opaque(Bool, params.use_secant)
     exponent = dr.opaque(Float, params.linear_exponent)
     thickness = dr.opaque(Float, params.thickness)
-    max_distance = dr.opaque(Float, params.max_distance)
 
-    # Ray length, shortened so that the end stays in front of the near plane (the common set-up).
-    towards_camera = r.z > 0
-    length = dr.select(towards_camera,
-                       dr.minimum(max_distance, (-NEAR_CLIP_MARGIN * camera.near - p.z) / r.z), max_distance)
-    usable = length > 0
-    end = p + r * length
-    x0, y0, _ = camera.project(p.x, p.y, p.z)
-    x1, y1, _ = camera.project(end.x, end.y, end.z)
-    k0, k1 = 1.0 / -p.z, 1.0 / -end.z
+    x0, y0, x1, y1, k0, k1 = ray.x0, ray.y0, ray.x1, ray.y1, ray.k0, ray.k1
     dx, dy = x1 - x0, y1 - y0
     # Clip to the screen as Bevy clips its NDC ray to |x|, |y| <= 1 (dx = 0: +inf).
     cx = dr.select(dx >= 0, (w - x0) / dx, -x0 / dx)
@@ -220,10 +206,7 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "linear") -> dic
     x, y, _ = point(hit_t)
     k = k0 + hit_t * seg_k
     q = (p * k0 + (hit_t * clip) * (end * k1 - p * k0)) / k
+    # The colour's pixel, clamped into the image.
     fetch = UInt32(dr.clip(Int32(dr.floor(y)), 0, h - 1)) * w + UInt32(dr.clip(Int32(dr.floor(x)), 0, w - 1))
-    color = dr.gather(Array3f, Float(gbuffer.color.ravel()), fetch, hit)
-    fade_scale = dr.opaque(Float, 1.0 / (params.edge_fade * min(w, h))) if params.edge_fade > 0 else None
-    confidence = dr.select(hit, edge_confidence(x, y, w, h, params.edge_fade, scale=fade_scale), 0.0)
-    dr.eval(hit, n, b, x, y, q, color, confidence, reason)
-    return scatter_outputs(xp, dr, index_of_ray, pixels, hit=hit, x=x, y=y, position=q, march_steps=n,
-                           refine_steps=b, color=color, confidence=confidence, end_reason=reason)
+    return hit_outputs(xp, dr, gbuffer, params, ray, hit=hit, x=x, y=y, position=q, march_steps=n, refine_steps=b,
+                       end_reason=reason, fetch=fetch)

@@ -11,14 +11,11 @@ and re-used for other parameter values.
 
 from __future__ import annotations
 
-import numpy as np
-
 from ssrtruth.buffers import GBuffer
-from ssrtruth.optics import reflect
-from ssrtruth.ssr_params import NEAR_CLIP_MARGIN, SCREEN_PHASE, SSRParams
+from ssrtruth.ssr_params import SCREEN_PHASE, SSRParams
 from ssrtruth.vocabulary import EndReason
 
-from . import edge_confidence, empty_outputs, scatter_outputs
+from . import empty_outputs, hit_outputs, occluding_depth, ray_setup
 
 __all__ = ["march"]
 
@@ -47,38 +44,21 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str) -> dict:
     from ssrtruth import backend
 
     xp = backend.array_module()
-    Float, UInt32, Bool, Array3f = xp.Float, xp.UInt32, xp.Bool, xp.Array3f
+    Float, UInt32, Bool = xp.Float, xp.UInt32, xp.Bool
     camera = gbuffer.camera
     w, h = camera.width, camera.height
-    pixels = w * h
-    scene_depth = gbuffer.linear_depth if params.depth == "linear" else gbuffer.depth
-    # Background never occludes and is never hit.
-    scene_depth = np.where(gbuffer.valid, scene_depth, np.inf).astype(np.float32)
-    depth_tex = Float(scene_depth.ravel())
-    reflective = np.flatnonzero(gbuffer.reflective).astype(np.uint32)
-    if reflective.size == 0:
-        return empty_outputs(pixels)
-    index_of_ray = UInt32(reflective)
-    p = dr.gather(Array3f, Float(gbuffer.position.ravel()), index_of_ray)
-    normal = dr.gather(Array3f, Float(gbuffer.normal.ravel()), index_of_ray)
-    r = dr.normalize(reflect(dr.normalize(p), normal))
+    depth_tex = occluding_depth(xp, gbuffer, params.depth)
+    ray = ray_setup(xp, dr, gbuffer, params)
+    if ray is None:
+        return empty_outputs(w * h)
+    p, r, end, usable = ray.origin, ray.direction, ray.end, ray.usable
     ndc = params.depth == "ndc"
     max_steps = dr.opaque(UInt32, params.max_steps)
     binary_steps = dr.opaque(UInt32, params.binary_steps)
     thickness = dr.opaque(Float, params.thickness)
-    max_distance = dr.opaque(Float, params.max_distance)
-
-    # Ray length, shortened so that the end stays in front of the near plane.
-    towards_camera = r.z > 0
-    length = dr.select(towards_camera,
-                       dr.minimum(max_distance, (-NEAR_CLIP_MARGIN * camera.near - p.z) / r.z), max_distance)
-    usable = length > 0
-    end = p + r * length
 
     if method == "screen":
-        x0, y0, _ = camera.project(p.x, p.y, p.z)
-        x1, y1, _ = camera.project(end.x, end.y, end.z)
-        k0, k1 = 1.0 / -p.z, 1.0 / -end.z
+        x0, y0, x1, y1, k0, k1 = ray.x0, ray.y0, ray.x1, ray.y1, ray.k0, ray.k1
         span = dr.maximum(dr.maximum(dr.abs(x1 - x0), dr.abs(y1 - y0)), 1e-6)
         ds = 1.0 / span
         s_end = Float(1.0)
@@ -97,7 +77,7 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str) -> dict:
             return (p * k0 + s * (end * k1 - p * k0)) / k
     else:
         ds = dr.opaque(Float, params.view_step) + Float(0.0) * p.x
-        s_end = length
+        s_end = ray.length
         phase = 0.0
 
         def point(s):
@@ -108,7 +88,7 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str) -> dict:
         def position(s):
             return p + r * s
 
-    origin_x, origin_y, _ = camera.project(p.x, p.y, p.z)
+    origin_x, origin_y = ray.x0, ray.y0
     min_distance2 = dr.opaque(Float, params.min_hit_distance ** 2)
 
     def sample(s, active):
@@ -170,12 +150,5 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str) -> dict:
     # A miss's last step only detected the end (budget, s_end, off-screen) and read no depth.
     k = dr.select(hit, k, dr.maximum(k, 1) - 1)
     x, y, _ = point(s_hit)
-    q = position(s_hit)
-    fetch = UInt32(dr.floor(y)) * w + UInt32(dr.floor(x))
-    color = dr.gather(Array3f, Float(gbuffer.color.ravel()), fetch, hit)
-    fade_scale = dr.opaque(Float, 1.0 / (params.edge_fade * min(w, h))) if params.edge_fade > 0 else None
-    confidence = dr.select(hit, edge_confidence(x, y, w, h, params.edge_fade, scale=fade_scale), 0.0)
-    # The loop runs in one kernel; the scatters below only copy its results.
-    dr.eval(hit, k, b, x, y, q, color, confidence, reason)
-    return scatter_outputs(xp, dr, index_of_ray, pixels, hit=hit, x=x, y=y, position=q, march_steps=k,
-                           refine_steps=b, color=color, confidence=confidence, end_reason=reason)
+    return hit_outputs(xp, dr, gbuffer, params, ray, hit=hit, x=x, y=y, position=position(s_hit), march_steps=k,
+                       refine_steps=b, end_reason=reason)
