@@ -40,6 +40,24 @@ def class_map(scene: str, view: str, size=(640, 360)) -> Path:
     return path
 
 
+def method_class_maps(scene: str, view: str, size=(640, 360)) -> list[Path]:
+    """One class map per SSR method (default options) on the same view, over the dimmed composite."""
+    from ssrtruth import figures, ssr
+    from ssrtruth.vocabulary import METHODS
+
+    loaded = gt.load_scene(scene)
+    gbuffer, truth = gt.render_views(loaded, view=view, size=size)
+    background = figures.dimmed_image(figures.display_image(truth.composite,
+                                                            exposure=images.auto_exposure(truth.composite)))
+    paths = []
+    for method in METHODS:
+        classes = classify(gbuffer, truth, ssr.trace(gbuffer, method=method))
+        path = OUT / f"{scene}-classes-{method}.png"
+        figures.save_class_map(path, classes, title=f"{scene} / {view}: {method}", background=background)
+        paths.append(path)
+    return paths
+
+
 def report_screenshot(scene: str, view: str, size=(1280, 720)) -> Path:
     """The first screen of the report page of `ssrtruth run SCENE` (both methods), in headless Chromium."""
     import subprocess
@@ -85,5 +103,7 @@ if __name__ == "__main__":
     for scene, view in [("mirror-sphere", "front"), ("atrium", "nave"), ("table-room", "table")]:
         print(panel(scene, view), file=sys.stderr)
     print(class_map("atrium", "nave"), file=sys.stderr)
+    for written in method_class_maps("atrium", "nave"):
+        print(written, file=sys.stderr)
     print(report_screenshot("atrium", "nave"), file=sys.stderr)
     print(raster_panel("table-room", "table"), file=sys.stderr)
