@@ -160,17 +160,15 @@ def _parameter_uniforms(params: SSRParams, camera: Camera) -> dict:
         "max_distance": float(params.max_distance),
         "min_hit_distance_squared": float(params.min_hit_distance) ** 2,
         "edge_fade_scale": fade,
-        # --- dda (McGuire & Mara 2014) ---
+        # dda (McGuire & Mara 2014)
         "stride": float(params.stride),
         "jitter": float(params.jitter),
-        # --- end dda ---
-        # --- linear (Bevy, h3r2tic) ---
+        # linear (Bevy, h3r2tic)
         "linear_steps": int(params.linear_steps),
         "linear_exponent": float(params.linear_exponent),
         "bisection_steps": int(params.bisection_steps),
         "use_secant": int(params.use_secant),
         "linear_jitter": int(params.linear_jitter),
-        # --- end linear ---
     }
 
 
@@ -239,7 +237,7 @@ def ssr_pass(ctx, textures: GBufferTextures, *, method: str = "screen", params: 
     depth = textures.linear_depth if params.depth == "linear" else textures.depth
     bindings = (("position_texture", textures.position), ("normal_texture", textures.normal),
                 ("depth_texture", depth), ("color_texture", textures.color))
-    # --- hiz (FidelityFX SSSR, Uludag 2014): the min-depth pyramid pass, then the march ---
+    # hiz (FidelityFX SSSR, Uludag 2014): the min-depth pyramid pass, then the march
     from .pyramid import pyramid_pass, uses_pyramid
 
     if uses_pyramid(entry):
@@ -251,7 +249,6 @@ def ssr_pass(ctx, textures: GBufferTextures, *, method: str = "screen", params: 
         for name, value in (("top_level", int(params.hiz_levels) - 1), ("cross_epsilon", HIZ_CROSS_EPSILON)):
             if name in prog:
                 prog[name].value = value
-    # --- end hiz ---
     # A depth attachment read with texelFetch must not be in compare mode.
     compare = depth.compare_func if getattr(depth, "depth", False) else ""
     if compare:

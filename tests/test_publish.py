@@ -146,6 +146,68 @@ def test_leftover_temporaries_of_dead_commands_are_removed(tmp_path):
     assert alive.exists()
 
 
+def test_user_files_that_look_like_temporaries_stay(tmp_path):
+    kept = [".notes.1234.backup.tmp",                    # not mkstemp's eight random characters
+            ".notes.20261217093000123.abcdefgh.tmp",     # no pid this system can have: no crash either
+            ".config.settings.tmp"]                      # an old-style temporary always had an extension
+    for name in kept:
+        (tmp_path / name).write_text("mine")
+        os.utime(tmp_path / name, (0, 0))
+    assert remove_leftovers(tmp_path) == []
+    assert all((tmp_path / name).exists() for name in kept)
+
+
+def test_publishes_side_by_side_wait_for_each_other(tmp_path):
+    import fcntl
+    import threading
+
+    _publish(tmp_path, {"ssr-screen.exr": "screen"}, command="trace")
+    held = os.open(tmp_path, os.O_RDONLY)
+    fcntl.flock(held, fcntl.LOCK_EX)  # another command in the middle of its publish
+    worker = threading.Thread(target=_publish, args=(tmp_path, {"ssr-dda.exr": "dda"}), kwargs={"command": "trace"})
+    worker.start()
+    worker.join(0.3)
+    assert worker.is_alive()  # it waits for the lock instead of rewriting the manifest under the other
+    os.close(held)
+    worker.join(10)
+    assert set(read_manifest(tmp_path)["files"]) == {"ssr-screen.exr", "ssr-dda.exr"}
+
+
+def test_a_directory_from_before_manifests_keeps_working(tmp_path):
+    (tmp_path / "gbuffer.exr").write_text("old render")
+    (tmp_path / "report.html").write_text("old report")
+    _publish(tmp_path, {"ssr-screen.exr": "new trace"}, command="trace", stale=["report.html"])
+    check_published(tmp_path, ["gbuffer.exr", "ssr-screen.exr"])  # the old files are listed as they were
+    assert not (tmp_path / "report.html").exists()  # an ssrtruth render directory: its report was stale
+    assert read_manifest(tmp_path)["files"]["gbuffer.exr"]["written_by"] == "an earlier version"
+
+
+def test_a_users_own_files_with_our_names_stay(tmp_path):
+    (tmp_path / "report.html").write_text("the user's own page")  # a folder that is not a render directory
+    _publish(tmp_path, {"ssr-screen.exr": "trace"}, command="trace", stale=["report.html"])
+    assert (tmp_path / "report.html").read_text() == "the user's own page"
+    _publish(tmp_path, {"ssr-dda.exr": "trace"}, command="trace", stale=["report.html"])  # with a manifest now
+    assert (tmp_path / "report.html").exists()
+
+
+def test_a_foreign_manifest_is_refused_before_any_work(tmp_path):
+    (tmp_path / MANIFEST).write_text('{"name": "my web app", "files": []}')
+    with pytest.raises(InputError, match="manifest.json: not an ssrtruth manifest"):
+        prepare_output_dir(tmp_path, create=False)
+    (tmp_path / MANIFEST).write_text("[" * 100000)  # deep nesting: RecursionError inside json
+    with pytest.raises(InputError, match="not a readable ssrtruth manifest"):
+        prepare_output_dir(tmp_path, create=False)
+
+
+def test_an_error_reading_an_input_is_not_called_a_write_error(tmp_path):
+    with pytest.raises(FileNotFoundError) as info:
+        with OutputSet(tmp_path) as out:
+            out.path("gbuffer.exr").write_text("half")
+            open(tmp_path / "missing-input.exr")
+    assert info.value.filename == str(tmp_path / "missing-input.exr")
+    assert _temporaries(tmp_path) == []
+
+
 def test_an_empty_output_path_is_refused():
     with pytest.raises(InputError, match="^output: empty path"):
         prepare_output_dir("")

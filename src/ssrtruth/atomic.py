@@ -5,8 +5,10 @@ removed, and a manifest says which files belong to a complete publish.
 
 The manifest (``manifest.json`` in the output directory) lists every published
 file with its size and the command that wrote it. A publish first removes from
-it the entries it is about to replace (``"complete": false``), renames its
-files, removes the stale ones, and writes the new manifest last. A command
+it the entries it is about to replace or remove (``"complete": false``, those
+names kept under ``"unlisted"``), renames its files, removes the stale ones
+(only files the manifest lists: a user's own file of the same name stays),
+and writes the new manifest last, holding a lock on the directory throughout. A command
 killed in between leaves a manifest that does not list the half-replaced
 files, so the readers (:func:`check_published`) refuse them with one line
 instead of mixing two runs; a command killed before its publish leaves only
@@ -16,6 +18,7 @@ hidden temporaries, which the next command in that directory removes
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
 import os
@@ -34,10 +37,12 @@ log = logging.getLogger("ssrtruth")
 #: The manifest's file name (in every output directory).
 MANIFEST = "manifest.json"
 _MANIFEST_FORMAT = "ssrtruth-manifest/1"
-#: Temporaries: ``.<stem>.<pid>.<random>.tmp<suffix>`` (the pid tells whether the writer still runs).
-_TEMPORARY = re.compile(r"^\.(?P<stem>.+)\.(?P<pid>\d+)\.[A-Za-z0-9_]+\.tmp(\.[A-Za-z0-9]+)?$")
-#: Temporaries of versions before the pid was in the name (``.<stem>.<random>.tmp<suffix>``).
-_LEGACY_TEMPORARY = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp(\.[A-Za-z0-9]+)?$")
+#: Temporaries: ``.<stem>.<pid>.<random>.tmp<suffix>`` (the pid tells whether the writer still runs;
+#: the random part is mkstemp's: eight of [a-z0-9_]).
+_TEMPORARY = re.compile(r"^\.(?P<stem>.+)\.(?P<pid>\d{1,10})\.[a-z0-9_]{8}\.tmp(\.[A-Za-z0-9]+)?$")
+#: Temporaries of versions before the pid was in the name (``.<stem>.<random>.tmp.<ext>``: every
+#: output had an extension).
+_LEGACY_TEMPORARY = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp\.[A-Za-z0-9]+$")
 #: A legacy temporary untouched this long (seconds) has no live writer.
 _LEGACY_AGE = 3600.0
 #: Test hook: called with the number of files renamed so far during a publish
@@ -65,6 +70,7 @@ def prepare_output_dir(path: str | os.PathLike, *, name: str = "output", create:
     if not parent.is_dir():
         raise refuse(f"{parent} is not a directory")
     if out.is_dir():
+        read_manifest(out)  # a foreign or broken manifest.json: refused now, not after the work
         remove_leftovers(out)
     if not create:
         if not os.access(parent, os.W_OK):
@@ -88,6 +94,8 @@ def _process_alive(pid: int) -> bool:
         return False
     except PermissionError:  # another user's live process
         return True
+    except (OverflowError, ValueError):  # not a pid this system can have
+        return False
     return True
 
 
@@ -149,7 +157,7 @@ def read_manifest(directory: str | os.PathLike) -> dict | None:
         return None
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError, RecursionError) as exc:  # ValueError: bad JSON, bad UTF-8, huge integers
         raise InputError(f"{path}: not a readable ssrtruth manifest ({exc})") from None
     if not isinstance(data, dict) or data.get("format") != _MANIFEST_FORMAT or not isinstance(data.get("files"),
                                                                                               dict):
@@ -194,10 +202,13 @@ def _umask() -> int:
     return current
 
 
-def _write_manifest(directory: Path, files: dict, *, publishing: str | None) -> None:
+def _write_manifest(directory: Path, files: dict, *, publishing: str | None, unlisted=()) -> None:
+    """``publishing``: the command whose publish is under way (or was interrupted); ``unlisted``: the
+    files it took off the list (being replaced or removed), so that a later publish knows them."""
     data = {"format": _MANIFEST_FORMAT, "complete": publishing is None, "files": dict(sorted(files.items()))}
     if publishing is not None:
         data["publishing"] = publishing
+        data["unlisted"] = sorted(unlisted)
     fd, tmp = tempfile.mkstemp(prefix=f".manifest.{os.getpid()}.", suffix=".tmp.json", dir=directory)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
@@ -275,18 +286,68 @@ class OutputSet:
                     return final
         return self._pending[-1][1] if self._pending else None
 
+    def _about_writing(self, exc: OSError) -> bool:
+        """Whether an OSError inside the block was about writing the outputs (not, say, reading an input)."""
+        pending = {os.fspath(tmp) for tmp, _ in self._pending}
+        if exc.filename is not None:
+            return os.fspath(exc.filename) in pending
+        return exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO)
+
     def _publish(self) -> None:
         blocked = [final for _, final in self._pending if final.exists() and not final.is_file()]
         if blocked:
             raise InputError(f"{blocked[0]}: exists and is not a file; nothing was written")
+        if not self.manifest:
+            self._rename()
+            return
+        import fcntl
+
+        # The directory itself is the lock (flock on its descriptor): no lock file to leave behind.
+        lock = os.open(self.directory, os.O_RDONLY)
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            self._publish_listed()
+        finally:
+            os.close(lock)  # releases the lock
+
+    def _publish_listed(self) -> None:
         new = {final.name for _, final in self._pending}
-        stale = [self.directory / name for name in dict.fromkeys(self.stale) if name not in new]
-        stale = [path for path in stale if path.is_file()]
-        manifest = (read_manifest(self.directory) if self.manifest else None) or {"files": {}}
-        kept = {name: entry for name, entry in manifest["files"].items()
+        manifest = read_manifest(self.directory)
+        if manifest is None:
+            # Written before manifests: what is there is accepted as it is (check_published), so list it;
+            # a stale name goes only where an earlier ssrtruth render was.
+            ours = (self.directory / "gbuffer.exr").is_file()
+            earlier = "an earlier version" if ours else "unknown"  # "unknown": never removed as stale
+            files = {p.name: {"bytes": p.stat().st_size, "written_by": earlier} for p in self.directory.iterdir()
+                     if p.is_file() and not p.name.startswith(".")}
+        else:
+            files, ours = manifest["files"], False
+        # Files an interrupted publish took off the list (being replaced or removed): still ssrtruth's.
+        pending = set(manifest.get("unlisted", ())) if manifest else set()
+        interrupted = manifest.get("publishing") if manifest and pending else None
+        published = {name for name, entry in files.items() if entry.get("written_by") != "unknown"} | pending
+        # Only what ssrtruth published is removed: a user's own report.html in the folder stays.
+        stale = [self.directory / name for name in dict.fromkeys(self.stale)
+                 if name not in new and (self.directory / name).is_file() and (name in published or ours)]
+        kept = {name: entry for name, entry in files.items()
                 if name not in new and (self.directory / name) not in stale}
-        if self.manifest:
-            _write_manifest(self.directory, kept, publishing=self.command)  # nothing half-replaced stays listed
+        unlisted = pending | {name for name in new if (self.directory / name).exists()} | {p.name for p in stale}
+        # Nothing half-replaced stays listed while the files move.
+        _write_manifest(self.directory, kept, publishing=self.command, unlisted=unlisted)
+        self._rename()
+        for path in stale:
+            path.unlink(missing_ok=True)
+            self.removed.append(path)
+        if self.removed:
+            names = ", ".join(p.name for p in self.removed[:4]) + (" ..." if len(self.removed) > 4 else "")
+            log.info(f"removed {len(self.removed)} earlier output(s) that no longer match the new ones: {names}")
+        for final in self.written:
+            kept[final.name] = {"bytes": final.stat().st_size, "written_by": self.command}
+        # What an earlier interrupted publish left unlisted and this one neither rewrote nor removed.
+        remaining = {name for name in pending - new - {p.name for p in stale} if (self.directory / name).exists()}
+        _write_manifest(self.directory, kept, publishing=interrupted if remaining else None, unlisted=remaining)
+
+    def _rename(self) -> None:
         mode = 0o666 & ~_umask()  # mkstemp makes 0600 files; outputs get the usual permissions
         for tmp, final in self._pending:
             if final.exists():
@@ -296,19 +357,9 @@ class OutputSet:
             self.written.append(final)
             if _after_rename is not None:
                 _after_rename(len(self.written))
-        for path in stale:
-            path.unlink(missing_ok=True)
-            self.removed.append(path)
-        if self.removed:
-            names = ", ".join(p.name for p in self.removed[:4]) + (" ..." if len(self.removed) > 4 else "")
-            log.info(f"removed {len(self.removed)} earlier output(s) that no longer match the new ones: {names}")
-        if self.manifest:
-            for final in self.written:
-                kept[final.name] = {"bytes": final.stat().st_size, "written_by": self.command}
-            _write_manifest(self.directory, kept, publishing=None)
 
     def __exit__(self, exc_type, exc, tb) -> bool:
-        if exc_type is not None and issubclass(exc_type, OSError) and not self.written:
+        if exc_type is not None and issubclass(exc_type, OSError) and not self.written and self._about_writing(exc):
             # Disk full, quota, I/O error while writing: one line naming the output, not its temporary.
             final = self._final_name(exc)
             for tmp, _ in self._pending:

@@ -108,7 +108,11 @@ def stale_outputs(command: str) -> list[str]:
     every_trace = [name for method in METHODS for name in trace_files(method)]
     every_report = list(report_files(METHODS))
     if command in ("render", "run"):
-        return every_trace + every_report
+        from .conventions import CONVENTIONS
+        from .export import export_files
+
+        every_export = list(dict.fromkeys(name for c in CONVENTIONS for name in export_files(c)))
+        return every_trace + every_report + every_export
     if command in ("trace", "compare"):
         return every_report
     if command == "raster":

@@ -347,14 +347,13 @@ DEPTH_MODES = ("linear", "ndc")
 NEAR_CLIP_MARGIN = 1.01
 SCREEN_PHASE = 1.0 / 3.0
 
-# --- dda (McGuire & Mara 2014) ---
+# dda (McGuire & Mara 2014)
 #: The 4x4 ordered-dither (Bayer) matrix of the ``dda`` jitter, indexed [row % 4][column % 4];
 #: entry / 16 is the pixel's offset as a fraction of ``jitter`` strides.
 DDA_JITTER_PATTERN = ((0, 8, 2, 10), (12, 4, 14, 6), (3, 11, 1, 9), (15, 7, 13, 5))
 __all__ += ["DDA_JITTER_PATTERN"]
-# --- end dda ---
 
-# --- hiz (FidelityFX SSSR, Uludag 2014) ---
+# hiz (FidelityFX SSSR, Uludag 2014)
 #: How far past a cell's edge (pixels) a ``hiz`` step lands: FidelityFX SSSR's ``uv_offset`` (0.005 texel).
 HIZ_CROSS_EPSILON = 0.005
 
@@ -366,7 +365,6 @@ def hiz_level_limit(width: int, height: int) -> int:
 
 
 __all__ += ["HIZ_CROSS_EPSILON", "hiz_level_limit"]
-# --- end hiz ---
 
 
 @dataclass(frozen=True)
@@ -448,20 +446,17 @@ class SSRParams:
     depth: str = "linear"
     edge_fade: float = 0.1
     min_hit_distance: float = 2.0
-    # --- dda (McGuire & Mara 2014) ---
+    # dda (McGuire & Mara 2014)
     stride: float = 1.0
     jitter: float = 0.0
-    # --- end dda ---
-    # --- hiz (FidelityFX SSSR, Uludag 2014) ---
+    # hiz (FidelityFX SSSR, Uludag 2014)
     hiz_levels: int | None = None
-    # --- end hiz ---
-    # --- linear (Bevy, h3r2tic) ---
+    # linear (Bevy, h3r2tic)
     linear_steps: int = 16
     linear_exponent: float = 1.0
     bisection_steps: int = 4
     use_secant: bool = True
     linear_jitter: bool = True
-    # --- end linear ---
 
     def __post_init__(self):
         def bad(name, value, rule):
@@ -485,18 +480,16 @@ class SSRParams:
             bad("edge_fade", self.edge_fade, "must be between 0 and 0.5")
         if not 0 <= self.min_hit_distance < float("inf"):
             bad("min_hit_distance", self.min_hit_distance, "must be a finite number >= 0")
-        # --- dda (McGuire & Mara 2014) ---
+        # dda (McGuire & Mara 2014)
         for name, low, high in (("stride", 1.0, 8192.0), ("jitter", 0.0, 1.0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
                 bad(name, value, f"must be a number between {low:g} and {high:g}")
-        # --- end dda ---
-        # --- hiz (FidelityFX SSSR, Uludag 2014) ---
+        # hiz (FidelityFX SSSR, Uludag 2014)
         value = self.hiz_levels
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 32):
             bad("hiz_levels", value, "must be an integer between 1 and 32")
-        # --- end hiz ---
-        # --- linear (Bevy, h3r2tic) ---
+        # linear (Bevy, h3r2tic)
         for name, low, high in (("linear_steps", 1, 1 << 16), ("bisection_steps", 0, 64)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
@@ -507,19 +500,17 @@ class SSRParams:
         for name in ("use_secant", "linear_jitter"):
             if not isinstance(getattr(self, name), bool):
                 bad(name, getattr(self, name), "must be True or False")
-        # --- end linear ---
 
     def resolved(self, camera) -> "SSRParams":
         """The parameters with ``None`` defaults filled in from ``camera``.
 
         Raises :class:`InputError` where ``hiz_levels`` exceeds what the image size allows.
         """
-        # --- hiz (FidelityFX SSSR, Uludag 2014) ---
+        # hiz (FidelityFX SSSR, Uludag 2014)
         level_limit = hiz_level_limit(camera.width, camera.height)
         if self.hiz_levels is not None and self.hiz_levels > level_limit:
             raise InputError.for_parameter("hiz_levels", self.hiz_levels, f"must be at most {level_limit} for a "
                                            f"{camera.width}x{camera.height} image (1 + ceil(log2(max(W, H))))")
-        # --- end hiz ---
         return replace(self, max_steps=self.max_steps or max(camera.width, camera.height),
                        view_step=self.view_step or camera.far / 256.0,
                        max_distance=self.max_distance or camera.far,

@@ -23,7 +23,8 @@ from typing import Callable, Iterable, Mapping
 
 from .exceptions import InputError
 
-__all__ = ["Method", "Fallback", "Blend", "Variant", "EndReason", "END_REASON_NAMES", "METHODS", "FALLBACKS", "BLENDS", "VARIANTS",
+__all__ = ["Method", "Fallback", "Blend", "Variant", "EndReason", "END_REASON_NAMES", "METHODS", "FALLBACKS", "BLENDS",
+           "VARIANTS",
            "METHOD_NAMES", "FALLBACK_NAMES", "BLEND_NAMES", "VARIANT_NAMES", "FALLBACK_VARIANTS",
            "check_method", "check_methods", "check_fallback", "check_blend", "check_variant",
            "variant_with_fallback", "variant_label"]
@@ -148,22 +149,19 @@ METHODS: Mapping[str, Method] = _table([
     Method("view", "view", "the thesis's view-space march: a fixed metric step, bisection",
            kernel="ssrtruth.kernels.thesis:march", glsl_shader="ssr_fragment",
            glsl_defines=(("SSR_METHOD_VIEW", 1),)),
-    # --- dda (McGuire & Mara 2014) ---
+    # dda (McGuire & Mara 2014)
     Method("dda", "DDA", "McGuire & Mara 2014's perspective-correct DDA: contiguous pixels (stride, jitter), "
            "a thick-ray depth-range test, bisection above one pixel a step",
            kernel="ssrtruth.kernels.dda:march", glsl_shader="dda_fragment", glsl_defines=(("SSR_METHOD_DDA", 1),)),
-    # --- end dda ---
-    # --- hiz (FidelityFX SSSR, Uludag 2014) ---
+    # hiz (FidelityFX SSSR, Uludag 2014)
     Method("hiz", "Hi-Z", "hierarchical traversal of a min-depth pyramid (AMD FidelityFX SSSR, Uludag 2014): "
            "descend and ascend per cell crossing, exact cell and depth-plane crossings, thickness at mip 0",
            kernel="ssrtruth.kernels.hiz:march", glsl_shader="hiz_fragment", glsl_defines=(("SSR_METHOD_HIZ", 1),)),
-    # --- end hiz ---
-    # --- linear (Bevy, h3r2tic) ---
+    # linear (Bevy, h3r2tic)
     Method("linear", "linear", "Bevy's depth raymarch (bevy_pbr raymarch.wgsl, after h3r2tic): linear steps over "
            "the screen-space ray, bisection, one secant step, bilinear and nearest depth, constant thickness",
            kernel="ssrtruth.kernels.linear:march", glsl_shader="linear_fragment",
            glsl_defines=(("SSR_METHOD_LINEAR", 1),)),
-    # --- end linear ---
 ])
 
 #: Fallbacks, in order of their shader codes.
