@@ -218,6 +218,14 @@ def test_trace_bad_options(capsys, rendered_dir, args, fragment):
     assert sorted(p.name for p in rendered_dir.iterdir()) == before
 
 
+@pytest.mark.mitsuba  # the CLI loads the scene (cheap) before refusing
+def test_run_refuses_pyramid_levels_the_size_cannot_hold_before_rendering(capsys, tmp_path):
+    out = tmp_path / "out"
+    code, _, err = run_cli(capsys, "run", write_scene(tmp_path), "--size", "64x36", "--hiz-levels", "12", "-o", out)
+    assert_one_line_error(code, err, "--hiz-levels 12: must be at most")
+    assert "rendering the ground truth" not in err and not out.exists()
+
+
 def test_trace_needs_the_render_outputs(capsys, tmp_path, rendered_dir):
     import shutil
 

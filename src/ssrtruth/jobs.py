@@ -375,6 +375,8 @@ def raster(output: str | os.PathLike, scene: str | os.PathLike | None = None, *,
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
     memory.check_memory("raster", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size,
                         methods=len(methods))
+    if params is not None:
+        params.resolved(chosen.camera)  # what depends on the size (hiz_levels) fails now, before the work
     log.info(f"rasterizing view {chosen.view!r}: {frames} frames, methods {', '.join(methods)}")
     result = pipeline(chosen.scene, chosen.view, size, methods=methods, params=params, depth_bits=depth_bits,
                       frames=frames, variant=variant, mirror=mirror, cubemap_size=cubemap_size, shadows=shadows)
@@ -457,6 +459,7 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
     memory.check_memory("run", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size,
                         methods=len(methods), perceptual=perceptual, gbuffer_source=gbuffer_source)
+    params.resolved(chosen.camera)  # what depends on the size (hiz_levels) fails now, before the render
     log.info(f"rendering the ground truth of view {chosen.view!r} ({chosen.camera.width}x{chosen.camera.height})")
     gbuffer, truth, cubemap, metadata = _render_ground_truth(chosen, size=size, mirror=mirror, probe=probe,
                                                              cubemap_size=cubemap_size, options=options)
