@@ -305,7 +305,10 @@ class OutputSet:
         # The directory itself is the lock (flock on its descriptor): no lock file to leave behind.
         lock = os.open(self.directory, os.O_RDONLY)
         try:
-            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+            except OSError as exc:  # a file system without flock (some network mounts): publish unlocked
+                log.debug(f"{self.directory}: no lock for the publish ({exc.strerror})")
             self._publish_listed()
         finally:
             os.close(lock)  # releases the lock
