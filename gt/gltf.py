@@ -241,7 +241,7 @@ def scene_glb(scene, camera: Camera, *, view: str, mirror=None) -> GlbScene:
 
     Raises
     ------
-    ssrtruth.raster.RasterError
+    ssrtruth.gt.drawables.UnsupportedGeometryError
         A shape or light that cannot be turned into triangles or a punctual
         light (an InputError: one line naming it).
     """

@@ -123,6 +123,7 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
         loaded = scene if isinstance(scene, gt.Scene) else gt.load_scene(scene)
         camera = gt.camera_for(loaded, view, size)
         params = params or SSRParams()
+        levels = params.resolved(camera).hiz_levels  # once, not per frame and method
         drawn = raster_scene(loaded, mirror=mirror)
         if cubemap is None:
             cubemap = gt.render_cubemap(loaded, resolution=cubemap_size, mirror=mirror)
@@ -139,7 +140,6 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
                 for method in methods:
                     pyramid = None
                     if uses_pyramid(METHODS[method]):  # its own pass, timed apart from the march
-                        levels = params.resolved(camera).hiz_levels
                         if record:
                             with timer.measure(f"pyramid-{method}"):
                                 pyramid = pyramid_pass(ctx, textures, levels=levels)

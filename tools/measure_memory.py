@@ -39,14 +39,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from ssrtruth.cli import parse_size
+
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SIZES = "320x180,640x360,1280x720,1920x1080,2560x1440"
 COMMANDS = ("render", "trace", "compare", "compare-fast", "run", "run-fast")
-
-
-def _parse_size(text: str) -> tuple[int, int]:
-    w, h = text.lower().split("x")
-    return int(w), int(h)
 
 
 def measure(argv: list[str]) -> tuple[int, float, int]:
@@ -111,7 +108,7 @@ def main(argv=None) -> int:
     parser.add_argument("--keep", help="keep the scratch directories under this folder")
     args = parser.parse_args(argv)
 
-    sizes = [_parse_size(s) for s in args.sizes.split(",") if s]
+    sizes = [parse_size(s) for s in args.sizes.split(",") if s]
     sizes = [s for s in sizes if s[0] * s[1] <= args.max_pixels]
     commands = [c for c in args.commands.split(",") if c]
     unknown = set(commands) - set(COMMANDS)

@@ -8,6 +8,8 @@ import statistics
 import time
 from pathlib import Path
 
+from .memory import status_kib
+
 __all__ = ["BENCHES", "RUN_STAGES", "bench", "bench_gt", "bench_ssr", "bench_run", "bench_scenes", "bench_raster",
            "rss_bytes", "reset_peak_rss", "peak_rss_bytes"]
 
@@ -53,22 +55,14 @@ def _check_count(name: str, value) -> None:
         raise InputError.for_parameter(name, value, "must be an integer >= 1")
 
 
-def _status_kib(field: str) -> int:
-    with open("/proc/self/status") as status:
-        for line in status:
-            if line.startswith(field + ":"):
-                return int(line.split()[1])
-    return 0
-
-
 def rss_bytes() -> int:
     """Resident memory now (Linux)."""
-    return _status_kib("VmRSS") * 1024
+    return status_kib("VmRSS") * 1024
 
 
 def peak_rss_bytes() -> int:
     """Peak resident memory since the last :func:`reset_peak_rss` (Linux)."""
-    return _status_kib("VmHWM") * 1024
+    return status_kib("VmHWM") * 1024
 
 
 def reset_peak_rss() -> bool:
@@ -313,7 +307,6 @@ RUN_STAGES = (
     ("trace", "ssrtruth.ssr", "trace", 0, "method"),
     ("resolve variants *", "ssrtruth.fallback", "resolve_variants", 0, None),
     ("write trace", "ssrtruth.outputs", "write_trace", 0, "trace"),
-    ("read render directory", "ssrtruth.jobs", "load_render_directory", 0, None),
     ("build report", "ssrtruth.report", "build_report", 0, None),
     ("compare", "ssrtruth.errors", "compare", 1, "trace"),
     ("PSNR + SSIM + FLIP", "ssrtruth.errors", "_composite_metrics", 2, None),

@@ -52,7 +52,7 @@ import numpy as np
 from .camera import Camera, perspective_matrix
 from .exceptions import InputError
 
-__all__ = ["Convention", "CONVENTIONS", "CONVENTION_NAMES", "DEPTH_KINDS", "NORMAL_SPACES", "EXPORT_LAYERS",
+__all__ = ["Convention", "CONVENTIONS", "DEPTH_KINDS", "NORMAL_SPACES", "EXPORT_LAYERS",
            "check_convention", "check_depth_kind", "check_normal_space", "world_matrix", "view_matrix",
            "camera_to_world_matrix", "projection_matrix", "clip_remap", "positions_from_ours", "positions_to_ours",
            "normals_from_ours", "normals_to_ours", "depth_from_ours", "linear_depth_to_ours",
@@ -265,9 +265,6 @@ CONVENTIONS: dict[str, Convention] = {c.name: c for c in (
                  "Cycles render passes: Depth is the distance from the camera plane (planar Z), Normal and "
                  "Position are world space; multilayer EXR names ViewLayer.<Pass>.<Channel>")),
 )}
-
-#: Convention names, in table order.
-CONVENTION_NAMES = tuple(CONVENTIONS)
 
 
 def check_convention(name) -> Convention:

@@ -165,25 +165,31 @@ def noise_floor(gbuffer: GBuffer, truth: Truth, oracle: Oracle) -> np.ndarray:
         deterministic; NaN where a standard error is (one sample per pixel:
         it cannot be estimated).
     """
-    truth_stderr = np.asarray(truth.reflection_stderr, dtype=np.float64)
-    gbuffer_stderr = np.asarray(gbuffer.color_stderr, dtype=np.float64)
-    shape = gbuffer.reflective.shape + (3,)
-    _check_image("truth.reflection_stderr", truth_stderr, shape)
-    _check_image("gbuffer.color_stderr", gbuffer_stderr, shape)
-    at_hit = np.where(oracle.defined[..., None], gbuffer_stderr[oracle.row, oracle.col], 0.0)
-    sigma = np.sqrt(np.square(truth_stderr) + np.square(at_hit))
-    return np.where(gbuffer.reflective, math.sqrt(2.0 / math.pi) * sigma.mean(axis=-1), 0.0)
+    reflective = gbuffer.reflective
+    index = np.flatnonzero(reflective)
+    floor = np.zeros(reflective.size, dtype=np.float64)
+    floor[index] = _noise_floor_at(gbuffer, truth, oracle, lambda image: _take(image, index))
+    return floor.reshape(reflective.shape)
 
 
-def _reflective_noise_floor(gbuffer: GBuffer, truth: Truth, oracle: Oracle, view: "_View") -> np.ndarray:
-    """:func:`noise_floor` on the reflective pixels only, (N,) float64: the same operations."""
+def _take(image, index: np.ndarray) -> np.ndarray:
+    """The pixels ``index`` (flat, row-major) of an (H, W, C) or (H, W) image: (N, C) or (N,)."""
+    image = np.asarray(image)
+    height, width = image.shape[:2]
+    if image.ndim == 3:
+        return np.take(image.reshape(height * width, -1), index, axis=0)
+    return np.take(image.ravel(), index)
+
+
+def _noise_floor_at(gbuffer: GBuffer, truth: Truth, oracle: Oracle, take) -> np.ndarray:
+    """:func:`noise_floor` on the pixels ``take`` picks, (N,) float64."""
     shape = gbuffer.reflective.shape + (3,)
     _check_image("truth.reflection_stderr", truth.reflection_stderr, shape)
     _check_image("gbuffer.color_stderr", gbuffer.color_stderr, shape)
-    truth_stderr = view.take(truth.reflection_stderr).astype(np.float64)
+    truth_stderr = take(truth.reflection_stderr).astype(np.float64)
     gbuffer_stderr = np.asarray(gbuffer.color_stderr, dtype=np.float64)
-    row, col = view.take(oracle.row), view.take(oracle.col)
-    at_hit = np.where(view.take(oracle.defined)[:, None], gbuffer_stderr[row, col], 0.0)
+    row, col = take(oracle.row), take(oracle.col)
+    at_hit = np.where(take(oracle.defined)[:, None], gbuffer_stderr[row, col], 0.0)
     sigma = np.sqrt(np.square(truth_stderr) + np.square(at_hit))
     return math.sqrt(2.0 / math.pi) * sigma.mean(axis=-1)
 
@@ -380,11 +386,7 @@ class _View:
 
     def take(self, image: np.ndarray) -> np.ndarray:
         """The reflective pixels of an (H, W, C) or (H, W) image, (N, C) or (N,)."""
-        height, width = image.shape[:2]
-        # np.take: several times faster than indexing with the same array.
-        if image.ndim == 3:
-            return np.take(image.reshape(height * width, -1), self.index, axis=0)
-        return np.take(image.ravel(), self.index)
+        return _take(image, self.index)  # np.take: several times faster than fancy indexing
 
     def spread(self, values: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
         """(N,) values on the reflective pixels -> (H, W) float32, 0 elsewhere."""
@@ -611,7 +613,7 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         reflection_error[name] = _variant_error(_error_sums(np.where(defined, codes, 0), pixel), data_range)
 
     if "noise" not in view.estimates:
-        view.estimates["noise"] = _reflective_noise_floor(gbuffer, truth, oracles["oracle"], view)
+        view.estimates["noise"] = _noise_floor_at(gbuffer, truth, oracles["oracle"], view.take)
     floor = _noise_floor(view.estimates["noise"], codes)
 
     recovered = {}

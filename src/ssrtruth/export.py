@@ -30,7 +30,7 @@ import numpy as np
 from . import conventions
 from .exceptions import InputError
 
-__all__ = ["EXPORT_KIND", "CAMERA_FORMAT", "export_files", "export_stale", "export_directory", "camera_description",
+__all__ = ["EXPORT_KIND", "CAMERA_FORMAT", "EXPORT_NAMES", "export_files", "export_stale", "export_directory", "camera_description",
            "read_export"]
 
 log = logging.getLogger("ssrtruth")
@@ -39,6 +39,8 @@ log = logging.getLogger("ssrtruth")
 EXPORT_KIND = "gbuffer-export"
 #: ``format`` of ``camera.json``.
 CAMERA_FORMAT = "ssrtruth-camera/1"
+#: Every file name an export may write, in any convention (the names of :func:`export_files`).
+EXPORT_NAMES = (*(f"gbuffer-{name}.exr" for name in conventions.CONVENTIONS), "camera.json", "scene.glb")
 
 _MATRIX_LAYOUT = ("row-major nested lists (m[i][j]: row i, column j) acting on column vectors: "
                   "clip = projection @ view @ [x, y, z, 1]; row-vector engines (Unreal FMatrix, DirectXMath, "
@@ -140,14 +142,6 @@ def camera_description(camera, convention, *, depth: str | None = None, normals:
 
 
 # ---------------------------------------------------------------------- export
-def _check_directory(directory) -> Path:
-    path = Path(directory)
-    if not path.is_dir():
-        raise InputError.for_parameter("directory", path,
-                                       "not a directory (expected the output of `ssrtruth render`)")
-    return path
-
-
 def _export_channels(gbuffer, c, *, depth: str, normals: str) -> dict:
     """Channel name -> (H, W) array of the exported G-buffer."""
     camera = gbuffer.camera
@@ -226,6 +220,8 @@ def export_directory(directory: str | os.PathLike, output: str | os.PathLike, *,
     c = conventions.check_convention(convention)
     depth = conventions.check_depth_kind(depth if depth is not None else c.depth)
     normals = conventions.check_normal_space(normals if normals is not None else c.normals)
+    from .jobs import _check_directory
+
     directory = _check_directory(directory)
     prepare_output_dir(output, create=False)  # fail before the work, not after
     log.info(f"reading {directory}")

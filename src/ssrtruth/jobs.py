@@ -469,7 +469,7 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
     metadata = render_metadata(gbuffer, truth, metadata)
     # One publish for the whole command: a run killed at any stage leaves the directory as it was.
     with publication(output, "run") as out:
-        write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata, out=out)
+        write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata, out=out, ready=True)
         fallbacks = fallback_layers(gbuffer, cubemap)
         traces = {}
         for method in methods:

@@ -235,16 +235,21 @@ def _sysconf_available() -> int | None:
         return None
 
 
-def _resident_bytes() -> int:
-    """This process's resident set size now (``VmRSS``; 0 where unknown)."""
+def status_kib(field: str) -> int:
+    """A field of ``/proc/self/status`` in KiB (``VmRSS``, ``VmHWM``); 0 where unknown (not Linux)."""
     try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) * 1024
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1])
     except (OSError, ValueError, IndexError):
         pass
     return 0
+
+
+def _resident_bytes() -> int:
+    """This process's resident set size now (``VmRSS``; 0 where unknown)."""
+    return status_kib("VmRSS") * 1024
 
 
 def available_memory() -> int | None:

@@ -108,11 +108,9 @@ def stale_outputs(command: str) -> list[str]:
     every_trace = [name for method in METHODS for name in trace_files(method)]
     every_report = list(report_files(METHODS))
     if command in ("render", "run"):
-        from .conventions import CONVENTIONS
-        from .export import export_files
+        from .export import EXPORT_NAMES
 
-        every_export = list(dict.fromkeys(name for c in CONVENTIONS for name in export_files(c)))
-        return every_trace + every_report + every_export
+        return every_trace + every_report + list(EXPORT_NAMES)
     if command in ("trace", "compare"):
         return every_report
     if command == "raster":
@@ -137,14 +135,15 @@ def _into(out, directory, command: str):
 
 
 def write_ground_truth(directory: str | os.PathLike, gbuffer: GBuffer, truth: Truth, cubemap: Cubemap, *,
-                       metadata: dict | None = None, out: OutputSet | None = None) -> list[Path]:
+                       metadata: dict | None = None, out: OutputSet | None = None, ready: bool = False) -> list[Path]:
     """Write ``gbuffer.exr``, ``truth.exr``, ``cubemap.exr`` and previews into ``directory``.
 
     Files appear only once all of them were written (see :class:`OutputSet`),
     together with the rest of ``out`` when given (one publish per command);
     on their own they make the directory's earlier traces and reports stale
     (:func:`stale_outputs`). Preview PNGs share one exposure; the headers are
-    :func:`render_metadata` of ``metadata``. Every EXR header carries the
+    :func:`render_metadata` of ``metadata`` (``metadata`` itself with ``ready``:
+    the caller made them with :func:`render_metadata` already). Every EXR header carries the
     camera and the shape names; nothing in them changes from one run to the
     next.
 
@@ -153,7 +152,7 @@ def write_ground_truth(directory: str | os.PathLike, gbuffer: GBuffer, truth: Tr
     list of Path
         The files written (or to be written with ``out``), in order.
     """
-    meta = render_metadata(gbuffer, truth, metadata)
+    meta = metadata if ready else render_metadata(gbuffer, truth, metadata)
     exposure = meta["preview_exposure"]
     with _into(out, directory, "render") as into:
         first = len(into.planned)

@@ -648,8 +648,9 @@ def _script_json(value) -> str:
     return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
+@functools.lru_cache(maxsize=1)
 def _viewer_script() -> str:
-    """The viewer's script, ``templates/viewer.js`` of the package."""
+    """The viewer's script, ``templates/viewer.js`` of the package (read once per process)."""
     from importlib.resources import files
 
     text = files("ssrtruth").joinpath("templates", "viewer.js").read_text(encoding="utf-8")

@@ -20,7 +20,7 @@ from ssrtruth.buffers import GBuffer
 from ssrtruth.ssr_params import HIZ_CROSS_EPSILON, SSRParams
 from ssrtruth.vocabulary import EndReason
 
-from . import empty_outputs, hit_outputs, ray_setup
+from . import empty_outputs, hit_outputs, occluding_depth, ray_setup
 from .pyramid import flatten_pyramid, min_depth_pyramid
 
 __all__ = ["march"]
@@ -65,7 +65,7 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "hiz") -> dict:
     cell_inverse = Float(np.exp2(-np.arange(levels)).astype(np.float32))
     ndc = params.depth == "ndc"
     if ndc:
-        window = Float(np.where(gbuffer.valid, gbuffer.depth, np.inf).astype(np.float32).ravel())
+        window = occluding_depth(xp, gbuffer, "ndc")
 
     p, end, usable = ray.origin, ray.end, ray.usable
     max_steps = dr.opaque(UInt32, params.max_steps)
