@@ -1,6 +1,6 @@
 # Two commands do all the set-up on a fresh machine:
 #   make run    install everything, then run the main job (render, trace, compare, report) on the default scene
-#   make test   install everything, then run the test suite (pytest-xdist, one worker per core)
+#   make test   install everything (the ray and video extras too, so their tests run), then run the test suite
 # and `make test-fast` runs the numpy-only tests (no Mitsuba, no GL, no assets, nothing slow; < 30 s),
 # `make test-fuzz` the 10,000-case property-based fuzz run (hypothesis; a few minutes).
 PYTHON ?= python3
@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml tools/ensure-system-libs.sh
 	bash tools/ensure-system-libs.sh
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[test,ray,video]'
 	touch $@
 
 run: setup

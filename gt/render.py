@@ -19,7 +19,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import numpy as np
@@ -107,8 +107,15 @@ class RenderStats:
     #: Upper bound of the shading rays: per shaded hit, one shadow ray per delta light, and per sample one
     #: shadow ray per non-delta emitter plus one BSDF ray (lights facing away trace none).
     shadow_rays: int = 0
+    #: The glossy truth (:mod:`ssrtruth.gt.glossy`): its pixels, lobe samples per pixel, lobe rays traced,
+    #: their shading rays (counted as ``shadow_rays`` counts them, and included there) and seconds.
+    glossy_pixels: int = 0
+    glossy_samples: int = 0
+    glossy_rays: int = 0
+    glossy_shadow_rays: int = 0
     seconds_views: float = 0.0
     seconds_cubemap: float = 0.0
+    seconds_glossy: float = 0.0
 
 
 # --------------------------------------------------------------------- kernels
@@ -310,6 +317,53 @@ def _facing(dr, si, towards):
     return si.sh_frame.n * sign
 
 
+class _KernelCamera:
+    """:class:`Camera`'s kernel-side formulas with the camera's numbers as opaque Dr.Jit scalars.
+
+    Python floats are baked into a Dr.Jit kernel as literals, so each new camera pose compiled the whole
+    G-buffer and truth kernel again (2-2.5 s on 2 cores, a camera path's every frame); opaque scalars are
+    inputs of the kernel, so one compiled kernel serves every pose. Each constant is formed in float64 as
+    :class:`Camera`'s formulas form it and rounded once, as the literal was.
+    """
+
+    def __init__(self, dr, Float, camera: Camera):
+        def opaque(value):
+            return dr.opaque(Float, float(value))
+
+        self.width, self.height = camera.width, camera.height
+        m = camera.camera_to_world
+        self._rotation = [[opaque(m[i, j]) for j in range(3)] for i in range(3)]
+        self.eye = [opaque(v) for v in m[:3, 3]]
+        self.near, self.far = opaque(camera.near), opaque(camera.far)
+        tan_half = math.tan(math.radians(camera.fov_y) / 2.0)
+        self._tan_x, self._tan_y = opaque(tan_half * (camera.width / camera.height)), opaque(tan_half)
+        n, f = camera.near, camera.far
+        self._depth_a, self._depth_b = opaque((f + n) / (f - n)), opaque(2.0 * f * n / (f - n))
+        self._sqrt = dr.sqrt
+
+    def ray_direction(self, px, py):
+        """As :func:`ssrtruth.camera.pixel_ray_directions`."""
+        dx = (px * (2.0 / self.width) - 1.0) * self._tan_x
+        dy = (1.0 - py * (2.0 / self.height)) * self._tan_y
+        inverse_length = 1.0 / self._sqrt(dx * dx + dy * dy + 1.0)
+        return dx * inverse_length, dy * inverse_length, -inverse_length
+
+    def rotate_to_world(self, x, y, z):
+        m = self._rotation
+        return tuple(m[i][0] * x + m[i][1] * y + m[i][2] * z for i in range(3))
+
+    def rotate_to_view(self, x, y, z):
+        m = self._rotation
+        return tuple(m[0][i] * x + m[1][i] * y + m[2][i] * z for i in range(3))
+
+    def point_to_view(self, x, y, z):
+        e = self.eye
+        return self.rotate_to_view(x - e[0], y - e[1], z - e[2])
+
+    def window_depth(self, z_view):
+        return (self._depth_a + self._depth_b / z_view) * 0.5 + 0.5
+
+
 # ---------------------------------------------------------------- public API
 def camera_for(scene: Scene, view: str | None = None, size: tuple[int, int] | None = None) -> Camera:
     """The :class:`Camera` of a view, its far plane clipped to the scene's extent."""
@@ -340,19 +394,27 @@ def _as_scene(scene) -> Scene:
 
 def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int, int] | None = None,
                  mirror: Sequence[str] | None = None, shading: ShadingOptions | None = None,
-                 stats: RenderStats | None = None) -> tuple[GBuffer, Truth]:
-    """The G-buffer and the mirror-reflection truth of one view (see :func:`render`).
+                 stats: RenderStats | None = None, glossy_samples: int | None = None,
+                 glossy: bool = True) -> tuple[GBuffer, Truth]:
+    """The G-buffer and the truth of one view (see :func:`render`).
 
     One Dr.Jit kernel computes every output from the pixel index: pixel rays
     and view-space quantities through the :class:`Camera` formulas, hits and
     shading through Mitsuba. 3-vectors are raveled pixel-major (``x0 y0 z0
     x1 ...``) so that the numpy images are views of Dr.Jit's memory, not copies.
+    Where rough reflective pixels are in view (and ``glossy``), a second kernel
+    integrates their lobes (:func:`ssrtruth.gt.glossy.lobe_integral`) and the
+    truth gets its glossy layers (:func:`render`, ``glossy_samples``).
     """
     import drjit as dr
     import mitsuba as mi
 
     scene = _as_scene(scene)
     shading = shading or ShadingOptions()
+    if glossy_samples is not None:
+        from .glossy import check_glossy_samples
+
+        glossy_samples = check_glossy_samples(glossy_samples)
     camera = camera_for(scene, view, size)
     view_name = view or scene.default_view
     mirror = list(mirror or ()) + list(scene.mirror)
@@ -363,24 +425,25 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
     shader = _Shader(scene, materials, shading, n)
     zero3 = mi.Color3f(0.0)
 
+    kernel = _KernelCamera(dr, mi.Float, camera)  # one compiled kernel for every pose
     # Pixel rays, from the near plane (geometry nearer than it is clipped, as in GL).
     pixel = dr.arange(mi.UInt32, n)
     px = mi.Float(pixel % w) + 0.5
     py = mi.Float(pixel // w) + 0.5
-    dir_view = mi.Vector3f(*camera.ray_direction(px, py))
-    world_dir = mi.Vector3f(*camera.rotate_to_world(dir_view.x, dir_view.y, dir_view.z))
-    near_distance = camera.near / -dir_view.z
-    eye = mi.Point3f(*(float(v) for v in camera.eye))
+    dir_view = mi.Vector3f(*kernel.ray_direction(px, py))
+    world_dir = mi.Vector3f(*kernel.rotate_to_world(dir_view.x, dir_view.y, dir_view.z))
+    near_distance = kernel.near / -dir_view.z
+    eye = mi.Point3f(*kernel.eye)
     ray = mi.Ray3f(eye + world_dir * near_distance, world_dir)
 
     si = scene.mitsuba.ray_intersect(ray, ray_flags=_ray_flags(mi), coherent=True)
-    valid = si.is_valid() & (si.t <= camera.far / -dir_view.z - near_distance)
-    distance = dr.select(valid, near_distance + si.t, camera.far / -dir_view.z)
+    valid = si.is_valid() & (si.t <= kernel.far / -dir_view.z - near_distance)
+    distance = dr.select(valid, near_distance + si.t, kernel.far / -dir_view.z)
     position = dir_view * distance
-    depth = dr.select(valid, camera.window_depth(position.z), 1.0)
-    linear_depth = dr.select(valid, -position.z, camera.far)
+    depth = dr.select(valid, kernel.window_depth(position.z), 1.0)
+    linear_depth = dr.select(valid, -position.z, kernel.far)
     n_world = _facing(dr, si, -ray.d)
-    normal = dr.select(valid, mi.Vector3f(*camera.rotate_to_view(n_world.x, n_world.y, n_world.z)), zero3)
+    normal = dr.select(valid, mi.Vector3f(*kernel.rotate_to_view(n_world.x, n_world.y, n_world.z)), zero3)
     index = shader.shape_index(si, valid)
     known = valid & (index != 0xFFFFFFFF)
     shape_id = dr.select(known, mi.Int32(index), NO_SHAPE)
@@ -399,12 +462,12 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
     escaped = reflective & ~si2.is_valid()
     reflection, reflection_stderr = shader.radiance(si2, hit)
     reflection = dr.select(hit, reflection, shader.environment(mirror_ray.d, escaped))
-    hit_position = dr.select(hit, mi.Vector3f(*camera.point_to_view(si2.p.x, si2.p.y, si2.p.z)), zero3)
+    hit_position = dr.select(hit, mi.Vector3f(*kernel.point_to_view(si2.p.x, si2.p.y, si2.p.z)), zero3)
     hn_world = _facing(dr, si2, -mirror_ray.d)
-    hit_normal = dr.select(hit, mi.Vector3f(*camera.rotate_to_view(hn_world.x, hn_world.y, hn_world.z)), zero3)
+    hit_normal = dr.select(hit, mi.Vector3f(*kernel.rotate_to_view(hn_world.x, hn_world.y, hn_world.z)), zero3)
     # The face's own normal decides which side the mirror ray hit (shading normals bend on smooth meshes).
     gn_world = si2.n * dr.select(dr.dot(si2.n, -mirror_ray.d) >= 0, 1.0, -1.0)
-    hit_geometric_normal = dr.select(hit, mi.Vector3f(*camera.rotate_to_view(gn_world.x, gn_world.y, gn_world.z)),
+    hit_geometric_normal = dr.select(hit, mi.Vector3f(*kernel.rotate_to_view(gn_world.x, gn_world.y, gn_world.z)),
                                      zero3)
     hit_distance = dr.select(hit, si2.t, dr.inf)
     hit_index = shader.shape_index(si2, hit)
@@ -452,7 +515,53 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
         hits = int(np.count_nonzero(gbuffer.valid)) + int(np.count_nonzero(truth.hit))
         stats.shadow_rays += hits * rays_per_hit
         stats.seconds_views = time.perf_counter() - t0
+    if glossy:
+        truth = _glossy_truth(scene, camera, materials, gbuffer, truth, glossy_samples, shading, stats)
     return gbuffer, truth
+
+
+def _glossy_truth(scene, camera, materials, gbuffer: GBuffer, truth: Truth, glossy_samples, shading, stats):
+    """``truth`` with its glossy layers where rough reflective pixels are in view, else ``truth`` itself.
+
+    On mirror pixels the glossy layers repeat the mirror ray's reflection and standard error, and the
+    lobe shares are its category (one sample, share 1), as on the rare rough pixels none of whose lobe
+    samples was valid (all below the horizon); the composite changes on the other rough pixels only.
+    """
+    from ssrtruth.categories import truth_categories
+
+    from .glossy import DEFAULT_GLOSSY_SAMPLES, lobe_integral
+
+    rough = gbuffer.reflective & (gbuffer.roughness > 0)
+    if not rough.any():
+        if glossy_samples is not None:
+            _log.warning(f"glossy samples {glossy_samples}: no rough reflective surface in view; "
+                         "the truth is the mirror ray")
+        return truth
+    count = DEFAULT_GLOSSY_SAMPLES if glossy_samples is None else glossy_samples
+    alphas = gbuffer.roughness[rough]
+    _log.info(f"glossy truth: {int(rough.sum())} rough reflective pixels (alpha {alphas.min():.3g}-"
+              f"{alphas.max():.3g}), {count} lobe samples each")
+    t0 = time.perf_counter()
+    lobe = lobe_integral(scene, camera, materials, gbuffer, glossy_samples=count, shading=shading)
+    # A lobe without one valid sample (all below the horizon: grazing views) keeps the mirror ray.
+    rough &= lobe.shares.sum(axis=-1) > 0
+    glossy = np.where(rough[..., None], lobe.reflection, truth.reflection)
+    glossy_stderr = np.where(rough[..., None], lobe.reflection_stderr, truth.reflection_stderr)
+    categories = truth_categories(gbuffer, truth)
+    mirror_shares = (categories[..., None] == np.arange(1, 6, dtype=np.uint8)).astype(np.float32)
+    shares = np.where(rough[..., None], lobe.shares, mirror_shares)
+    composite_image = truth.composite.copy()
+    # Only the rough pixels change: the mirror pixels keep the kernel's values bit for bit.
+    composite_image[rough] = composite(gbuffer.color[rough], glossy[rough], truth.fresnel[rough], True)
+    if stats is not None:
+        stats.glossy_pixels = int(lobe.mask.sum())
+        stats.glossy_samples = count
+        stats.glossy_rays = lobe.lobe_rays
+        stats.glossy_shadow_rays = lobe.hits * lobe.shadow_rays_per_hit
+        stats.shadow_rays += stats.glossy_shadow_rays
+        stats.seconds_glossy = time.perf_counter() - t0
+    return replace(truth, composite=composite_image, glossy=glossy, glossy_stderr=glossy_stderr,
+                   lobe_shares=shares)
 
 
 def _shape_area_normal(mi, shape, samples: int = 4096) -> tuple[np.ndarray, float]:
@@ -555,7 +664,8 @@ def render_cubemap(scene: Scene | str, *, probe=None, proxy=None, resolution: in
 
 def render(scene: Scene | str, *, view: str | None = None, size: tuple[int, int] | None = None,
            mirror: Sequence[str] | None = None, probe=None, proxy=None, cubemap_size: int = 256,
-           shading: ShadingOptions | None = None, stats: RenderStats | None = None) -> tuple[GBuffer, Truth, Cubemap]:
+           shading: ShadingOptions | None = None, stats: RenderStats | None = None,
+           glossy_samples: int | None = None, glossy: bool = True) -> tuple[GBuffer, Truth, Cubemap]:
     """Render the ground truth of one view.
 
     Parameters
@@ -572,6 +682,16 @@ def render(scene: Scene | str, *, view: str | None = None, size: tuple[int, int]
     probe, proxy, cubemap_size
         See :func:`render_cubemap`.
     shading : ShadingOptions, optional
+    glossy_samples : int, optional
+        Lobe samples per rough reflective pixel (roughness > 0), 1-4096, of
+        the glossy truth (:mod:`ssrtruth.gt.glossy`): the truth's ``glossy``,
+        ``glossy_stderr`` and ``lobe_shares`` layers, and a composite that uses
+        ``glossy`` on those pixels. Default:
+        :data:`ssrtruth.gt.glossy.DEFAULT_GLOSSY_SAMPLES` where such pixels are
+        in view (logged), none where there are none (a count given for a view
+        without them is a logged warning). Mirror pixels keep the exact ray.
+    glossy : bool
+        False: the mirror ray only, even on rough surfaces (no glossy layers).
 
     Progress is logged (``logging``, logger ``ssrtruth``) before each long step.
 
@@ -585,12 +705,13 @@ def render(scene: Scene | str, *, view: str | None = None, size: tuple[int, int]
     ------
     InputError
         Unknown view, bad size, a mirror glob matching nothing, no reflective
-        surface in view.
+        surface in view, ``glossy_samples`` outside 1-4096.
     """
     scene = _as_scene(scene)
     camera = camera_for(scene, view, size)
     _log.info(f"tracing G-buffer and mirror rays ({camera.width}x{camera.height})")
-    gbuffer, truth = render_views(scene, view=view, size=size, mirror=mirror, shading=shading, stats=stats)
+    gbuffer, truth = render_views(scene, view=view, size=size, mirror=mirror, shading=shading, stats=stats,
+                                  glossy_samples=glossy_samples, glossy=glossy)
     _log.info(f"rendering cubemap ({cubemap_size}x{cubemap_size} x 6)")
     cubemap = render_cubemap(scene, probe=probe, proxy=proxy, resolution=cubemap_size, mirror=mirror,
                              shading=shading, stats=stats)

@@ -22,13 +22,16 @@ class RasterResult:
     gbuffer : GBuffer
         The rasterized G-buffer, read back (rows top to bottom).
     traces : dict of str -> ssrtruth.buffers.Trace
-        The GLSL SSR result of each method.
+        The GLSL SSR result of each method, then of each user shader (by its name).
     composites, reflections : dict of str -> (H, W, 3) float32
         The composite and reflection layer of ``variant`` for each method.
     timings : dict of str -> list of float
         Milliseconds of every frame by pass: ``gbuffer``, ``resolve``,
         ``pyramid-<method>`` (the min-depth pyramid of methods that read one:
-        ``hiz``), ``ssr-<method>`` (the march), ``composite-<method>``.
+        ``hiz``), ``ssr-<method>`` (the march; with a glossy mode all its passes:
+        the normal mask, for ``mip`` the colour pyramid and the fetch, for
+        ``stochastic`` the K sample, march and accumulation passes and the
+        resolve; a user shader's own pass alone), ``composite-<method>``.
     renderer : str
         The GL renderer string (``llvmpipe ...`` or the GPU).
     clock : str
@@ -48,6 +51,8 @@ class RasterResult:
     warnings: list = field(default_factory=list)
     shadows: bool = True
     shadow_map_ms: float = 0.0  #: rendering the shadow atlas, once per scene (static lights)
+    #: Each user shader's :meth:`~ssrtruth.raster.ssr.UserShader.describe` (file, SHA-256, outputs) by name.
+    shaders: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
         """Median and p90 per pass, and frame time and frames per second per method."""
@@ -72,7 +77,7 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
              methods: Sequence[str] = ("screen", "view"), params=None, depth_bits: int = 24, frames: int = 1,
              cubemap: Cubemap | None = None, cubemap_size: int = 128, variant: str = "ssr+pccm",
              blend_mode: str = "fade", blur: float = 0.0, mirror: Sequence[str] | None = None,
-             shadows: bool = True, ctx=None) -> RasterResult:
+             shadows: bool = True, shaders: Sequence = (), ctx=None) -> RasterResult:
     """Render a view as a game would: G-buffer, SSR for each method, composite.
 
     Parameters
@@ -82,9 +87,12 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
     view, size
         As for :func:`ssrtruth.gt.render`.
     methods : sequence of str
-        Names of :data:`ssrtruth.vocabulary.METHODS` with a GLSL pass.
+        Names of :data:`ssrtruth.vocabulary.METHODS` with a GLSL pass (may be
+        empty when ``shaders`` are given).
     params : SSRParams, optional
-        Shared by both methods (defaults as the Dr.Jit kernels).
+        Shared by every method and shader (defaults as the Dr.Jit kernels); its
+        glossy mode (``glossy``) applies to the methods
+        (:func:`ssrtruth.raster.ssr.glossy_pass`), not to user shaders.
     depth_bits : {16, 24, 32}
     frames : int
         Frames rendered and timed (the last one is read back).
@@ -94,13 +102,19 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
         Which of :data:`ssrtruth.vocabulary.VARIANTS` the composite shows.
     shadows : bool
         Shade the G-buffer with shadow maps (rendered once; ``shadow_map_ms``).
+    shaders : sequence of ssrtruth.raster.ssr.UserShader
+        Users' SSR shaders (:func:`~ssrtruth.raster.ssr.load_user_shader`), run
+        after the methods, timed and composited like them under their names.
+        Compiled before the scene is loaded, so a broken one fails at once.
     ctx : moderngl.Context, optional
         Default: a new headless context, released on return.
 
     Raises
     ------
     InputError
-        Bad parameters; :class:`~ssrtruth.raster.RasterError` for GL problems.
+        Bad parameters; a user shader that does not compile, breaks the
+        interface, or claims hits it cannot have (one line naming the file);
+        :class:`~ssrtruth.raster.RasterError` for GL problems.
     """
     from ssrtruth import gt
     from ssrtruth.ssr_params import SSRParams
@@ -111,15 +125,24 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
     from .gbuffer import GBufferPass, read_gbuffer
     from .pyramid import pyramid_pass, uses_pyramid
     from ssrtruth.gt.drawables import raster_scene
-    from .ssr import read_trace, ssr_pass
+    from .ssr import check_user_trace, read_trace, ssr_pass, user_ssr_pass
 
     if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or not 1 <= frames <= 10000:
         raise InputError.for_parameter("frames", frames, "must be an integer between 1 and 10000")
-    methods = check_methods(methods)
+    shaders = list(shaders)
+    methods = check_methods(methods) if (methods or not shaders) else []
+    names = [shader.name for shader in shaders]
+    for name in names:
+        if name in methods or names.count(name) > 1:
+            raise InputError.for_parameter("shaders", name, "two results of this name: give each shader its own")
     check_variant(variant)
     owned = ctx is None
     ctx = ctx or create_context()  # before the long work: no GL, no point
     try:
+        from .ssr import compile_user_shader
+
+        for shader in shaders:  # compile errors before the scene and the cubemap
+            compile_user_shader(ctx, shader)
         loaded = scene if isinstance(scene, gt.Scene) else gt.load_scene(scene)
         camera = gt.camera_for(loaded, view, size)
         params = params or SSRParams()
@@ -155,13 +178,23 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
                                                                timer=record, timer_name=f"composite-{method}")
                     if frame == frames:  # the last frame is read back
                         outputs[method] = (read_trace(traced), *read_composite(composite_textures))
+                for shader in shaders:
+                    traced = user_ssr_pass(ctx, textures, shader, params=params, timer=record,
+                                           timer_name=f"ssr-{shader.name}")
+                    composite_textures = composite_pass.render(textures, traced, cube_texture, cubemap,
+                                                               variant=variant, blend_mode=blend_mode, blur=blur,
+                                                               timer=record, timer_name=f"composite-{shader.name}")
+                    if frame == frames:  # the adapter pass cleared the pixels that are not reflective
+                        user_trace = check_user_trace(read_trace(traced), shader)
+                        outputs[shader.name] = (user_trace, *read_composite(composite_textures))
             result_gbuffer = read_gbuffer(textures, loaded.shape_names)
             return RasterResult(gbuffer=result_gbuffer, traces={m: o[0] for m, o in outputs.items()},
                                 composites={m: o[1] for m, o in outputs.items()},
                                 reflections={m: o[2] for m, o in outputs.items()}, timings=dict(timer.samples),
                                 renderer=renderer(ctx), clock=timer.clock, depth_bits=depth_bits, frames=frames,
                                 variant=variant, warnings=list(drawn.warnings), shadows=shadows,
-                                shadow_map_ms=gbuffer_pass.shadow_milliseconds)
+                                shadow_map_ms=gbuffer_pass.shadow_milliseconds,
+                                shaders={shader.name: shader.describe() for shader in shaders})
         finally:
             cube_texture.release()
             gbuffer_pass.release()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import re
 from functools import lru_cache
 from importlib import resources
@@ -10,7 +11,7 @@ import numpy as np
 
 from .context import RasterError
 
-__all__ = ["shader_source", "program", "set_uniforms", "fullscreen_pass"]
+__all__ = ["shader_source", "program", "source_program", "compiler_error_line", "set_uniforms", "fullscreen_pass"]
 
 
 _INCLUDE = re.compile(r'^[ \t]*#include[ \t]+"([^"]+)\.glsl"[ \t]*$', re.MULTILINE)
@@ -68,6 +69,56 @@ def _first_error_line(log: str) -> str:
     return lines[0] if lines else "no log"
 
 
+#: Where a compiler message starts with its position: Mesa's ``0:12(5): `` and NVIDIA's ``0(12) : ``.
+_MESA_POSITION = re.compile(r"^\d+:(\d+)\((\d+)\):\s*")
+_NVIDIA_POSITION = re.compile(r"^\d+\((\d+)\)\s*:\s*")
+
+
+def compiler_error_line(log) -> str:
+    """The first error of a GLSL compiler or linker log, in one line, its position
+    written ``line L, column C: `` (Mesa) or ``line L: `` (NVIDIA) instead of the
+    driver's source-string prefix."""
+    line = _first_error_line(log)
+    line = _MESA_POSITION.sub(lambda m: f"line {m.group(1)}, column {m.group(2)}: ", line, count=1)
+    line = _NVIDIA_POSITION.sub(lambda m: f"line {m.group(1)}: ", line, count=1)
+    return " ".join(line.split())
+
+
+def _cache(ctx) -> dict:
+    if not isinstance(ctx.extra, dict):
+        ctx.extra = {}
+    return ctx.extra.setdefault("ssrtruth.programs", {})
+
+
+def source_program(ctx, vertex: str, fragment_source: str, *, parameter: str, value):
+    """The linked program of one of our vertex shaders and a fragment shader given as
+    text (a user's), cached in ``ctx.extra`` by the text's SHA-256.
+
+    Parameters
+    ----------
+    vertex : str
+        Shader name (file ``raster/shaders/<name>.glsl``).
+    fragment_source : str
+        The GLSL text, compiled as it is (no includes, no defines).
+    parameter, value
+        What a compile error names (e.g. ``"shader"`` and the file's path).
+
+    Raises
+    ------
+    RasterError
+        ``<parameter> <value>: does not compile: <first error of the log>``, one line.
+    """
+    key = ("source", vertex, hashlib.sha256(fragment_source.encode()).hexdigest())
+    cache = _cache(ctx)
+    if key not in cache:
+        try:
+            cache[key] = ctx.program(vertex_shader=shader_source(vertex), fragment_shader=fragment_source)
+        except Exception as exc:  # moderngl.Error carries the compiler log
+            raise RasterError.for_parameter(parameter, value,
+                                            f"does not compile: {compiler_error_line(exc)}") from None
+    return cache[key]
+
+
 def program(ctx, vertex: str, fragment: str, *, defines: dict | None = None):
     """The linked program of two shaders, cached in ``ctx.extra``.
 
@@ -85,10 +136,7 @@ def program(ctx, vertex: str, fragment: str, *, defines: dict | None = None):
     """
     defines = dict(defines or {})
     key = ("program", vertex, fragment, tuple(sorted(defines.items())))
-    cache = ctx.extra.setdefault("ssrtruth.programs", {}) if isinstance(ctx.extra, dict) else None
-    if cache is None:
-        ctx.extra = {}
-        cache = ctx.extra.setdefault("ssrtruth.programs", {})
+    cache = _cache(ctx)
     if key in cache:
         return cache[key]
     try:

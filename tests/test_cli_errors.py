@@ -147,7 +147,7 @@ def test_scenes_lists_bundled_scenes_and_views(capsys):
     assert code == 0, err
     assert "mirror-sphere (default):" in out
     assert "views: nave, aisle (default nave)" in out
-    assert sum(1 for line in out.splitlines() if not line.startswith(" ")) == 5
+    assert sum(1 for line in out.splitlines() if not line.startswith(" ")) == 6  # six bundled scenes
 
 
 @pytest.mark.mitsuba  # the CLI loads the scene with Mitsuba

@@ -287,3 +287,29 @@ def test_image_size_reads_the_header_only_and_refuses_non_exr(tmp_path):
         exr.image_size(tmp_path / "junk.exr")
     with pytest.raises(InputError, match="file not found"):
         exr.image_size(tmp_path / "none.exr")
+
+
+# ------------------------------------------------------- freed memory given back
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc_trim; elsewhere a no-op")
+def test_trim_heap_gives_freed_heap_pages_back():
+    """Arrays freed in a worker thread's heap stay resident until :func:`memory.trim_heap`: in a fresh
+    process, 40 arrays of 8 MB (under glibc's dynamic mmap threshold once one was freed) made and
+    freed on a thread, and trim_heap gives at least 50 MB back (measured: 118 MB of 146 MB resident,
+    three runs on the 2-core machine of memory.PROVENANCE; glibc trims the rest, at the heaps' tops,
+    by itself)."""
+    code = ("import threading, numpy as np\nfrom ssrtruth import memory\n"
+            "def rss(): return memory.status_kib('VmRSS') * 1024\n"
+            "np.ones(2**20)  # one mmapped 8 MB array freed: the threshold rises above 8 MB\n"
+            "def work():\n    kept = [np.ones(2**20) for _ in range(40)]\n    del kept\n"
+            "thread = threading.Thread(target=work); thread.start(); thread.join()\n"
+            "before = rss(); memory.trim_heap(); print(before, rss())\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    before, after = map(int, done.stdout.split())
+    assert before - after >= 50e6, (before, after)
+
+
+def test_release_memory_trims_the_heap(monkeypatch):
+    calls = []
+    monkeypatch.setattr(memory, "trim_heap", lambda: calls.append(1))
+    memory.release_memory()
+    assert calls == [1]

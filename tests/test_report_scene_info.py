@@ -46,14 +46,15 @@ def test_roughness_summary_counts_glossy_pixels_and_their_range(glossy):
     assert SceneSummary.from_dict(summary.to_dict()) == summary
 
 
-def test_html_shows_roughness_and_says_the_truth_stays_the_mirror_ray(glossy, tmp_path):
+def test_html_shows_roughness_and_says_which_truth_it_is(glossy, tmp_path):
     scene, gbuffer = glossy
     summary = report.scene_summary(gbuffer, ground_truth_metadata(scene, "front"))
     out = tmp_path / "report.html"
     report.write_html(out, minimal_report(**summary.to_dict()), {})
     text = out.read_text(encoding="utf-8")
     assert "Reflective surfaces and roughness" in text
-    assert markupsafe.escape(report.GLOSSY_TRUTH_NOTE) in text and 'class="note glossy"' in text
+    # A report without a shading record of the glossy truth: the mirror-ray note.
+    assert markupsafe.escape(report.MIRROR_TRUTH_NOTE) in text and 'class="note glossy"' in text
     assert f"<td>{summary.roughness.glossy} <span" in text
     assert f"{FLOOR_ALPHA:.3g} / " in text and f" / {BALL_ALPHA:.3g}" in text  # min / median / max
     assert "None: the scene file states its camera" in text
@@ -74,7 +75,7 @@ def test_html_lists_the_loaders_defaults_of_a_mesh_file(gt, tmp_path):
     assert "Loader defaults" in text
     for line in scene.defaults:
         assert f"<li>{markupsafe.escape(line)}</li>" in text
-    assert markupsafe.escape(report.GLOSSY_TRUTH_NOTE) in text and 'class="note glossy"' not in text
+    assert markupsafe.escape(report.MIRROR_TRUTH_NOTE) in text and 'class="note glossy"' not in text
 
 
 def test_no_scene_section_without_scene_information(tmp_path):

@@ -15,13 +15,14 @@ def bundled(gt):
     return gt.bundled_scenes()
 
 
-def test_catalogue_lists_five_scenes_with_a_default(gt):
+def test_catalogue_lists_six_scenes_with_a_default(gt):
     scenes = gt.bundled_scenes()
-    assert set(scenes) == {"mirror-sphere", "cornell-mirror", "atrium", "table-room", "nave"}
+    assert set(scenes) == {"mirror-sphere", "cornell-mirror", "atrium", "table-room", "nave", "glossy-strips"}
     assert gt.default_scene_name() in scenes
 
 
-@pytest.mark.parametrize("name", ["mirror-sphere", "cornell-mirror", "atrium", "table-room", "nave"])
+@pytest.mark.parametrize("name", ["mirror-sphere", "cornell-mirror", "atrium", "table-room", "nave",
+                                  "glossy-strips"])
 def test_every_view_has_mirror_pixels_hits_and_escapes(render_cache, name):
     scene = render_cache.scene(name)
     assert len(scene.views) >= 2

@@ -374,3 +374,103 @@ def test_fast_then_perceptual_calls_on_one_shared_view():
     full, _, _ = errors.compare(gbuffer, truth, trace, cubemap, shared=shared)
     assert full.to_dict() == errors.compare(gbuffer, truth, trace, cubemap)[0].to_dict()
     assert {v: m.psnr for v, m in full.composite.items()} == {v: m.psnr for v, m in fast.composite.items()}
+
+
+def test_pixel_errors_in_blocks_equal_one_block(monkeypatch):
+    """compare takes its per-pixel errors in blocks of errors._BLOCK pixels (temporaries of one
+    block, not of the image): blocks of 7 pixels, with a last partial block, give every number and
+    layer of one block holding all of them."""
+    gbuffer, truth, cubemap = make_view(seed=21)
+    traces = [make_trace(gbuffer, truth, method="screen", seed=22), make_trace(gbuffer, truth, method="view", seed=23)]
+    assert int(gbuffer.reflective.sum()) % 7 != 0  # a partial last block
+
+    def compared(block):
+        monkeypatch.setattr(errors, "_BLOCK", block)
+        shared = {}
+        return [errors.compare(gbuffer, truth, t, cubemap, exposure=0.7, shared=shared) for t in traces]
+
+    whole, blocks = compared(W * H), compared(7)
+    for (metrics, classes, layers), (expected, expected_classes, expected_layers) in zip(blocks, whole):
+        assert metrics.to_dict() == expected.to_dict()
+        for kind in ("reflection", "composite", "oracle", "error"):
+            for name, image in layers[kind].items():
+                np.testing.assert_array_equal(image, expected_layers[kind][name])
+
+
+def test_pixel_errors_are_the_whole_array_formulas():
+    """Each per-pixel error of errors._pixel_errors, taken in blocks, is the formula on the whole
+    (N, 3) arrays at once, bit for bit (the error map value is the mean over RGB)."""
+    gbuffer, truth, cubemap = make_view(seed=24)
+    view = errors._View(gbuffer, truth, 0.7)
+    rng = np.random.default_rng(25)
+    reflection = rng.uniform(0, 3, view.reference.shape).astype(np.float32)
+    reflection[0] = [np.nan, np.inf, -np.inf]  # the tone map's non-finite values, in one block only
+    composite = rng.uniform(0, 3, view.reference.shape).astype(np.float32)
+    old_block, errors._BLOCK = errors._BLOCK, 5
+    try:
+        pixel = errors._pixel_errors(reflection, composite, view)
+    finally:
+        errors._BLOCK = old_block
+    difference = reflection.astype(np.float64) - view.reference
+    shown = images.tonemap(composite, exposure=0.7)
+    expected = {"absolute": np.abs(difference).sum(axis=1), "squared": np.square(difference).sum(axis=1),
+                "fresnel": (view.fresnel * np.abs(difference)).sum(axis=1),
+                "display": np.abs(images.tonemap(reflection, exposure=0.7) - view.reference_display).sum(axis=1),
+                "display_composite": np.abs(shown - view.composite_display).sum(axis=1),
+                "error": np.mean(np.abs(difference), axis=-1)}
+    for name, values in expected.items():
+        np.testing.assert_array_equal(getattr(pixel, name), values, err_msg=name)
+    np.testing.assert_array_equal(pixel.shown, shown)
+
+
+def test_perceptual_crops_are_made_in_the_workers_from_float32_pixels(monkeypatch):
+    """FLIP and SSIM see each composite's crop as the float32 copy of its float64 display (the
+    crops are built from float32 pixels, one per worker at a time): the same crop, bit for bit."""
+    gbuffer, truth, cubemap = make_view(seed=26)
+    trace = make_trace(gbuffer, truth, seed=27)
+    seen = []
+    measured = errors._perceptual_metrics
+
+    def recording(reference, test, mask):
+        seen.append(test)
+        return measured(reference, test, mask)
+
+    monkeypatch.setattr(errors, "_perceptual_metrics", recording)
+    metrics, _, layers = errors.compare(gbuffer, truth, trace, cubemap, exposure=0.7)
+    view = errors._View(gbuffer, truth, 0.7)
+    expected = []
+    for variant in ("ssr", "ssr+cm", "ssr+pccm", "cm", "pccm"):
+        crop = images.tonemap(gbuffer.color[view.crop], exposure=0.7)  # the displayed crop in float64
+        crop[view.crop_mask] = images.tonemap(layers["composite"][variant][gbuffer.reflective], exposure=0.7)
+        expected.append(crop.astype(np.float32))
+    # Two workers: the calls may come in either order.
+    assert len(seen) == len(expected) and all(test.dtype == np.float32 for test in seen)
+    assert sorted(next(i for i, crop in enumerate(expected) if np.array_equal(test, crop)) for test in seen) == \
+        list(range(len(expected)))
+
+
+def test_flip_on_the_reflective_crop_is_flip_on_the_whole_image():
+    """FLIP is local (errors.FLIP_REACH): on a crop of the reflective pixels' bounding box plus that
+    margin, its values there are the whole image's, bit for bit, and the mean compare reports is the
+    whole image's mean over the reflective pixels. A margin 2 pixels short of the reach changes them."""
+    import flip_evaluator
+
+    rng = np.random.default_rng(28)
+    height, width = 120, 160
+    reference = rng.random((height, width, 3)).astype(np.float32)
+    reflective = np.zeros((height, width), bool)
+    reflective[40:80, 50:110] = rng.random((40, 60)) < 0.9  # a ragged region well inside the image
+    test = reference.copy()
+    test[reflective] = rng.random((int(reflective.sum()), 3)).astype(np.float32)
+
+    def flip_map(a, b):
+        values, _, _ = flip_evaluator.evaluate(a, b, "LDR", inputsRGB=True, applyMagma=False, computeMeanError=False)
+        return np.asarray(values).reshape(a.shape[:2])
+
+    whole = flip_map(reference, test)
+    crop = errors._reflective_crop(reflective)
+    np.testing.assert_array_equal(flip_map(reference[crop], test[crop])[reflective[crop]], whole[reflective])
+    _, flip = errors._perceptual_metrics(reference[crop], test[crop], reflective[crop])
+    assert flip == float(whole[reflective].mean())
+    short = errors._reflective_crop(reflective, margin=errors.FLIP_REACH - 2)
+    assert not np.array_equal(flip_map(reference[short], test[short])[reflective[short]], whole[reflective])

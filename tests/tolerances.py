@@ -535,3 +535,272 @@ class ExportTolerances:
 
 
 EXPORT = ExportTolerances()
+
+
+# --- import (issue 15): our trace -> an engine's result file -> ours, scored -----------------------------
+@dataclass(frozen=True)
+class ImportTolerances:
+    """Bounds of the import round trip (tests/test_external.py) on cornell-mirror 96x64."""
+
+    #: Per-pixel reflection error (linear radiance) of the imported result against the built-in method's:
+    #: float32 rounding of the hit's coordinates (y -> H - y -> y in the y-up conventions) moves the edge
+    #: fade by an ulp; measured at most 2.0e-7 (0 in the y-down ones) over the 7 conventions x uv/pixels
+    #: (2026-12-17, /tmp script comparing errors-screen.exr with errors-mine.exr); 1e-5 leaves room.
+    error: float = 1e-5
+    #: Correct share of visible pixels an import without hit_depth may lose against the ray's own depth
+    #: (the G-buffer's surface at the hit pixel stands in, and where the hit pixel's floor lands on another
+    #: surface than the ray's point the depth test fails): measured 0.031 (0.9585 -> 0.9275) on cornell-mirror
+    #: 96x64 (2026-12-17); 0.05 bounds it.
+    depthless_correct: float = 0.05
+
+
+IMPORT = ImportTolerances()
+
+
+# --- user shader (issue 15 item 3): examples/ssr_linear.glsl through raster --shader vs its numpy port -----
+@dataclass(frozen=True)
+class UserShaderTolerances:
+    """The example user shader (GLSL, float32, Mesa llvmpipe) against tests/ssr_reference_user_linear.py
+    (float64), tests/test_raster_user_shader.py, on the Mitsuba G-buffers at 320x180.
+
+    Measured 2026-12-17 on the 2-core machine (llvmpipe, LLVM 15) with a /tmp script running both on
+    atrium, table-room, cornell-mirror, mirror-sphere and nave, each with the default SSRParams and with
+    max_steps 64, thickness 0.5 (10 cases).
+    """
+
+    #: Share of reflective pixels with the same class (truth category x outcome). The issue asks >= 99.5 %;
+    #: measured >= 0.99996 (1 pixel of 33,559 on mirror-sphere, 1 of 27,004 on atrium, the others all equal:
+    #: where float32 and float64 fall on two sides of one of the march's comparisons).
+    class_share: float = 0.995
+    #: Share of reflective pixels with the same hit flag: measured >= 0.99997 (the same mirror-sphere pixel).
+    hit_share: float = 0.999
+    #: Largest hit-point difference on common hits, pixels (either axis): measured 4.9e-5 px (float32 of the
+    #: projection and of UV -> pixels); 5e-4 leaves 10x.
+    hit_pixel: float = 5e-4
+    #: UV -> pixels of a hit at a pixel centre (gl_FragCoord.xy / resolution in the shader, then u W and
+    #: (1 - v) H in float32), pixels, at 320x180: three float32 roundings of values below 1 scaled by at most
+    #: 320 give <= 3 * 2^-24 * 320 = 5.7e-5 px; measured 7.6e-6 px (y = 90.50000763 for 90.5).
+    uv_round_trip: float = 6e-5
+    #: |P' - P| / |P| of view-space points sent through projection, inverse_projection, view_to_world and
+    #: world_to_view in float32 (test_every_uniform_arrives_with_its_value, cornell-mirror 320x180): measured
+    #: 1.5e-5 (the perspective divide of a window depth near 1); a transposed or wrong matrix is off by O(1).
+    matrix_round_trip: float = 1e-4
+    #: view_to_world of the same points against Camera.view_to_world, scene units: measured 1.1e-6.
+    view_to_world: float = 1e-5
+
+
+USER_SHADER = UserShaderTolerances()
+# --- end user shader ---
+
+
+# --- glossy truth (issue 14): the lobe integral of gt/glossy.py ------------------------------------------
+@dataclass(frozen=True)
+class GlossyTolerances:
+    """Bounds of the glossy truth's tests (tests/test_gt_glossy*.py).
+
+    Measured 2026-12-17 on the project's 2-core CPU machine (llvm_ad_rgb) with /tmp scripts running the
+    tests' own scenes (tests/glossy_scene.py: the noise room over a rough-gold GGX floor).
+    """
+
+    #: The accuracy bar (the issue's): our L_r within this many combined standard errors of Mitsuba's
+    #: ``path`` (max_depth 3) on at least ``accuracy_share`` of the floor pixels. Measured at 256 lobe
+    #: samples against 256 repeats, 32x24 (304 floor pixels): 100 % within 4 in all four cases (point /
+    #: envmap x alpha 0.1 / 0.3); z spread 0.52-0.95 (our standard error treats the stratified lattice
+    #: as independent samples: an overestimate), summed z -2.0 .. 0.4 at 1024 samples.
+    accuracy_z: float = 4.0
+    accuracy_share: float = 0.99
+    #: |summed difference| / its standard error over the floor (no bias): measured |z| <= 2.0 (above).
+    accuracy_sum_z: float = 4.0
+    #: The alpha -> 0 limit, point light (exact shading), 96x54, 16 lobe samples: the relative difference
+    #: |glossy - mirror| / max(mirror, 1e-3) (max over RGB) had median 2.1e-3 / 9e-5 / 1e-5 at alpha
+    #: 1e-2 / 1e-3 / 1e-4 (linear in alpha) and 99th percentile 9.1e-4 at 1e-4; the lobe's categories
+    #: equalled the mirror ray's (share 1) on 83.6 % / 97.8 % / 99.89 % of the floor pixels (the rest:
+    #: lobes grazing the room's edges, escaped <-> visible).
+    limit_alpha: float = 1e-4
+    limit_relative_p99: float = 2e-3
+    limit_median_per_alpha: float = 0.5  # median relative difference <= this x alpha (measured 0.09-0.21)
+    limit_share_pixels: float = 0.99
+    #: The limit under the envmap (Monte Carlo shading at both ends): |glossy - mirror| <= 4 combined
+    #: standard errors (+1e-3 relative) on this share of pixels; measured 100 % at alpha 1e-2 .. 1e-4.
+    limit_noisy_share: float = 0.99
+    #: Two seeds' difference over its combined standard error (test_gt_glossy, 96x54, 16 + 16 samples,
+    #: 5574 values): spread measured 0.86 / 0.95 (envmap, alpha 0.3 / 0.1) and 0.64 (point, 0.3), below 1
+    #: because the stratified lattice's error is overestimated; mean 0.01-0.02.
+    seed_z_std: tuple = (0.4, 1.15)
+    seed_z_mean_abs: float = 0.1
+    #: The accuracy bar discriminates: the mirror ray's radiance times the lobe's albedo is within
+    #: ``accuracy_z`` standard errors on 0.27-0.76 of the floor pixels (measured, the four cases).
+    mirror_passes_below: float = 0.9
+    #: Every lobe category holds at least this share of glossy-strips' rough pixels' samples (160x90,
+    #: 16 samples; the smallest measured at 320x180: 0.005 backface, view low).
+    strips_category_share: float = 0.003
+
+
+GLOSSY = GlossyTolerances()
+
+
+# ---------------------------------------------------------------- PATH (issue 16)
+@dataclass(frozen=True)
+class PathTolerances:
+    """Camera paths and motion vectors (tests/test_path.py, tests/test_path_render.py).
+
+    Measured 2026-12-17 on the project's 2-core CPU machine (llvm_ad_rgb).
+    """
+
+    #: Reprojection round trip (the issue's bar): a pixel of frame t into t-1 and back through t-1's
+    #: bilinearly sampled window depth, on a plane. The positions are float32, the math float64;
+    #: measured max 1.9e-5 px over 4479 pixels at 96x64 (tests/test_path.py's two poses).
+    round_trip_pixels: float = 1e-3
+    #: Motion vectors of a pure pan against the closed form (azimuth shifted by the pan angle, independent
+    #: of depth): measured max 7.6e-7 px on the mirror plane, the ball and the sky at 96x64, 3 degrees a
+    #: frame (motion 4.0 .. 5.8 px; float32 view positions from Mitsuba's rays, float64 math).
+    analytic_motion_pixels: float = 1e-3
+    #: The dolly of the distance-dependence test: with this fixed step budget the screen march's correct
+    #: share of visible pixels rose 0.35, 0.45, 0.53, 0.63 over camera distances 5.4 .. 8.4 m
+    #: (tests/scene_files.py's mirror floor and ball, 96x64); at 8 steps it was not monotone (0.05 .. 0.17
+    #: with a dip at the end), at 4 steps all but zero.
+    dolly_max_steps: int = 16
+
+
+PATH = PathTolerances()
+
+
+# --- glossy SSR modes (issue 14, item 2): Dr.Jit kernels against tests/ssr_reference_glossy.py -----------
+@dataclass(frozen=True)
+class GlossySSRTolerances:
+    """Bounds of tests/test_ssr_glossy.py (hand-made floor-and-wall G-buffers, 2026-12-17)."""
+
+    #: Sampled microfacet normals, float32 kernel against the float64 reference: measured 1.3e-6.
+    normal: float = 5e-6
+    #: G1 weights: measured 4.2e-6 (grazing wi at alpha 0.3, where G1 is steep).
+    weight: float = 1e-5
+    #: Colour pyramid levels of values in [0, 1] (float32 means): measured 3.0e-8.
+    pyramid: float = 1e-6
+    #: Trilinear fetch of values in [0, 1] (float32 weights): measured 9.0e-7.
+    fetch: float = 5e-6
+    #: The same for the wall's colours (column, row, shape: up to W = 160), per unit of W: measured
+    #: 3.8e-6 in all, 2.4e-8 per unit.
+    fetch_scaled: float = 2e-7
+    #: Cone levels (log2, float32 against float64): measured 2.7e-7.
+    level: float = 1e-5
+    #: Samples per sampler in the distribution comparison with Mitsuba.
+    distribution_samples: int = 4096
+    #: Kolmogorov-Smirnov p-value below which the two samplers' distributions differ; the samples are
+    #: seeded, so the p-values are fixed (measured 0.62-0.90 over the three lobes and two coordinates).
+    ks_pvalue: float = 1e-3
+    #: Pixels whose stochastic hit, summed steps, and resolved colour and confidence (within ``colour``)
+    #: agree with the reference's: the float32 normals differ from the reference's by ~1e-7, which moves a
+    #: ray across a pixel edge now and then; measured 0.9992 (2 of 2496 pixels, screen and linear).
+    hit_agreement: float = 0.995
+    #: Resolved colour and confidence elsewhere: measured 3e-6 on colours up to W = 160.
+    colour: float = 1e-4
+    #: alpha = 1e-6 against the mirror march: measured 1.0 (stochastic and mip).
+    limit_hit_agreement: float = 0.995
+
+
+GLOSSY_SSR = GlossySSRTolerances()
+
+
+# --- sweep (issue 17) -------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SweepTolerances:
+    """tests/test_sweep.py: the size of its views and how close engines must agree."""
+
+    #: Views small enough that a sweep of 8 cases takes seconds (mirror-sphere still has every class there).
+    size: tuple = (64, 48)
+    #: Metrics of the same case from 1 worker, 2 spawn workers and Ray local: equal to the bit (every
+    #: engine reads the same cached EXRs and runs the same kernels; measured identical on mirror-sphere 64x48,
+    #: 2026-12-17), so the tests compare the rows with ==.
+    engines_identical: float = 0.0
+
+
+SWEEP = SweepTolerances()
+# --- end sweep ---
+
+
+# --- the report's glossy section (issue 14, item 3): tests/test_glossy_report.py --------------------------
+@dataclass(frozen=True)
+class GlossyReportTolerances:
+    """glossy-strips at 96x54, 4 light samples (2026-12-17)."""
+
+    #: Lobe samples of the module's glossy truth: enough that every bin's lobe shares are stable to a few
+    #: points, few enough that the render takes about a second.
+    lobe_samples: int = 16
+    #: Lobe shares of a bin sum to 1 (each pixel's do, up to float32): measured at most 4e-8.
+    share_sum: float = 1e-5
+    #: |one seed's MSE - (bias^2 + variance)| / (bias^2 + variance): their expectations differ by
+    #: variance / seeds and the seeds are few; measured 0.017 at 160x90 and 0.042 at 96x54.
+    split_relative: float = 0.25
+
+
+GLOSSY_REPORT = GlossyReportTolerances()
+
+
+# --- GLOSSY_GLSL: the glossy SSR modes in GLSL (issue 14, item 2): tests/test_raster_glossy.py ------------
+@dataclass(frozen=True)
+class GlossyGLSLTolerances:
+    """ssrtruth.raster.ssr.glossy_pass (Mesa 22.3.6 llvmpipe, LLVM 15) against the Dr.Jit driver
+    (Dr.Jit 1.5.0, LLVM backend) on the same G-buffers: glossy-strips at 320x180 (every case of
+    test_glsl_matches_drjit_on_glossy_strips, and K = 16), the hand-made rough floor, 2026-12-17."""
+
+    #: Colour pyramid levels of values in [0, 1] (float32 means of means against numpy's float64 sums):
+    #: measured 1.2e-7.
+    pyramid: float = 1e-6
+    #: Sampled microfacet normals (GLSL's float32 cos, sin and sqrt against Dr.Jit's), largest component
+    #: difference over the sampled pixels (cut-off 0.3) of 4 (sample, K, seed) cases: at most, measured
+    #: 6.9e-6 (hand-made floor) and 7.4e-5 (glossy-strips: alpha 0.02, a sample at the lobe's edge, where
+    #: nh.z = sqrt(1 - p1^2 - p2^2) is ill-conditioned) ...
+    normal_max: float = 2e-4
+    #: ... and the 99.9th percentile per case: measured at most 4.3e-6 (floor) and 7.0e-6 (glossy-strips).
+    normal_p999: float = 2e-5
+    #: Their G1 weights: measured at most 6.5e-5 (floor) and 3.2e-4 (glossy-strips, grazing wi).
+    weight: float = 1e-3
+    #: Share of reflective pixels whose hit flag agrees: the issue's bar (measured 1.0 in every case).
+    hit_mask_share: float = 0.995
+    #: Largest distance (pixels) between the hit points of a common hit: the issue's bar (mip and blur,
+    #: every common hit: measured at most 0.004 px).
+    hit_pixel: float = 0.5
+    #: stochastic: share of common hits within ``hit_pixel`` (the strongest lobe ray's hit; another ray
+    #: overtakes it where two strengths nearly tie or a ray's hit flips): measured >= 0.99987
+    #: (3 of 22603 pixels, dda, K = 4).
+    hit_pixel_share: float = 0.999
+    #: Colour difference relative to the Dr.Jit colour's largest channel (at least ``colour_floor``), and
+    #: confidence difference, on common hits ...
+    colour: float = 1e-3
+    colour_floor: float = 1e-3
+    confidence: float = 1e-3
+    #: ... held on this share of them: a lobe ray whose hit flips changes the resolve; measured >= 0.99974
+    #: for colour (linear, K = 4: 5 of 19382) and >= 0.9999 for confidence (every case, K = 16 included).
+    colour_share: float = 0.999
+    #: Share of reflective pixels with the same (summed) march and refinement steps, and the same end
+    #: reason: measured >= 0.99914 (hiz, K = 16) and 1.0.
+    step_share: float = 0.995
+
+
+GLOSSY_GLSL = GlossyGLSLTolerances()
+# --- end GLOSSY_GLSL ---
+
+
+# --- layers (issue 13 items 4-5: per-pixel thickness, second depth layer) ---------------------------------
+@dataclass(frozen=True)
+class LayersTolerances:
+    """tests/test_ssr_layers.py: the G-buffer's depth layers and what the second layer recovers."""
+
+    # mirror-sphere at 96x54, its largest sphere: back_depth (Mitsuba's float32 exit hit) against the far end
+    # of the analytic sphere's chord along the pixel ray (float64). Measured: largest relative difference
+    # 4.8e-4 on the pixels below; up to 3.4e-3 at the silhouette, where the chord's end moves fast with the ray.
+    sphere_back_depth_relative: float = 1e-3
+    # ... on the pixels whose ray passes at least this fraction of the radius from the tangent (the half
+    # chord): 0.2 keeps over 80 % of the sphere's pixels.
+    sphere_inner_half_chord: float = 0.2
+    # table-room default view at 96x54: reflective pixels whose truth category is occluded. Measured 58.
+    occluded_pixels_at_least: int = 40
+    # Share of those occluded pixels where SSR lands on the truth's hit (2 px, the category's depth
+    # tolerance), screen / dda / hiz. Measured at 96x54: 3.4 / 5.2 / 3.4 % with one layer, 64 / 72 / 52 %
+    # with layers=2 (at 320x180, /work/helpers/measure_layers.py: 1.8 / 11.4 / 2.3 % and 86 / 88 / 82 %).
+    occluded_recovered_one_layer_at_most: float = 0.15
+    occluded_recovered_two_layers_at_least: float = 0.4
+
+
+LAYERS = LayersTolerances()
+# --- end layers ---

@@ -99,7 +99,32 @@ def raster_panel(scene: str, view: str, size=(480, 270)) -> Path:
     return path
 
 
+def glossy_panel(scene: str = "glossy-strips", view: str = "strips", size=(480, 270)) -> Path:
+    """The glossy truth's reflection next to what each glossy SSR mode reflects (screen march, SSR+PCCM),
+    on the same rough floor: truth | none (mirror ray) | mip | stochastic (4 rays)."""
+    from ssrtruth import fallback, ssr
+    from ssrtruth.ssr_params import SSRParams
+
+    loaded = gt.load_scene(scene)
+    gbuffer, truth, cubemap = gt.render(loaded, view=view, size=size, cubemap_size=128)
+    exposure = images.auto_exposure(truth.composite)
+    rough = gbuffer.reflective & (gbuffer.roughness > 0)
+    row = [np.where(rough[..., None], truth.reference, 0.0)]
+    for mode in ("none", "mip", "stochastic"):
+        trace = ssr.trace(gbuffer, method="screen", params=SSRParams(glossy=mode))
+        resolved = fallback.resolve_variants(gbuffer, trace, cubemap, blend_mode="fade")
+        row.append(np.where(rough[..., None], resolved.reflection["ssr+pccm"], 0.0))
+    gap = np.ones((size[1], 6, 3))
+    pieces = []
+    for image in row:
+        pieces += [images.tonemap(image, exposure=exposure), gap]
+    path = OUT / f"{scene}-glossy-modes.png"
+    images.save_png(path, np.concatenate(pieces[:-1], axis=1))
+    return path
+
+
 if __name__ == "__main__":
+    print(glossy_panel(), file=sys.stderr)
     for scene, view in [("mirror-sphere", "front"), ("atrium", "nave"), ("table-room", "table")]:
         print(panel(scene, view), file=sys.stderr)
     print(class_map("atrium", "nave"), file=sys.stderr)

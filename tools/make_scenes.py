@@ -493,6 +493,13 @@ class XML:
         self._id(i)
         self.add(f'    <bsdf type="conductor" id="{i}">\n        <string name="material" value="none"/>\n    </bsdf>')
 
+    def rough_conductor(self, i, alpha, material="Al"):
+        """GGX rough metal (Mitsuba samples its visible normals): a glossy reflector of roughness alpha."""
+        self._id(i)
+        self.add(f'    <bsdf type="roughconductor" id="{i}">\n        <string name="material" value="{material}"/>\n'
+                 f'        <string name="distribution" value="ggx"/>\n'
+                 f'        <float name="alpha" value="{f(alpha)}"/>\n    </bsdf>')
+
     def plastic_bitmap(self, i, filename, uv_scale):
         self._id(i)
         self.add(f"""    <bsdf type="plastic" id="{i}">
@@ -960,6 +967,52 @@ def scene_nave():
 
 
 # --------------------------------------------------------------------------
+# 6. glossy-strips
+# --------------------------------------------------------------------------
+
+#: Roughness (GGX alpha) of the floor strips of glossy-strips, image left to right.
+GLOSSY_STRIP_ALPHAS = (0.02, 0.05, 0.1, 0.2, 0.35, 0.5)
+
+
+def scene_glossy_strips():
+    x = XML("glossy-strips: one floor of rough-metal strips (alpha 0.02-0.5), objects, a room open on one side")
+    W2, D, H = 4.0, 10.0, 3.5
+    x.comment("views")
+    x.sensor("strips", (0.0, 1.7, 0.4), (0.0, 0.25, 7.0), 55)
+    x.sensor("low", (2.6, 0.55, 1.0), (-1.2, 0.35, 7.5), 50)
+    x.comment("materials: one rough conductor per strip, diffuse everything else")
+    for k, alpha in enumerate(GLOSSY_STRIP_ALPHAS):
+        x.rough_conductor(f"mat-strip-{k + 1}", alpha)
+    x.diffuse("mat-wall", (0.75, 0.73, 0.68))
+    x.diffuse("mat-ceiling", (0.80, 0.80, 0.78))
+    x.diffuse("mat-red", (0.70, 0.12, 0.10))
+    x.diffuse("mat-green", (0.15, 0.55, 0.18))
+    x.diffuse("mat-blue", (0.12, 0.25, 0.72))
+    x.diffuse("mat-yellow", (0.85, 0.70, 0.15))
+    x.comment("floor: six strips along the view, alpha rising from the image's left (+x) to its right (-x)")
+    width = 2 * W2 / len(GLOSSY_STRIP_ALPHAS)
+    for k in range(len(GLOSSY_STRIP_ALPHAS)):
+        cx = W2 - width * (k + 0.5)
+        x.rect_y(f"strip-{k + 1}", f"mat-strip-{k + 1}", cx, D / 2, width, D, 0.0)
+    x.comment("room: back wall, left wall (+x) and ceiling; the right side (-x) and the front are open to the sky")
+    x.cube("wall-back", "mat-wall", (0, H / 2, D + 0.075), (2 * W2 + 0.3, H, 0.15))
+    x.cube("wall-left", "mat-wall", (W2 + 0.075, H / 2, D / 2), (0.15, H, D))
+    x.cube("ceiling", "mat-ceiling", (0, H + 0.05, D / 2 + 1.0), (2 * W2 + 0.3, 0.1, D - 2.0))
+    x.comment("objects standing on the strips, and a ball in the air (its underside is only in the floor)")
+    x.cube("box-red", "mat-red", (2.2, 0.45, 6.0), (0.9, 0.9, 0.9), rot_y=20)
+    x.cube("pillar-green", "mat-green", (-0.3, 1.1, 8.2), (0.6, 2.2, 0.6), rot_y=-10)
+    x.sphere("ball-blue", (0.6, 0.5, 4.6), 0.5, "mat-blue")
+    x.sphere("ball-yellow", (-2.3, 1.3, 5.6), 0.45, "mat-yellow")
+    x.cube("box-open-side", "mat-red", (-3.3, 0.3, 3.2), (0.6, 0.6, 0.6), rot_y=35)
+    x.comment("lights: two points under the ceiling, sun through the open side")
+    x.point("key-light", (1.0, 2.3, 4.0), (30, 28, 25))
+    x.point("fill-light", (-1.5, 2.2, 7.5), (12, 12, 13))
+    x.sun("sun", (0.7, -0.55, 0.25), (2.5, 2.4, 2.2))
+    x.sky()
+    x.write(SCENES / "glossy-strips.xml")
+
+
+# --------------------------------------------------------------------------
 # catalogue
 # --------------------------------------------------------------------------
 
@@ -1051,6 +1104,21 @@ CATALOG = {
                 "visible": "pillars, pews, steps and the apse wall the camera sees directly",
             },
         },
+        "glossy-strips": {
+            "file": "glossy-strips.xml",
+            "description": "A 8 x 10 m room open on its right side and front, whose floor is six strips of "
+                           "rough aluminium (GGX alpha 0.02, 0.05, 0.1, 0.2, 0.35, 0.5 from the image's left "
+                           "to its right) under boxes, a pillar and two balls: the glossy truth's scene.",
+            "default_view": "strips",
+            "environment_lighting": False,
+            "shows": {
+                "escaped": "the open right side and the front: the roughest strips' lobes reach the sky",
+                "offscreen": "the ceiling and upper walls above the frame, reflected along the bottom",
+                "backface": "the undersides of the yellow ball and of the ceiling's edge, seen in the floor",
+                "occluded": "the back wall behind the pillar and the boxes, seen in the floor beside them",
+                "visible": "walls, boxes and balls that the camera also sees directly",
+            },
+        },
     },
 }
 
@@ -1068,6 +1136,7 @@ def main():
     scene_atrium()
     scene_table_room()
     scene_nave()
+    scene_glossy_strips()
     (SCENES / "catalog.json").write_text(json.dumps(CATALOG, indent=2) + "\n", encoding="utf-8")
     for stale in sorted(p for p in MESHES.iterdir() if p.name not in WRITTEN):
         stale.unlink()  # left over from an older version of this generator

@@ -11,7 +11,7 @@ from pathlib import Path
 from .memory import status_kib
 
 __all__ = ["BENCHES", "RUN_STAGES", "bench", "bench_gt", "bench_ssr", "bench_run", "bench_scenes", "bench_raster",
-           "rss_bytes", "reset_peak_rss", "peak_rss_bytes"]
+           "rss_bytes", "reset_peak_rss", "peak_rss_bytes", "bench_glossy_truth"]
 
 #: What ``ssrtruth bench WHAT`` measures.
 BENCHES = {
@@ -20,6 +20,8 @@ BENCHES = {
     "run": "the whole `ssrtruth run`",
     "scenes": "a large mesh file (default the conference room of the shared assets)",
     "raster": "the moderngl pipeline's passes",
+    "sweep": "a 48-case sweep at 640x360: truth per view, trace + compare per case, 1/2 workers and Ray",
+    "path": "seconds per frame of a camera path at 1280x720: truth + G-buffer + trace of screen and view",
 }
 
 
@@ -35,6 +37,14 @@ def bench(what: str, *, scene: str | None = None, size=None, cubemap_size: int =
     _check_count("repeat", repeat)
     if what == "run":
         return bench_run(scene=scene, size=size or (1280, 720), repeat=min(repeat, 3))
+    if what == "path":
+        from .temporal.job import bench_path
+
+        return bench_path(scene=scene or "atrium", size=size or (1280, 720), frames=min(max(repeat, 3), 10))
+    if what == "sweep":
+        from .sweep import bench_sweep
+
+        return bench_sweep(scene=scene or "atrium", size=size or (640, 360))
     size = size or (1920, 1080)
     if what == "scenes":
         return bench_scenes(path=scene, size=size)
@@ -137,7 +147,48 @@ def bench_gt(*, scene: str = "atrium", size=(1920, 1080), cubemap_size: int = 25
     print(f"peak memory        {peak / 2**20:.0f} MiB above the loaded scene = {peak / pixels:.0f} bytes/pixel")
     print(f"targets            warm <= 0.5 s: {'met' if warm_s <= 0.5 else 'MISSED'}; "
           f"<= 300 bytes/pixel: {'met' if peak / pixels <= 300 else 'MISSED'}")
+    bench_glossy_truth(repeat=min(repeat, 3))
     return 0
+
+
+#: The glossy truth's benchmark (issue 14): scene, size, lobe sample counts, and the throughput target.
+GLOSSY_BENCH = {"scene": "glossy-strips", "size": (1280, 720), "samples": (16, 32, 64), "target_mrays": 20.0}
+
+
+def bench_glossy_truth(*, scene: str | None = None, size=None, samples=None, repeat: int = 3) -> dict:
+    """Time the glossy truth (the lobe integral after the G-buffer) and print rays/s per lobe sample count.
+
+    Rays are counted as :func:`bench_gt` counts them: each lobe ray traced plus, per lobe ray that hit, its
+    shading rays (one shadow ray per delta light, and per light sample one per non-delta emitter plus one
+    BSDF ray). Seconds are the lobe integral's alone (``RenderStats.seconds_glossy``, median of
+    ``repeat`` after a first run that compiles the kernel). Returns ``{N: (seconds, Mrays/s)}``.
+    """
+    from .gt import RenderStats, load_scene, render_views
+
+    scene = scene or GLOSSY_BENCH["scene"]
+    size = size or GLOSSY_BENCH["size"]
+    samples = samples or GLOSSY_BENCH["samples"]
+    loaded = load_scene(scene)
+    figures = {}
+    print(f"glossy truth       scene {loaded.name}, view {loaded.default_view}, {size[0]}x{size[1]}")
+    for count in samples:
+        times = []
+        for _ in range(repeat + 1):  # the first compiles (or loads) the kernel: not timed
+            stats = RenderStats()
+            render_views(loaded, size=size, stats=stats, glossy_samples=count)
+            times.append(stats.seconds_glossy)
+        seconds = statistics.median(times[1:])
+        rays = stats.glossy_rays + stats.glossy_shadow_rays
+        figures[count] = (seconds, rays / seconds / 1e6)
+        print(f"  {count:4d} samples    {seconds:.3f} s median of {repeat}, {stats.glossy_pixels} rough pixels, "
+              f"{stats.glossy_rays} lobe + {stats.glossy_shadow_rays} shadow rays = {figures[count][1]:.1f} Mrays/s")
+    first, last = samples[0], samples[-1]
+    ratio = figures[last][0] / figures[first][0]
+    target = GLOSSY_BENCH["target_mrays"]
+    print(f"  linearity        time({last}) / time({first}) = {ratio:.2f} (linear: {last / first:.2f})")
+    print(f"  target           >= {target:.0f} Mrays/s at {last} samples: "
+          f"{'met' if figures[last][1] >= target else 'MISSED'}")
+    return figures
 
 
 def _reason_shares(trace, rays) -> str:
@@ -309,7 +360,7 @@ RUN_STAGES = (
     ("write trace", "ssrtruth.outputs", "write_trace", 0, "trace"),
     ("build report", "ssrtruth.report", "build_report", 0, None),
     ("compare", "ssrtruth.errors", "compare", 1, "trace"),
-    ("PSNR + SSIM + FLIP", "ssrtruth.errors", "_composite_metrics", 2, None),
+    ("SSIM + FLIP", "ssrtruth.errors", "_composite_metrics", 2, None),  # PSNR: in each estimate (compare)
     ("write report", "ssrtruth.outputs", "write_report", 0, None),
     ("figures + page", "ssrtruth.report", "write_pages", 1, None),
     ("EXR writes (all)", "ssrtruth.exr", "write_exr", 0, None),
@@ -444,7 +495,7 @@ def _verdict(full_run: float, fast_run: float, seconds: dict) -> str:
     """The line on the 5 s target: met, or MISSED with the stage that keeps it out of reach."""
     if full_run <= 5:
         return f"target             <= 5 s warm with all metrics: met ({full_run:.2f} s)"
-    perceptual = sum(v[0] for k, v in seconds.items() if k.startswith("PSNR"))
+    perceptual = sum(v[0] for k, v in seconds.items() if k.startswith("SSIM + FLIP"))
     biggest = max(((k, v[0]) for k, v in seconds.items()
                    if v[2] == 0 and not k.startswith(("EXR", "PNG")) and not k.endswith("*")),
                   key=lambda item: item[1], default=("nothing", 0.0))

@@ -19,10 +19,14 @@ from .exceptions import InputError
 if TYPE_CHECKING:  # the parameters of a trace; no import at run time
     from .ssr_params import SSRParams
 
-__all__ = ["GBuffer", "Truth", "Trace", "Cubemap", "CUBE_FACES", "NO_SHAPE", "Layer"]
+__all__ = ["GBuffer", "Truth", "Trace", "Cubemap", "CUBE_FACES", "NO_SHAPE", "Layer", "LOBE_CATEGORIES"]
 
 #: Shape id of pixels whose ray hit nothing.
 NO_SHAPE = -1
+
+#: The truth categories of the glossy truth's lobe shares, in channel order (``lobe.escaped`` ...), the
+#: :class:`ssrtruth.categories.Category` codes 1-5.
+LOBE_CATEGORIES = ("escaped", "offscreen", "backface", "occluded", "visible")
 
 #: Cubemap faces in OpenGL order (GL_TEXTURE_CUBE_MAP_POSITIVE_X + i).
 CUBE_FACES = ("px", "nx", "py", "ny", "pz", "nz")
@@ -147,6 +151,27 @@ class GBuffer(_Layered):
         where the colour is exact (delta lights only, emission, background);
         NaN where it could not be estimated (one sample). Default (None):
         zeros, for sources without Monte Carlo noise (the rasterizer).
+    back_depth : (H, W) float32, optional
+        Linear depth (``-z_view``, scene units) of the nearest back face behind
+        the visible surface along the pixel ray (what a back-face depth pass
+        holds, Babylon.js/three.js): per-pixel thickness is ``back_depth -
+        linear_depth``; +inf where there is none (background, open surfaces).
+        EXR layer ``back_depth.Z``. None: not rendered (``layers`` of
+        :func:`ssrtruth.gt.layers.add_layers`; older files).
+    second_depth : (H, W) float32, optional
+        Linear depth of the second layer: the nearest front-facing surface
+        behind the visible one along the pixel ray (a depth peel with back
+        faces culled; McGuire & Mara's second layer); +inf where there is none.
+        EXR ``layer2_depth.Z``. With ``second_normal``, ``second_color`` and
+        ``second_valid`` (all or none).
+    second_normal : (H, W, 3) float32, optional
+        View-space unit shading normal of the second layer, turned towards the
+        camera (0 where none). EXR ``layer2_normal.X/Y/Z``.
+    second_color : (H, W, 3) float32, optional
+        The one shading function at the second layer's point, as ``color``
+        (base part on reflective surfaces; 0 where none). EXR ``layer2_color.R/G/B``.
+    second_valid : (H, W) bool, optional
+        The pixel has a second layer. EXR ``layer2_valid.A``.
     """
 
     camera: Camera
@@ -163,6 +188,12 @@ class GBuffer(_Layered):
     valid: np.ndarray
     shape_names: tuple[str, ...] = field(default=())
     color_stderr: np.ndarray | None = None
+    # --- depth layers (issue 13: per-pixel thickness, second layer) ---
+    back_depth: np.ndarray | None = None
+    second_depth: np.ndarray | None = None
+    second_normal: np.ndarray | None = None
+    second_color: np.ndarray | None = None
+    second_valid: np.ndarray | None = None
 
     KIND: ClassVar[str] = "gbuffer"
     LAYERS: ClassVar[tuple[Layer, ...]] = (
@@ -179,11 +210,57 @@ class GBuffer(_Layered):
         Layer("shape_id", "shape", "I", "id"),
         Layer("valid", "valid", "A", "mask"),
     )
+    #: Optional depth layers, each group written when present and read when the file has it (older files
+    #: load without): the back-face depth alone, and the second layer's four fields (all or none).
+    BACK_LAYERS: ClassVar[tuple[Layer, ...]] = (Layer("back_depth", "back_depth", "Z"),)
+    SECOND_LAYERS: ClassVar[tuple[Layer, ...]] = (
+        Layer("second_depth", "layer2_depth", "Z"),
+        Layer("second_normal", "layer2_normal", "XYZ"),
+        Layer("second_color", "layer2_color", "RGB"),
+        Layer("second_valid", "layer2_valid", "A", "mask"),
+    )
 
     def __post_init__(self):
         if self.color_stderr is None:
             self.color_stderr = np.zeros_like(self.color, dtype=np.float32)
         self._check_shapes(self.camera.height, self.camera.width)
+        present = [layer.field for layer in self.SECOND_LAYERS if getattr(self, layer.field) is not None]
+        if present and len(present) != len(self.SECOND_LAYERS):
+            missing = [layer.field for layer in self.SECOND_LAYERS if layer.field not in present]
+            raise ValueError(f"GBuffer: {', '.join(present)} given without {', '.join(missing)} (all or none)")
+        for layer in self.BACK_LAYERS + self.SECOND_LAYERS:
+            value = getattr(self, layer.field)
+            expected = (self.height, self.width) if len(layer.channels) == 1 else \
+                (self.height, self.width, len(layer.channels))
+            if value is not None and value.shape != expected:
+                raise ValueError(f"GBuffer.{layer.field}: shape {value.shape}, expected {expected}")
+
+    @property
+    def has_back_depth(self) -> bool:
+        """The G-buffer holds :attr:`back_depth` (per-pixel thickness)."""
+        return self.back_depth is not None
+
+    @property
+    def has_second_layer(self) -> bool:
+        """The G-buffer holds the second depth layer (:attr:`second_depth` ...)."""
+        return self.second_depth is not None
+
+    def to_channels(self, *, interleaved: bool = False) -> dict[str, np.ndarray]:
+        out = super().to_channels(interleaved=interleaved)
+        for layer in self.BACK_LAYERS + self.SECOND_LAYERS:
+            value = getattr(self, layer.field)
+            if value is not None:
+                out.update(_encode(layer, value, interleaved=interleaved))
+        return out
+
+    @classmethod
+    def decode_channels(cls, channels: dict[str, np.ndarray], *, source: str) -> dict[str, np.ndarray]:
+        fields = super().decode_channels(channels, source=source)
+        for group in (cls.BACK_LAYERS, cls.SECOND_LAYERS):
+            if any(name in channels for layer in group for name in layer.channel_names()):
+                # Some channel of the group is there: the whole group must be (_decode names what is missing).
+                fields.update({layer.field: _decode(layer, channels, source) for layer in group})
+        return fields
 
     @property
     def height(self) -> int:
@@ -228,6 +305,23 @@ class Truth(_Layered):
         hit's shading is Monte Carlo, as :attr:`GBuffer.color_stderr`: 0 where
         it is exact (escaped rays, delta lights only, non-reflective pixels),
         NaN where it could not be estimated (one sample). Default (None): zeros.
+    glossy : (H, W, 3) float32, optional
+        The reference reflection with the glossy truth (:mod:`ssrtruth.gt.glossy`):
+        on rough reflective pixels (roughness > 0) the lobe's mean incoming
+        radiance ``∫ f_spec L cos dω / ∫ f_spec cos dω`` (BSDF-sampled, with
+        ``L`` the one shading function at each lobe ray's hit); on mirror
+        pixels ``reflection`` itself; 0 on non-reflective pixels. None: no
+        glossy truth (a mirror-only render, or a directory from before it).
+    glossy_stderr : (H, W, 3) float32, optional
+        Standard error of ``glossy`` (lobe and shading noise together; the
+        mirror pixels' ``reflection_stderr``). With ``glossy``.
+    lobe_shares : (H, W, 5) float32, optional
+        Share of each pixel's lobe samples in each truth category, in the order
+        of :data:`LOBE_CATEGORIES` (escaped, offscreen, backface, occluded,
+        visible); a mirror pixel's one ray gives its category share 1 (so does
+        a rough pixel none of whose lobe samples was valid, which keeps the
+        mirror ray); rows sum to 1 on reflective pixels, 0 elsewhere. With
+        ``glossy``.
     """
 
     reflection: np.ndarray
@@ -240,6 +334,9 @@ class Truth(_Layered):
     fresnel: np.ndarray
     composite: np.ndarray
     reflection_stderr: np.ndarray | None = None
+    glossy: np.ndarray | None = None
+    glossy_stderr: np.ndarray | None = None
+    lobe_shares: np.ndarray | None = None
 
     KIND: ClassVar[str] = "truth"
     LAYERS: ClassVar[tuple[Layer, ...]] = (
@@ -254,11 +351,61 @@ class Truth(_Layered):
         Layer("fresnel", "fresnel", "RGB"),
         Layer("composite", "composite", "RGB"),
     )
+    #: The glossy truth's layers: written when present, read when the file has them (older files load
+    #: without), all three or none. ``lobe.escaped`` ... ``lobe.visible``: one channel per category.
+    OPTIONAL_LAYERS: ClassVar[tuple[Layer, ...]] = (
+        Layer("glossy", "glossy", "RGB"),
+        Layer("glossy_stderr", "glossy_stderr", "RGB"),
+        Layer("lobe_shares", "lobe", LOBE_CATEGORIES),
+    )
 
     def __post_init__(self):
         if self.reflection_stderr is None:
             self.reflection_stderr = np.zeros_like(self.reflection, dtype=np.float32)
         self._check_shapes(*self.hit.shape)
+        present = [layer.field for layer in self.OPTIONAL_LAYERS if getattr(self, layer.field) is not None]
+        if present and len(present) != len(self.OPTIONAL_LAYERS):
+            missing = [layer.field for layer in self.OPTIONAL_LAYERS if layer.field not in present]
+            raise ValueError(f"Truth: {', '.join(present)} given without {', '.join(missing)} (all or none)")
+        height, width = self.hit.shape
+        for layer in self.OPTIONAL_LAYERS:
+            value = getattr(self, layer.field)
+            if value is not None and value.shape != (height, width, len(layer.channels)):
+                raise ValueError(f"Truth.{layer.field}: shape {value.shape}, expected "
+                                 f"{(height, width, len(layer.channels))}")
+
+    @property
+    def has_glossy(self) -> bool:
+        """The truth holds the glossy layers (:attr:`glossy`)."""
+        return self.glossy is not None
+
+    @property
+    def reference(self) -> np.ndarray:
+        """(H, W, 3) float32: the reflection SSR is judged against: :attr:`glossy` where present, else
+        :attr:`reflection` (they are equal on mirror pixels)."""
+        return self.reflection if self.glossy is None else self.glossy
+
+    @property
+    def reference_stderr(self) -> np.ndarray:
+        """(H, W, 3) float32: the standard error of :attr:`reference`."""
+        return self.reflection_stderr if self.glossy_stderr is None else self.glossy_stderr
+
+    def to_channels(self, *, interleaved: bool = False) -> dict[str, np.ndarray]:
+        out = super().to_channels(interleaved=interleaved)
+        for layer in self.OPTIONAL_LAYERS:
+            value = getattr(self, layer.field)
+            if value is not None:
+                out.update(_encode(layer, value, interleaved=interleaved))
+        return out
+
+    @classmethod
+    def decode_channels(cls, channels: dict[str, np.ndarray], *, source: str) -> dict[str, np.ndarray]:
+        fields = super().decode_channels(channels, source=source)
+        names = {layer.field: layer.channel_names() for layer in cls.OPTIONAL_LAYERS}
+        if any(name in channels for group in names.values() for name in group):
+            # Some glossy channel is there: the glossy layers must all be (_decode names what is missing).
+            fields.update({layer.field: _decode(layer, channels, source) for layer in cls.OPTIONAL_LAYERS})
+        return fields
 
     def escaped(self, gbuffer: GBuffer) -> np.ndarray:
         """(H, W) bool: reflective pixels whose mirror ray left the scene."""

@@ -125,7 +125,8 @@ def _cmd_render(args) -> int:
 
     rendered = render_directory(args.output, args.scene, view=args.view, size=_size(args), mirror=args.mirror,
                                 probe=_probe(args), cubemap_size=args.cubemap_size, samples=args.samples,
-                                camera=_camera_choice(args), mirror_floor=args.mirror_floor)
+                                camera=_camera_choice(args), mirror_floor=args.mirror_floor,
+                                glossy_samples=args.glossy_samples, layers=args.layers)
     return _print_paths(rendered.written)
 
 
@@ -142,7 +143,9 @@ def _ssr_params(args):
                      edge_fade=args.edge_fade, stride=args.stride, jitter=args.jitter, hiz_levels=args.hiz_levels,
                      linear_steps=args.linear_steps, linear_exponent=args.linear_exponent,
                      bisection_steps=args.bisection_steps, use_secant=args.use_secant,
-                     linear_jitter=args.linear_jitter)
+                     linear_jitter=args.linear_jitter, glossy=args.glossy, glossy_rays=args.rays,
+                     roughness_cutoff=args.roughness_cutoff, glossy_seed=args.glossy_seed,
+                     thickness_mode=args.thickness_mode, layers=args.layers)
 
 
 def _cmd_export(args) -> int:
@@ -162,7 +165,18 @@ def _cmd_trace(args) -> int:
 def _cmd_compare(args) -> int:
     from .jobs import compare_directory
 
-    html, report = compare_directory(args.directory, args.method, perceptual=not args.fast)
+    imports = {}
+    if args.ssr:
+        from .external import parse_result_option
+
+        for text in args.ssr:
+            name, path = parse_result_option(text)
+            if name in imports:
+                raise InputError.for_parameter("ssr", text, f"the name {name} is given twice")
+            imports[name] = path
+    html, report = compare_directory(args.directory, args.method, imports=imports, convention=args.convention,
+                                     depth_kind=args.ssr_depth, normal_space=args.ssr_normals,
+                                     perceptual=not args.fast)
     _print_summary(report)
     _print_warnings(report)
     print(html)
@@ -179,7 +193,7 @@ def _print_summary(report) -> None:
     for method, metrics in report.methods.items():
         correct = metrics.correct_share_of_visible
         print(f"{method}: correct on {correct:.1%} of visible pixels, wrong hits on {metrics.wrong_share:.1%} "
-              f"of reflective pixels, {metrics.steps.mean:.0f} steps per ray"
+              f"of reflective pixels" + (f", {metrics.steps.mean:.0f} steps per ray" if metrics.steps else "")
               if correct is not None else f"{method}: no visible pixels", file=sys.stderr)
 
 
@@ -191,7 +205,8 @@ def _cmd_run(args) -> int:
                        output=output, perceptual=not args.fast, camera=_camera_choice(args),
                        mirror_floor=args.mirror_floor, gbuffer_source=args.gbuffer, depth_bits=args.depth_bits,
                        samples=args.samples, params=_ssr_params(args), fallback=args.fallback, blend=args.blend,
-                       blur=args.blur, cubemap_size=args.cubemap_size, probe=_probe(args))
+                       blur=args.blur, cubemap_size=args.cubemap_size, probe=_probe(args),
+                       glossy_samples=args.glossy_samples)
     _print_summary(report)
     _print_warnings(report)
     print(f"report: {html}")
@@ -214,12 +229,62 @@ def _print_raster_timings(result) -> None:
 def _cmd_raster(args) -> int:
     from .jobs import raster
 
+    params = _ssr_params(args)
+    if params.thickness_mode != "constant" or params.layers != 1:  # the GLSL passes have no depth layers yet
+        name, value = ("layers", params.layers) if params.layers != 1 else ("thickness_mode", params.thickness_mode)
+        raise InputError.for_parameter(name, value, "is not in the GLSL passes yet (trace or run use it)")
     result, written = raster(args.output, args.scene, view=args.view, size=_size(args), methods=args.method,
                              depth_bits=args.depth_bits, frames=args.frames, variant=args.variant,
                              mirror=args.mirror, cubemap_size=args.cubemap_size, shadows=args.shadows,
-                             camera=_camera_choice(args), mirror_floor=args.mirror_floor)
+                             camera=_camera_choice(args), mirror_floor=args.mirror_floor, shader=args.shader,
+                             shader_name=args.shader_name, params=params, blur=args.blur)
     _print_raster_timings(result)
     return _print_paths(written)
+
+
+def _cmd_sweep(args) -> int:
+    from .sweep import run_sweep
+
+    result = run_sweep(args.spec, args.output, workers=args.workers, ray_address=args.ray, resume=args.resume,
+                       quiet=args.quiet)
+    summary = result.summary
+    print(f"{summary['ok']} of {summary['cases']} cases ok ({summary['skipped']} kept from before), "
+          f"{summary['failed']} failed; {summary['truths_rendered']} truths rendered, {summary['truths_cached']} "
+          f"cached", file=sys.stderr)
+    groups = {}
+    for failure in summary["failures"]:  # one line per view and error, not per case
+        groups.setdefault((failure["view"], failure["error"]), []).append(failure["method"])
+    for (view, error), methods in groups.items():
+        print(f"ssrtruth: warning: {len(methods)} case(s) of {view} failed ({', '.join(sorted(set(methods)))}): "
+              f"{error}", file=sys.stderr)
+    _print_paths(result.written)
+    return 1 if summary["failed"] else 0
+
+
+def _cmd_sweep_report(args) -> int:
+    from .sweep import write_sweep_report
+
+    return _print_paths([write_sweep_report(args.directory)])
+
+
+def _cmd_path(args) -> int:
+    from .temporal.job import run_path
+
+    result = run_path(args.scene, frames=args.frames, orbit=args.orbit, dolly=args.dolly, pan=args.pan,
+                      keys=args.keys, about=parse_vector(args.about, name="--about") if args.about else None,
+                      view=args.view, size=_size(args), methods=args.method, params=_ssr_params(args),
+                      mirror=args.mirror, fallback=args.fallback, blend=args.blend, blur=args.blur,
+                      cubemap_size=args.cubemap_size, probe=_probe(args), samples=args.samples, output=args.output,
+                      jump_pixels=args.jump_pixels, video=args.video, camera=_camera_choice(args),
+                      mirror_floor=args.mirror_floor, progress=not args.quiet)
+    for method, entry in result.summary.items():
+        shown = {key: "-" if entry[key] is None else f"{entry[key]:.2%}"
+                 for key in ("flip_rate", "steady_flip_rate", "hit_jump_rate")}
+        print(f"{method}: outcome flip rate {shown['flip_rate']} ({shown['steady_flip_rate']} where the truth's "
+              f"category stayed), hit jump rate {shown['hit_jump_rate']} over {len(result.path)} frames",
+              file=sys.stderr)
+    print(result.directory / "path.html")
+    return 0
 
 
 def _cmd_bench(args) -> int:
@@ -298,6 +363,29 @@ def _ssr_options(p) -> None:
                    help="linear: one secant step after the bisection (default on)")
     p.add_argument("--linear-jitter", action=argparse.BooleanOptionalAction, default=defaults.linear_jitter,
                    help="linear: Bevy's per-pixel jitter of the first step, frame 0 (default on)")
+    from .ssr_params import GLOSSY_MODES
+
+    p.add_argument("--glossy", choices=GLOSSY_MODES, default=defaults.glossy,
+                   help="on rough pixels (roughness > 0): none (the mirror ray), blur (the distance blur, "
+                        "needs --blur), mip (colour from a pyramid at the cone's footprint) or stochastic "
+                        "(--rays GGX visible-normal rays) (default %(default)s)")
+    p.add_argument("--rays", type=int, default=defaults.glossy_rays, metavar="K",
+                   help="--glossy stochastic: rays per rough pixel, 1-64 (default %(default)s)")
+    p.add_argument("--roughness-cutoff", type=float, default=defaults.roughness_cutoff, metavar="A",
+                   help="glossy modes: pixels rougher (GGX alpha) than A are not traced, the fallback alone, "
+                        "in [0, 1] (default %(default)s: every pixel)")
+    p.add_argument("--glossy-seed", type=int, default=defaults.glossy_seed, metavar="N",
+                   help="--glossy stochastic: seed of the per-pixel sample rotation (default %(default)s)")
+    # layers (issue 13: per-pixel thickness, second depth layer)
+    from .ssr_params import DEPTH_LAYERS, THICKNESS_MODES
+
+    p.add_argument("--thickness-mode", choices=THICKNESS_MODES, default=defaults.thickness_mode,
+                   help="hit test's thickness: constant (--thickness) or backface (each pixel's back-face depth "
+                        "minus its depth, --thickness where no back face lies behind; needs a render with "
+                        "--layers 2, which run makes) (default %(default)s)")
+    p.add_argument("--layers", type=int, choices=DEPTH_LAYERS, default=defaults.layers,
+                   help="depth layers the march tests: 2 also tests the second layer behind the visible one "
+                        "(needs a render with --layers 2, which run makes) (default %(default)s)")
 
 
 def _resolve_options(p) -> None:
@@ -339,6 +427,16 @@ def _samples_option(p) -> None:
                         "radiance)")
 
 
+def _glossy_option(p) -> None:
+    """--glossy-samples of render and run; the library validates it (1-4096) and owns the default."""
+    from .gt.glossy import DEFAULT_GLOSSY_SAMPLES
+
+    p.add_argument("--glossy-samples", type=int, default=None, metavar="N",
+                   help="lobe samples per rough reflective pixel of the glossy truth, 1-4096 (default "
+                        f"{DEFAULT_GLOSSY_SAMPLES} where the view has rough reflective surfaces, which the log says; "
+                        "mirrors keep the exact ray)")
+
+
 def _fast_option(p) -> None:
     p.add_argument("--fast", action="store_true", help="skip SSIM and FLIP, the slowest metrics (default: off)")
 
@@ -372,6 +470,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"ssrtruth {__version__}",
                         help="print the version and exit")
     sub = parser.add_subparsers(dest="command", required=True)
+    from .conventions import CONVENTIONS, DEPTH_KINDS, NORMAL_SPACES
 
     p = sub.add_parser("scenes", help="list the bundled scenes, or the shapes of one scene")
     p.add_argument("scene", nargs="?", metavar="SCENE",
@@ -395,6 +494,10 @@ def build_parser() -> argparse.ArgumentParser:
     _mesh_options(p)
     _cubemap_options(p)
     _samples_option(p)
+    _glossy_option(p)
+    p.add_argument("--layers", type=int, choices=(1, 2), default=1,
+                   help="G-buffer depth layers: 2 adds the back-face depth (per-pixel thickness, back_depth.Z) and "
+                        "the second layer behind the visible surface (layer2_*) (default %(default)s)")
     p.add_argument("-o", "--output", required=True, help="output directory (required)")
     _quiet_option(p)
     p.set_defaults(func=_cmd_render)
@@ -413,6 +516,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("directory", help="output directory of `ssrtruth render` and `ssrtruth trace`")
     p.add_argument("--method", help=f"comma-separated methods of {', '.join(METHOD_NAMES)} "
                                     "(default: every ssr-<method>.exr found)")
+    p.add_argument("--ssr", action="append", metavar="NAME=FILE",
+                   help="also score an external SSR result: an EXR with layers hit and hit_uv (or hit_pixel), "
+                        "optionally hit_depth, color, confidence, steps, depth, normal (README, 'Score your own "
+                        "SSR'); repeatable (default: none)")
+    p.add_argument("--convention", choices=list(CONVENTIONS), default="opengl",
+                   help="the conventions the --ssr results are written in (default %(default)s)")
+    p.add_argument("--ssr-depth", choices=DEPTH_KINDS, default=None,
+                   help="kind of the --ssr results' hit_depth and depth (default: the convention's)")
+    p.add_argument("--ssr-normals", choices=NORMAL_SPACES, default=None,
+                   help="space of the --ssr results' normal (default: the convention's)")
     _fast_option(p)
     _quiet_option(p)
     p.set_defaults(func=_cmd_compare)
@@ -421,6 +534,7 @@ def build_parser() -> argparse.ArgumentParser:
     _scene_options(p)
     _cubemap_options(p)
     _samples_option(p)
+    _glossy_option(p)
     _ssr_options(p)
     _resolve_options(p)
     p.add_argument("-o", "--output", help=f"output directory (default ./{DEFAULT_OUTPUT})")
@@ -431,8 +545,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --gbuffer raster: depth-buffer precision (default %(default)s)")
     _quiet_option(p)
     p.set_defaults(func=_cmd_run)
-
-    from .conventions import CONVENTIONS, DEPTH_KINDS, NORMAL_SPACES
 
     p = sub.add_parser("export", help="write a render's G-buffer, camera and scene in an engine's conventions")
     p.add_argument("directory", help="output directory of `ssrtruth render` (or run)")
@@ -457,9 +569,66 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fallback cubemap face size in texels (default %(default)s)")
     p.add_argument("--no-shadows", dest="shadows", action="store_false",
                    help="shade the G-buffer without shadow maps (default: with shadow maps)")
+    _ssr_options(p)  # the GLSL passes take the march's and the glossy modes' parameters
+    p.add_argument("--blur", type=float, default=0.0, metavar="PX_PER_M",
+                   help="the composite's distance blur, pixels per metre of ray (default 0: off; --glossy blur "
+                        "needs it)")
+    p.add_argument("--shader", metavar="FILE.glsl",
+                   help="your own SSR fragment shader, run, timed and composited beside --method (its interface: "
+                        "the README and the package's raster/shaders/user_ssr_template.glsl; default: none)")
+    p.add_argument("--shader-name", metavar="NAME",
+                   help="the shader's name in the outputs and timings (default: the file's stem)")
     p.add_argument("-o", "--output", required=True, help="output directory (required)")
     _quiet_option(p)
     p.set_defaults(func=_cmd_raster)
+
+    p = sub.add_parser("sweep", help="run scenes x views x methods x SSR parameters as one job (truths cached); "
+                                     "write one table")
+    p.add_argument("spec", metavar="SPEC.toml", help="the sweep's spec (see examples/sweep.toml)")
+    p.add_argument("-o", "--output", required=True, help="sweep directory (required)")
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="1: in this process; N > 1: a pool of N processes; with --ray local: Ray's CPUs "
+                        "(default %(default)s)")
+    p.add_argument("--ray", metavar="ADDRESS", help="run the tasks on a Ray cluster: HOST:PORT, ray://HOST:PORT, "
+                                                    "auto, or local (a Ray instance here) (default: no Ray)")
+    p.add_argument("--resume", action="store_true",
+                   help="finish the sweep of -o made by the same spec: finished cases are kept (default: off; a "
+                        "directory holding a sweep is refused without it)")
+    _quiet_option(p)
+    p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("sweep-report", help="write a sweep's HTML page: Pareto plots, best settings, sensitivity")
+    p.add_argument("directory", help="output directory of `ssrtruth sweep`")
+    _quiet_option(p)
+    p.set_defaults(func=_cmd_sweep_report)
+
+    p = sub.add_parser("path", help="a camera path: the truth of every frame, motion vectors, and SSR's flicker, "
+                                    "hit jumps and distance dependence against it")
+    _scene_options(p)
+    moves = p.add_mutually_exclusive_group(required=True)
+    moves.add_argument("--orbit", type=float, metavar="DEG", help="orbit DEG degrees about the vertical axis through "
+                                                                  "--about (default: none)")
+    moves.add_argument("--dolly", type=float, metavar="M", help="move M metres along the view direction "
+                                                                "(negative: backwards) (default: none)")
+    moves.add_argument("--pan", type=float, metavar="DEG", help="turn DEG degrees about the vertical axis through "
+                                                                "the eye (positive: to the left) (default: none)")
+    moves.add_argument("--keys", metavar="FILE", help="keyframes, FILE.json: {\"up\": [0,1,0], \"keys\": [{\"time\": "
+                       "s, \"position\": [x,y,z], \"target\": [x,y,z], \"fov\": deg}]}; or FILE.gltf/.glb: its camera "
+                       "animation (default: none; one of --orbit, --dolly, --pan, --keys is required)")
+    p.add_argument("--frames", type=int, required=True, metavar="N", help="frames of the path (required)")
+    p.add_argument("--about", metavar="X,Y,Z", help="--orbit: the orbit centre in world space (default: the point "
+                                                    "the view's centre ray hits)")
+    p.add_argument("--jump-pixels", type=float, default=None, metavar="PX",
+                   help="hit jump threshold in pixels (default 2, the class map's hit tolerance)")
+    p.add_argument("--no-video", dest="video", action="store_false",
+                   help="no MP4/GIF of truth, SSR and class map (default: written)")
+    _cubemap_options(p)
+    _samples_option(p)
+    _ssr_options(p)
+    _resolve_options(p)
+    p.add_argument("-o", "--output", required=True, help="output directory (required)")
+    _quiet_option(p)
+    p.set_defaults(func=_cmd_path)
 
     from .bench import BENCHES
 
@@ -483,7 +652,7 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 #: Library parameter names whose CLI spelling is not ``--`` + the name with dashes.
 _FLAG_NAMES = {"output": "-o", "directory": "DIR", "gbuffer_source": "--gbuffer", "methods": "--method",
                "blend_mode": "--blend", "pixels_per_metre": "--blur", "scene": "SCENE",
-               "camera": "--look-from/--look-at/--fov"}
+               "camera": "--look-from/--look-at/--fov", "spec": "SPEC", "glossy_rays": "--rays"}
 
 
 def flag_name(parameter: str) -> str:
@@ -499,7 +668,7 @@ def error_line(exc: Exception) -> str:
 
 
 #: Options whose value may start with a minus sign that argparse would read as an option ("-5x3", "-1,2,3").
-_SIGNED_VALUE_OPTIONS = ("--size", "--probe", "--look-from", "--look-at")
+_SIGNED_VALUE_OPTIONS = ("--size", "--probe", "--look-from", "--look-at", "--about")
 _SIGNED_VALUE = re.compile(r"-[0-9.]")
 
 

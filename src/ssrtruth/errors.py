@@ -219,19 +219,53 @@ class _PixelErrors(NamedTuple):
     shown: np.ndarray
 
 
+class _Estimate(NamedTuple):
+    """What :func:`compare` keeps of one estimate: its :class:`_Sums` by this method's class codes,
+    its per-pixel weights (:class:`_PixelErrors` without ``error`` and ``shown``; kept only where
+    the next method needs them; an oracle's on the pixels where it is defined only), its (H, W) float32 error map and, of a composite, its PSNR and,
+    with the perceptual metrics, the digest of its displayed pixels and those pixels in float32
+    ((N, 3): what FLIP and SSIM see, :meth:`_View.crop_of`)."""
+
+    sums: _Sums | None
+    weights: _PixelErrors | None
+    error: np.ndarray
+    psnr: float | None = None
+    digest: bytes | None = None
+    shown: np.ndarray | None = None
+
+
+#: The fields of :class:`_PixelErrors` that :func:`_error_sums` adds up.
+_WEIGHTS = ("absolute", "squared", "fresnel", "display", "display_composite")
+
+#: Pixels per block of :func:`_pixel_errors`: its float64 temporaries are a few MB whatever the image
+#: size (they stay in the C heap's free lists and are reused, instead of growing the heap per image).
+_BLOCK = 1 << 16
+
+
 def _pixel_errors(reflection: np.ndarray, composite: np.ndarray, view: "_View") -> _PixelErrors:
-    """What :func:`_error_sums` adds up, per reflective pixel, of one estimate ((N, 3) float32 each)."""
+    """What :func:`_error_sums` adds up, per reflective pixel, of one estimate ((N, 3) float32 each).
+
+    Every value is of one pixel alone, so the pixels are taken in blocks of :data:`_BLOCK`: the same
+    operations on the same values as on all of them at once, with temporaries of one block.
+    """
     from .images import tonemap
 
-    difference = reflection.astype(np.float64) - view.reference
-    absolute = np.abs(difference)
-    shown = tonemap(composite, exposure=view.exposure)
-    total = _rgb_sum(absolute)
-    return _PixelErrors(absolute=total, squared=_rgb_sum(np.square(difference)),
-                        fresnel=_rgb_sum(view.fresnel * absolute),
-                        display=_rgb_sum(np.abs(tonemap(reflection, exposure=view.exposure) - view.reference_display)),
-                        display_composite=_rgb_sum(np.abs(shown - view.composite_display)),
-                        error=total / 3, shown=shown)
+    count = reflection.shape[0]
+    out = _PixelErrors(*(np.empty(count) for _ in range(6)), shown=np.empty((count, 3)))
+    for start in range(0, count, _BLOCK):
+        part = slice(start, start + _BLOCK)
+        difference = reflection[part].astype(np.float64) - view.reference[part]
+        out.squared[part] = _rgb_sum(np.square(difference))
+        absolute = np.abs(difference, out=difference)
+        total = out.absolute[part] = _rgb_sum(absolute)
+        out.fresnel[part] = _rgb_sum(view.fresnel[part] * absolute)
+        np.divide(total, 3, out=out.error[part])
+        displayed = tonemap(reflection[part], exposure=view.exposure)
+        out.display[part] = _rgb_sum(np.abs(np.subtract(displayed, view.reference_display[part], out=displayed),
+                                            out=displayed))
+        shown = out.shown[part] = tonemap(composite[part], exposure=view.exposure)
+        out.display_composite[part] = _rgb_sum(np.abs(shown - view.composite_display[part]))
+    return out
 
 
 def _rgb_sum(values: np.ndarray) -> np.ndarray:
@@ -311,9 +345,18 @@ def _noise_floor(per_pixel: np.ndarray, codes: np.ndarray) -> NoiseFloor:
                              for name, row in cells.items()})
 
 
-def _reflective_crop(reflective: np.ndarray, margin: int = 8) -> tuple[slice, slice]:
+#: How far FLIP's error at a pixel reaches, in pixels, at its default 67 pixels per degree: a
+#: one-pixel change moves the error map within 10 pixels of it, no further (measured with
+#: flip-evaluator 1.7 on random 160 x 120 images); a crop with this margin gives, on the pixels it
+#: was grown from, FLIP's values on the whole image bit for bit (8, the margin used until
+#: 2026-12-17, left them off by up to 0.005 near the crop's edges inside the image).
+FLIP_REACH = 10
+
+
+def _reflective_crop(reflective: np.ndarray, margin: int = FLIP_REACH) -> tuple[slice, slice]:
     """The reflective pixels' bounding box plus ``margin``: beyond it the composites are equal, and
-    FLIP's filters and SSIM's 7 x 7 window see the same values as on the whole image."""
+    FLIP's filters (:data:`FLIP_REACH`) and SSIM's 7 x 7 window see the same values as on the whole
+    image (tests/test_speed_equivalence.py)."""
     rows, cols = np.nonzero(reflective)
     h, w = reflective.shape
     return (slice(max(rows.min() - margin, 0), min(rows.max() + margin + 1, h)),
@@ -382,7 +425,8 @@ class _View:
         crop_reference = tonemap(truth.composite[self.crop], exposure=exposure)
         self.composite_display = crop_reference[self.crop_mask]
         self.crop_reference = np.ascontiguousarray(crop_reference, dtype=np.float32)
-        self.crop_base = tonemap(gbuffer.color[self.crop], exposure=exposure)
+        # float32, as FLIP and SSIM see it (each value rounded once, as in a float32 copy of the crop).
+        self.crop_base = tonemap(gbuffer.color[self.crop], exposure=exposure).astype(np.float32)
 
     def take(self, image: np.ndarray) -> np.ndarray:
         """The reflective pixels of an (H, W, C) or (H, W) image, (N, C) or (N,)."""
@@ -395,10 +439,11 @@ class _View:
         return out.reshape(shape)
 
     def crop_of(self, shown: np.ndarray) -> np.ndarray:
-        """The displayed crop, (h, w, 3) float32, of a composite displayed on the reflective pixels."""
+        """The displayed crop, (h, w, 3) float32, of a composite displayed on the reflective pixels
+        ((N, 3); float64 values are rounded to float32 as a float32 crop of them would be)."""
         crop = self.crop_base.copy()
         crop[self.crop_mask] = shown
-        return crop.astype(np.float32)
+        return crop
 
 
 def _displayed(view: _View, composite: np.ndarray) -> np.ndarray:
@@ -415,31 +460,34 @@ def _digest(values: np.ndarray) -> bytes:
 
 
 def _composite_metrics(view: _View, displayed: dict, perceptual: bool) -> dict:
-    """ImageMetrics of every variant's displayed composite (``displayed``: variant -> (digest,
-    (N, 3) displayed reflective pixels)), each distinct composite measured once per view: a
-    composite met before (the fallbacks alone for every method, or two variants that agree) is
-    looked up by its digest."""
+    """ImageMetrics of every variant's displayed composite (``displayed``: variant -> (key, PSNR,
+    (N, 3) float32 displayed reflective pixels or None)), each distinct composite measured once per
+    view: a composite met before (the fallbacks alone for every method, or two variants that agree)
+    is looked up by its key (the digest of its displayed pixels with the perceptual metrics)."""
     if view.index.size == 0:
         return {v: ImageMetrics(psnr=None, ssim=None, flip=None) for v in displayed}
     todo = {}
-    for digest, shown in displayed.values():
-        key = (digest, perceptual)
+    for key, psnr, shown in displayed.values():
+        key = (key, perceptual)
         if key not in view.image_metrics and key not in todo:
-            todo[key] = shown
-    if todo:
+            todo[key] = (psnr, shown)
+    if todo and perceptual:
         from concurrent.futures import ThreadPoolExecutor
 
-        psnr = {key: _psnr(view.composite_display, shown) for key, shown in todo.items()}
-        if perceptual:
-            # FLIP (OpenMP) and SSIM release the GIL for most of their time.
-            with ThreadPoolExecutor(max_workers=2) as pool:
-                futures = {key: pool.submit(_perceptual_metrics, view.crop_reference, view.crop_of(shown),
-                                            view.crop_mask) for key, shown in todo.items()}
-                perceptual_values = {key: future.result() for key, future in futures.items()}
-        for key in todo:
-            ssim, flip = perceptual_values[key] if perceptual else (None, None)
-            view.image_metrics[key] = ImageMetrics(psnr=psnr[key], ssim=ssim, flip=flip)
-    return {v: view.image_metrics[(digest, perceptual)] for v, (digest, _) in displayed.items()}
+        # FLIP (OpenMP) and SSIM release the GIL for most of their time; each crop is made in its
+        # worker, so that two are alive at a time, not one per composite.
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            futures = {key: pool.submit(_crop_metrics, view, shown) for key, (_, shown) in todo.items()}
+            perceptual_values = {key: future.result() for key, future in futures.items()}
+    for key, (psnr, _) in todo.items():
+        ssim, flip = perceptual_values[key] if perceptual else (None, None)
+        view.image_metrics[key] = ImageMetrics(psnr=psnr, ssim=ssim, flip=flip)
+    return {v: view.image_metrics[(key, perceptual)] for v, (key, _, _) in displayed.items()}
+
+
+def _crop_metrics(view: _View, shown: np.ndarray) -> tuple[float | None, float]:
+    """:func:`_perceptual_metrics` of a composite displayed on the reflective pixels, on the view's crop."""
+    return _perceptual_metrics(view.crop_reference, view.crop_of(shown), view.crop_mask)
 
 
 def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
@@ -545,29 +593,45 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
     data_range = float(max(view.reference.max() if total else 1.0, 1e-6))
     codes = view.take(classes.code).astype(np.int64)
 
-    def estimate(reflection, composite, defined=None):
-        """_PixelErrors of one estimate ((H, W, 3) or, for the oracles, already compact), with its
-        error map spread over the image (0 off ``defined``) and, for the perceptual metrics, the
-        digest of its displayed composite."""
+    def estimate(reflection, composite, defined=None, keep=False):
+        """One estimate ((H, W, 3) or, for the oracles, already compact): its sums per class code
+        (an oracle's over the pixels where it is defined), its error map spread over the image (0
+        off ``defined``) and, of a composite, what its image metrics need (:class:`_Estimate`).
+        With ``keep``, its per-pixel weights too: the estimates that do not depend on the SSR
+        method are summed again by the next method's class codes. The pixels' values go here,
+        in the worker, as soon as they are summed (memory)."""
         if reflection.ndim == 3:
             reflection, composite = view.take(reflection), view.take(composite)
         pixel = _pixel_errors(reflection, composite, view)
         error = view.spread(pixel.error if defined is None else np.where(defined, pixel.error, 0.0), shape)
-        return pixel, error, _digest(pixel.shown) if perceptual and defined is None else None
+        weights = pixel._replace(error=None, shown=None)
+        if defined is not None:  # an oracle's: summed and kept where it is defined only (see _error_sums)
+            weights = weights._replace(**{name: getattr(weights, name)[defined] for name in _WEIGHTS})
+        result = _Estimate(sums=_error_sums(codes if defined is None else codes[defined], weights),
+                           weights=weights if keep else None, error=error)
+        if defined is None and view.index.size:
+            result = result._replace(psnr=_psnr(view.composite_display, pixel.shown))
+            if perceptual:
+                result = result._replace(digest=_digest(pixel.shown), shown=pixel.shown.astype(np.float32))
+        return result
 
     def oracle_estimate(oracle):
         # (1 - F) base + F reflection on the reflective pixels, as optics.composite.
         fresnel, reflection = view.fresnel32, view.take(oracle.reflection)
-        return estimate(reflection, (1.0 - fresnel) * view.color + fresnel * reflection, view.take(oracle.defined))
+        return estimate(reflection, (1.0 - fresnel) * view.color + fresnel * reflection, view.take(oracle.defined),
+                        keep=True)
 
     from concurrent.futures import ThreadPoolExecutor
+
+    from .memory import trim_heap
 
     # The estimates are independent and numpy releases the GIL in its loops: two at a time. The
     # fallbacks alone and the oracles do not depend on the SSR method: computed once per view.
     own = [v for v in VARIANTS if v not in ("cm", "pccm")]
     with ThreadPoolExecutor(max_workers=2) as pool:
         futures = {v: pool.submit(estimate, resolved.reflection[v], resolved.composite[v]) for v in own}
-        futures.update({("variant", v): pool.submit(estimate, resolved.reflection[v], resolved.composite[v])
+        futures.update({("variant", v): pool.submit(estimate, resolved.reflection[v], resolved.composite[v],
+                                                    keep=True)
                         for v in ("cm", "pccm") if ("variant", v) not in view.estimates})
         # No oracle where the truth's hit is not on screen (like SSR, it has nothing there). The
         # categories, hence the oracles, do not depend on the SSR method: computed once per `shared`.
@@ -579,9 +643,10 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         futures.update({("oracle", name): pool.submit(oracle_estimate, oracle) for name, oracle in oracles.items()
                         if ("oracle", name) not in view.estimates})
         done = {key: future.result() for key, future in futures.items()}
-    for key, (pixel, error, digest) in done.items():
-        if isinstance(key, tuple):  # keep the sums' weights for the next method, not the pixels' values
-            view.estimates[key] = (pixel._replace(error=None, shown=None), error, digest)
+    for key, result in done.items():
+        if isinstance(key, tuple):  # for the next method: the weights, not this method's sums or pixels
+            view.estimates[key] = result._replace(sums=None, shown=None)
+    trim_heap()  # the workers' temporaries, freed in their own heaps
 
     # Perceptual metrics cost about a second per image: the digest of each displayed composite
     # finds one met before (SSR+CM equals CM where SSR has no hit), measured once. PSNR alone is
@@ -589,28 +654,29 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
     reflection_error, errors, absolute_sums, displayed = {}, {}, {}, {}
     for variant in VARIANTS:
         if variant in own:
-            pixel, errors[variant], digest = done[variant]
-            shown, key = pixel.shown, digest if perceptual else object()
+            result = done.pop(variant)
+            sums, shown, key = result.sums, result.shown, result.digest if perceptual else object()
         else:
-            pixel, errors[variant], digest = view.estimates[("variant", variant)]
-            computed = done.get(("variant", variant))
-            shown = computed[0].shown if computed else None
+            computed, result = done.get(("variant", variant)), view.estimates[("variant", variant)]
+            sums = computed.sums if computed else _error_sums(codes, result.weights)
+            shown, digest = (computed.shown if computed else None), result.digest
             if perceptual and digest is None:  # first met without the perceptual metrics
                 if variant not in view.digests:
-                    shown = _displayed(view, resolved.composite[variant]) if shown is None else shown
-                    view.digests[variant] = _digest(shown)
+                    view.digests[variant] = _digest(_displayed(view, resolved.composite[variant]))
                 digest = view.digests[variant]
             key = digest if perceptual else ("variant", variant)
-            if shown is None and (key, perceptual) not in view.image_metrics:
-                shown = _displayed(view, resolved.composite[variant])
-        sums = _error_sums(codes, pixel)
+            if perceptual and shown is None and (key, perceptual) not in view.image_metrics:
+                shown = _displayed(view, resolved.composite[variant]).astype(np.float32)
+        errors[variant] = result.error
         reflection_error[variant] = _variant_error(sums, data_range)
         absolute_sums[variant] = sums.absolute
-        displayed[variant] = (key, shown)
+        displayed[variant] = (key, result.psnr, shown)
     for name, oracle in oracles.items():
-        pixel, errors[name], _ = view.estimates[("oracle", name)]
-        defined = view.take(oracle.defined)
-        reflection_error[name] = _variant_error(_error_sums(np.where(defined, codes, 0), pixel), data_range)
+        computed, result = done.get(("oracle", name)), view.estimates[("oracle", name)]
+        errors[name] = result.error
+        sums = computed.sums if computed else _error_sums(codes[view.take(oracle.defined)], result.weights)
+        reflection_error[name] = _variant_error(sums, data_range)
+    del done
 
     if "noise" not in view.estimates:
         view.estimates["noise"] = _noise_floor_at(gbuffer, truth, oracles["oracle"], view.take)
@@ -626,6 +692,8 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         recovered[variant] = per_category
 
     composite = _composite_metrics(view, displayed, perceptual)
+    del displayed
+    trim_heap()
     visible = counts["category"]["visible"]
     steps = trace.steps[reflective]
     metrics = MethodMetrics(

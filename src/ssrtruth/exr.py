@@ -146,8 +146,8 @@ def _check_finite(source, named: dict) -> None:
         value = np.asarray(value)
         if value.dtype.kind == "f":
             bad = ~np.isfinite(value)
-            if name == "hit_distance":
-                bad &= ~np.isposinf(value)  # inf means "escaped"
+            if name in ("hit_distance", "back_depth", "second_depth"):
+                bad &= ~np.isposinf(value)  # inf means "escaped" / "no such layer at the pixel"
             if name.endswith("_stderr"):
                 bad &= ~np.isnan(value)  # NaN means "not estimated" (one Monte Carlo sample)
                 bad |= value < 0

@@ -76,16 +76,36 @@ def _shading_options(samples: int | None):
     return ShadingOptions(samples=DEFAULT_SAMPLES if samples is None else check_samples(samples))
 
 
-def _render_ground_truth(chosen: LoadedView, *, size, mirror, probe, cubemap_size: int, options):
-    """G-buffer, truth and cubemap of the chosen view, and the metadata every output of the render carries."""
+def _check_glossy_samples(glossy_samples):
+    """None (the glossy truth where rough reflective surfaces are in view) or a count 1-4096, before any work."""
+    from .gt.glossy import check_glossy_samples
+
+    return None if glossy_samples is None else check_glossy_samples(glossy_samples)
+
+
+def _render_ground_truth(chosen: LoadedView, *, size, mirror, probe, cubemap_size: int, options,
+                         glossy_samples: int | None = None, back_depth: bool = False, second_layer: bool = False):
+    """G-buffer, truth and cubemap of the chosen view, and the metadata every output of the render carries.
+
+    With the glossy truth (rough reflective pixels in view), ``shading`` also records
+    ``glossy_samples`` (lobe samples per rough pixel); without it the metadata is as before.
+    """
     from .gt import render
+    from .gt.glossy import DEFAULT_GLOSSY_SAMPLES
     from .outputs import ground_truth_metadata
 
     gbuffer, truth, cubemap = render(chosen.scene, view=chosen.view, size=size, mirror=mirror,
-                                     probe=probe, cubemap_size=cubemap_size, shading=options)
-    metadata = ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror, truth=truth,
-                                     shading={"samples": options.samples,
-                                              "environment_lighting": chosen.scene.environment_lighting})
+                                     probe=probe, cubemap_size=cubemap_size, shading=options,
+                                     glossy_samples=glossy_samples)
+    if back_depth or second_layer:  # the G-buffer's depth layers (gt/layers.py)
+        from .gt.layers import add_layers
+
+        gbuffer = add_layers(chosen.scene, gbuffer, back_depth=back_depth, second_layer=second_layer,
+                             mirror=mirror, shading=options)
+    shading = {"samples": options.samples, "environment_lighting": chosen.scene.environment_lighting}
+    if truth.has_glossy:
+        shading["glossy_samples"] = DEFAULT_GLOSSY_SAMPLES if glossy_samples is None else glossy_samples
+    metadata = ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror, truth=truth, shading=shading)
     return gbuffer, truth, cubemap, metadata
 
 
@@ -120,7 +140,7 @@ def _announce_replacements(directory, names) -> None:
 def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None = None, *,
                      view: str | None = None, size=None, mirror: Sequence[str] | None = None, probe=None,
                      cubemap_size: int = 256, samples: int | None = None, camera=None,
-                     mirror_floor: bool = False) -> RenderedView:
+                     mirror_floor: bool = False, glossy_samples: int | None = None, layers: int = 1) -> RenderedView:
     """Render a view's G-buffer, mirror truth and cubemap into ``output`` (``ssrtruth render``).
 
     Parameters are those of :func:`load_view` and :func:`ssrtruth.gt.render`;
@@ -128,6 +148,11 @@ def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None 
     environments (1-4096; default :data:`ssrtruth.gt.render.DEFAULT_SAMPLES`). The
     outputs' metadata records ``shading = {"samples": N, "environment_lighting":
     bool}`` (whether the environment lit surfaces or only escaped rays saw it).
+    ``glossy_samples`` (1-4096) is the lobe sample count of the glossy truth
+    on rough reflective pixels; default: 64 where the view has such pixels
+    (logged), none otherwise (:func:`ssrtruth.gt.render`); ``shading`` then
+    records it as ``glossy_samples``. ``layers=2`` adds the G-buffer's depth
+    layers (:func:`ssrtruth.gt.layers.add_layers`: ``back_depth`` and the second layer).
 
     Returns
     -------
@@ -139,6 +164,9 @@ def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None 
     from .outputs import GROUND_TRUTH_FILES, write_ground_truth
 
     options = _shading_options(samples)
+    glossy_samples = _check_glossy_samples(glossy_samples)
+    if isinstance(layers, bool) or layers not in (1, 2):
+        raise InputError.for_parameter("layers", layers, "must be 1 or 2")
     prepare_output_dir(output, create=False)  # fail before the long work, not after
     _check_cubemap_size(cubemap_size)
     probe = _check_probe(probe)
@@ -146,7 +174,9 @@ def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None 
     memory.check_memory("render", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size)
     log.info(f"variant {backend.variant()}, view {chosen.view!r}, {chosen.camera.width}x{chosen.camera.height}")
     gbuffer, truth, cubemap, metadata = _render_ground_truth(chosen, size=size, mirror=mirror, probe=probe,
-                                                             cubemap_size=cubemap_size, options=options)
+                                                             cubemap_size=cubemap_size, options=options,
+                                                             glossy_samples=glossy_samples, back_depth=layers == 2,
+                                                             second_layer=layers == 2)
     log.info(f"writing {output}")
     _announce_replacements(output, GROUND_TRUTH_FILES)
     written = write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata)
@@ -183,6 +213,13 @@ def _check_resolve_options(fallback: str, blend: str, blur: float) -> None:
     check_blend(blend)
     if isinstance(blur, bool) or not isinstance(blur, Real) or not (math.isfinite(blur) and blur >= 0):
         raise InputError.for_parameter("blur", blur, "must be a finite number >= 0")
+
+
+def _check_glossy_options(params, blur: float) -> None:
+    """``--glossy blur`` is the resolve's distance blur: it needs one."""
+    if params.glossy == "blur" and not blur > 0:
+        raise InputError.for_parameter("pixels_per_metre", blur, "must be > 0 with --glossy blur (that mode is "
+                                                                 "the distance blur of the fetched colour)")
 
 
 def _trace_and_write(directory, gbuffer, cubemap, metadata: dict, *, method: str, params, fallback: str,
@@ -253,6 +290,7 @@ def trace_directory(directory: str | os.PathLike, *, method: str = "screen", par
     check_method(method)
     _check_resolve_options(fallback, blend, blur)
     params = params or SSRParams()
+    _check_glossy_options(params, blur)
     directory = _check_directory(directory)
     memory.check_memory("trace", *exr.image_size(directory / "gbuffer.exr"),
                         cubemap_size=exr.image_size(directory / "cubemap.exr")[0])
@@ -281,9 +319,11 @@ class RenderDirectory:
     traces: dict  #: method -> (Trace, its EXR metadata)
 
 
-def load_render_directory(directory: str | os.PathLike, methods: Sequence[str] | None = None) -> RenderDirectory:
+def load_render_directory(directory: str | os.PathLike, methods: Sequence[str] | None = None, *,
+                          require_trace: bool = True) -> RenderDirectory:
     """Read ``gbuffer.exr``, ``truth.exr``, ``cubemap.exr`` and the ``ssr-<method>.exr`` of ``methods``
-    (default: every method traced there), checking that they belong together."""
+    (default: every method traced there; with ``require_trace`` at least one), checking that they
+    belong together."""
     from . import exr
     from .atomic import check_published
     from .vocabulary import METHODS, check_methods
@@ -298,7 +338,7 @@ def load_render_directory(directory: str | os.PathLike, methods: Sequence[str] |
     cubemap, cube_meta = exr.load_cubemap(directory / "cubemap.exr")
     if methods is None:
         methods = [m for m in METHODS if (directory / f"ssr-{m}.exr").is_file()]
-        if not methods:
+        if not methods and require_trace:
             raise InputError.for_parameter("directory", directory,
                                            f"no ssr-<method>.exr (run `ssrtruth trace {directory}` first)")
     traces = {}
@@ -320,10 +360,25 @@ def load_render_directory(directory: str | os.PathLike, methods: Sequence[str] |
                            traces=traces)
 
 
-def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | None = None, *, tolerance=None,
-                      perceptual: bool = True):
+def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | None = None, *, imports=None,
+                      convention: str = "opengl", depth_kind: str | None = None, normal_space: str | None = None,
+                      tolerance=None, perceptual: bool = True):
     """Score every traced method of a render directory against the truth and write the report
     (``ssrtruth compare``): load, compute, write.
+
+    Parameters
+    ----------
+    directory : path
+        Of ``ssrtruth render`` (and ``trace``).
+    methods : sequence of str, optional
+        Built-in methods to score; default every ``ssr-<method>.exr`` there.
+    imports : mapping of str to path or mapping, optional
+        External SSR results to score beside them (``compare --ssr NAME=FILE``):
+        name -> the path of its EXR, or a mapping of its arrays; see
+        :mod:`ssrtruth.external`. They are read in ``convention`` (its
+        ``depth_kind`` and ``normal_space`` unless given), checked before
+        anything is written, and self-checked (the report's warnings say
+        when another convention fits them better).
 
     Returns
     -------
@@ -343,22 +398,68 @@ def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | Non
         counted = check_methods(methods)
     else:
         counted = [m for m in METHODS if (folder / f"ssr-{m}.exr").is_file()]
+    imports = dict(imports or {})
+    if imports:
+        from . import conventions, external
+
+        for name in imports:
+            external.check_result_name(name)
+        conventions.check_convention(convention)
     memory.check_memory("compare", *exr.image_size(folder / "gbuffer.exr"),
-                        cubemap_size=exr.image_size(folder / "cubemap.exr")[0], methods=max(len(counted), 1),
-                        perceptual=perceptual)
-    inputs = load_render_directory(directory, methods)
+                        cubemap_size=exr.image_size(folder / "cubemap.exr")[0],
+                        methods=max(len(counted) + len(imports), 1), perceptual=perceptual)
+    inputs = load_render_directory(directory, methods, require_trace=not imports)
+    checks = _import_results(inputs, imports, convention=convention, depth_kind=depth_kind,
+                             normal_space=normal_space, tolerance=tolerance)
     for method in inputs.traces:
         log.info(f"comparing {method} with the truth")
-    scored = build_report(inputs, tolerance=tolerance, perceptual=perceptual)
+    scored = build_report(inputs, tolerance=tolerance, perceptual=perceptual, warnings=checks)
+    memory.release_memory()  # the compare's freed temporaries, before the pictures' peak
     log.info(f"writing the report into {inputs.directory}")
     return write_report(inputs.directory, scored), scored.report
+
+
+def _import_results(inputs: RenderDirectory, imports: dict, *, convention: str, depth_kind, normal_space,
+                    tolerance) -> list[str]:
+    """Read, check and add the external results ``imports`` to ``inputs.traces``; their self-checks' warnings."""
+    if not imports:
+        return []
+    from . import external
+    from .categories import truth_categories
+    from .classes import ErrorTolerance
+
+    gbuffer, truth = inputs.gbuffer, inputs.truth
+    categories = truth_categories(gbuffer, truth, tolerance=(tolerance or ErrorTolerance()).category)
+    warnings = []
+    for name, source in imports.items():
+        log.info(f"reading {name} from {source if not isinstance(source, dict) else 'arrays'}")
+        result = external.load_result(name, source, gbuffer.camera, convention=convention, depth_kind=depth_kind,
+                                      normal_space=normal_space, reflective=gbuffer.reflective)
+        warnings += external.self_checks(result, gbuffer, truth, categories=categories, tolerance=tolerance)
+        trace = external.to_trace(result, gbuffer)
+        # Our fallbacks and blend: the composites differ from the built-in methods' by the hits alone.
+        inputs.traces[name] = (trace, {"fallback": "pccm", "blend": "fade", "blur": 0.0})
+    return warnings
 
 
 def raster(output: str | os.PathLike, scene: str | os.PathLike | None = None, *, view: str | None = None,
            size=None, methods: Sequence[str] = ("screen",), params=None, depth_bits: int = 24, frames: int = 10,
            variant: str = "ssr+pccm", mirror: Sequence[str] | None = None, cubemap_size: int = 128,
-           shadows: bool = True, camera=None, mirror_floor: bool = False):
+           shadows: bool = True, camera=None, mirror_floor: bool = False, shader: str | os.PathLike | None = None,
+           shader_name: str | None = None, blur: float = 0.0):
     """Run the moderngl pipeline on a view and write its buffers and timings (``ssrtruth raster``).
+
+    ``params`` (:class:`SSRParams`) reach every GLSL pass, the glossy modes
+    included (``params.glossy``; :func:`ssrtruth.raster.ssr.glossy_pass`);
+    ``blur`` is the composite's distance blur, pixels per metre of ray, which
+    ``glossy="blur"`` needs. A glossy mode on a view without rough reflective
+    pixels is traced as mirrors, with a one-line warning.
+
+    ``shader`` is a user's SSR fragment shader (``raster --shader``; the
+    interface is ``raster/shaders/user_ssr_template.glsl``), run beside
+    ``methods`` under ``shader_name`` (default: the file's stem). It is read,
+    checked and compiled before the scene is loaded; a shader that fails any
+    of it, or claims hits it cannot have, writes nothing.
 
     Returns
     -------
@@ -371,18 +472,45 @@ def raster(output: str | os.PathLike, scene: str | os.PathLike | None = None, *,
 
     methods = check_methods(methods)
     check_variant(variant)
-    prepare_output_dir(output, create=False)
-    chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
-    memory.check_memory("raster", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size,
-                        methods=len(methods))
+    if isinstance(blur, bool) or not isinstance(blur, Real) or not (math.isfinite(blur) and blur >= 0):
+        raise InputError.for_parameter("pixels_per_metre", blur, "must be a finite number >= 0")
     if params is not None:
-        params.resolved(chosen.camera)  # what depends on the size (hiz_levels) fails now, before the work
-    log.info(f"rasterizing view {chosen.view!r}: {frames} frames, methods {', '.join(methods)}")
-    result = pipeline(chosen.scene, chosen.view, size, methods=methods, params=params, depth_bits=depth_bits,
-                      frames=frames, variant=variant, mirror=mirror, cubemap_size=cubemap_size, shadows=shadows)
+        _check_glossy_options(params, blur)
+    shaders, ctx = [], None
+    if shader is not None:
+        from .raster.ssr import load_user_shader
+
+        shaders.append(load_user_shader(shader, name=shader_name))
+    elif shader_name is not None:
+        raise InputError.for_parameter("shader_name", shader_name, "names a shader: give the shader too")
+    prepare_output_dir(output, create=False)
+    if shaders:  # its compile errors before the scene is loaded
+        from .raster import create_context
+        from .raster.ssr import compile_user_shader
+
+        ctx = create_context()
+    try:
+        for user in shaders:
+            compile_user_shader(ctx, user)
+        chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
+        memory.check_memory("raster", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size,
+                            methods=len(methods) + len(shaders))
+        if params is not None:
+            params.resolved(chosen.camera)  # what depends on the size (hiz_levels) fails now, before the work
+        names = [*methods, *(user.name for user in shaders)]
+        log.info(f"rasterizing view {chosen.view!r}: {frames} frames, methods {', '.join(names)}")
+        result = pipeline(chosen.scene, chosen.view, size, methods=methods, params=params, depth_bits=depth_bits,
+                          frames=frames, variant=variant, mirror=mirror, cubemap_size=cubemap_size,
+                          shadows=shadows, shaders=shaders, ctx=ctx, blur=blur)
+    finally:
+        if ctx is not None:
+            ctx.release()
     for line in result.warnings:
         log.warning(line)
-    _announce_replacements(output, raster_files(methods))
+    if params is not None and params.glossy != "none" and not (result.gbuffer.reflective
+                                                               & (result.gbuffer.roughness > 0)).any():
+        log.warning(f"--glossy {params.glossy}: the view has no rough reflective pixels; traced as mirrors")
+    _announce_replacements(output, raster_files(names))
     written = write_raster(output, result, metadata=ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror))
     return result, written
 
@@ -413,7 +541,7 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
         output: str | os.PathLike = DEFAULT_OUTPUT, params=None, perceptual: bool = True, camera=None,
         mirror_floor: bool = False, gbuffer_source: str = "mitsuba", depth_bits: int = 24,
         samples: int | None = None, fallback: str = "pccm", blend: str = "fade", blur: float = 0.0,
-        cubemap_size: int = 256, probe=None):
+        cubemap_size: int = 256, probe=None, glossy_samples: int | None = None):
     """Render, trace every method, compare and write the report (``ssrtruth run``).
 
     Every option of :func:`render_directory` and :func:`trace_directory`
@@ -434,6 +562,9 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
     of Mitsuba's exact one; the truth stays Mitsuba's. The comparison covers
     the pixels both call reflective (silhouette pixels may differ).
 
+    ``glossy_samples``: as :func:`render_directory`; the glossy truth is
+    picked where the view has rough reflective surfaces, and the log says so.
+
     Returns
     -------
     (Path of report.html, Report)
@@ -449,20 +580,30 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
     if gbuffer_source not in GBUFFER_SOURCES:
         raise InputError.for_parameter("gbuffer_source", gbuffer_source, f"must be {' or '.join(GBUFFER_SOURCES)}")
     options = _shading_options(samples)
+    glossy_samples = _check_glossy_samples(glossy_samples)
     _check_cubemap_size(cubemap_size)
     probe = _check_probe(probe)
     _check_resolve_options(fallback, blend, blur)
     params = params or SSRParams()
     if not isinstance(params, SSRParams):
         raise InputError.for_parameter("params", params, "must be an SSRParams")
+    _check_glossy_options(params, blur)
     prepare_output_dir(output, create=False)
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
     memory.check_memory("run", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size,
                         methods=len(methods), perceptual=perceptual, gbuffer_source=gbuffer_source)
     params.resolved(chosen.camera)  # what depends on the size (hiz_levels) fails now, before the render
+    # The depth layers the trace options need are rendered with the G-buffer; the rasterizer has none.
+    back_depth, second_layer = params.thickness_mode == "backface" or params.layers == 2, params.layers == 2
+    if gbuffer_source == "raster" and (back_depth or second_layer):
+        name, value = ("layers", 2) if second_layer else ("thickness_mode", "backface")
+        raise InputError.for_parameter(name, value, "needs the Mitsuba G-buffer's depth layers (the raster "
+                                       "G-buffer has none; use --gbuffer mitsuba)")
     log.info(f"rendering the ground truth of view {chosen.view!r} ({chosen.camera.width}x{chosen.camera.height})")
     gbuffer, truth, cubemap, metadata = _render_ground_truth(chosen, size=size, mirror=mirror, probe=probe,
-                                                             cubemap_size=cubemap_size, options=options)
+                                                             cubemap_size=cubemap_size, options=options,
+                                                             glossy_samples=glossy_samples, back_depth=back_depth,
+                                                             second_layer=second_layer)
     if gbuffer_source == "raster":
         gbuffer, source = _raster_gbuffer(chosen, size, gbuffer, cubemap, mirror=mirror, depth_bits=depth_bits)
         metadata["gbuffer_source"] = source
@@ -484,6 +625,7 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
         for method in methods:
             log.info(f"comparing {method} with the truth")
         scored = build_report(inputs, perceptual=perceptual, fallbacks=fallbacks)
+        memory.release_memory()  # the compare's freed temporaries, before the pictures' peak
         log.info(f"writing the report into {output}")
         html = write_report(output, scored, out=out)
         log.info(f"publishing {len(out.planned)} files into {output}")

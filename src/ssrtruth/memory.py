@@ -35,7 +35,7 @@ from .exceptions import InputError
 
 __all__ = ["COEFFICIENTS", "PROVENANCE", "SAFETY_MARGIN", "MEMORY_LIMIT_ENV", "LOADED_SCENE", "READING", "Coefficients",
            "COMMANDS", "estimate_peak", "available_memory", "parse_bytes", "format_bytes", "check_memory",
-           "release_memory"]
+           "release_memory", "trim_heap"]
 
 #: Environment variable that overrides :func:`available_memory` (bytes, or ``2G``-style; 0: no check).
 MEMORY_LIMIT_ENV = "SSRTRUTH_MEMORY_LIMIT"
@@ -62,8 +62,8 @@ class Coefficients:
     raster_pixel: float = 0.0
 
 
-#: Multiplies every estimate. The fits' largest residual is 8 % (compare --fast; the smallest
-#: size), and peak RSS moves by a few percent from run to run with the allocator and the thread
+#: Multiplies every estimate. The fits' largest residual is 8 % (run --fast, 320x180 to 2560x1440),
+#: and peak RSS moves by a few percent from run to run with the allocator and the thread
 #: timing of the metrics; 1.25 keeps every measured peak under its estimate. A scene's own
 #: memory (meshes, textures) is added by :func:`check_memory` from the resident size once the
 #: scene is loaded.
@@ -86,18 +86,20 @@ COEFFICIENTS: dict[str, Coefficients] = {
     # Within 2.6 %. trace and compare read the cubemap: 36 bytes per texel (its planes and the
     # stacked faces; not measured).
     "trace": Coefficients(base=149e6, per_pixel=386.0, held=READING, per_texel=36.0),
-    # compare --fast fitted at 1128 B/px (8.9 %) and FLIP + SSIM at 148 B/px more on the code of
-    # 10:19; `run --fast` grew by 114 B/px from that code to the one of 10:45 (ssrtruth.errors keeps
-    # more per method), added here.
-    "compare": Coefficients(base=89e6, per_pixel=1242.0, held=READING, per_texel=36.0, per_method_pixel=200.0,
-                            perceptual_pixel=148.0),
-    # run --fast fitted at 1277 B/px (8.6 %, 4 sizes up to 2560x1440); FLIP and SSIM add 45 B/px.
-    # The growth is sublinear past 1080p (1038 B/px from 1920x1080 to 2560x1440), so at 4K and
-    # beyond the estimate is high by up to about a third before the margin.
-    "run": Coefficients(base=137e6, per_pixel=1277.0, held=LOADED_SCENE, per_texel=160.0, per_method_pixel=200.0,
-                        perceptual_pixel=45.0, raster_pixel=200.0),
+    # compare --fast fitted at 939 B/px (2.5 %) and FLIP + SSIM at 72 B/px more (1011 B/px, 2.4 %), 320x180
+    # to 2560x1440; each SSR method beyond the first holds 234 B/px (`run --fast` at 1920x1080 with one
+    # method and with two: 1640 and 2102 MiB). The base is the fit's with FLIP and SSIM (their imports:
+    # 21 MiB more than --fast's), so that one base bounds both.
+    "compare": Coefficients(base=66e6, per_pixel=939.0, held=READING, per_texel=36.0, per_method_pixel=234.0,
+                            perceptual_pixel=72.0),
+    # run --fast fitted at 986 B/px (8.0 %, 320x180 to 2560x1440); FLIP and SSIM add 54 B/px (run: 1040 B/px,
+    # 4.1 %). Measured peaks: 1.13 GB/MP for `run` at 1920x1080 (2231 MiB), 1.30 at 1280x720 (the base
+    # weighs more), 1.06 at 2560x1440. The base is the fit's with FLIP and SSIM, as compare's.
+    "run": Coefficients(base=130e6, per_pixel=986.0, held=LOADED_SCENE, per_texel=160.0, per_method_pixel=234.0,
+                        perceptual_pixel=54.0, raster_pixel=200.0),
     # Not measured (needs OpenGL): the rasterizer renders its G-buffer, cubemap and traces and
-    # writes them, a subset of what `run --fast` holds, so run --fast's model bounds it.
+    # writes them, a subset of what `run --fast` held before the compare's cuts of 2026-12-17 afternoon
+    # (which the rasterizer does not run), so that model (1277 B/px) bounds it.
     "raster": Coefficients(base=137e6, per_pixel=1277.0, held=LOADED_SCENE, per_texel=160.0),
 }
 
@@ -108,11 +110,12 @@ PROVENANCE = {
     "versions": "ssrtruth 0.1.0, mitsuba 3.9.1, drjit 1.5.0, numpy 2.4.6, OpenEXR 3.5.3",
     "how": ("tools/measure_memory.py: ru_maxrss of one fresh `python -m ssrtruth` process per case (os.wait4), "
             "default bundled scene (mirror-sphere), --samples 16, least squares on relative residuals per "
-            "command; render and run on the code of 2026-12-17 10:45 at 320x180, 1280x720, 1920x1080 "
-            "(run: also 2560x1440), trace and compare on that of 10:19 at 320x180 to 2560x1440; the cubemap "
-            "term from `render` at 320x180 with --cubemap-size 64, 256, 512, 1024; per_method_pixel from the "
-            "arrays held per method at the compare peak (tracemalloc, 640x360), not a fit; each base less "
-            "the default 256^2 cubemap"),
+            "command; render on the code of 2026-12-17 10:45 at 320x180, 1280x720, 1920x1080, trace on that "
+            "of 10:19 at 320x180 to 2560x1440; compare and run on that of 13:00 (per-pixel errors in blocks, "
+            "sums in the workers, the C heap trimmed between stages) at 320x180, 1280x720, 1920x1080, "
+            "2560x1440; the cubemap term from `render` at 320x180 with --cubemap-size 64, 256, 512, 1024; "
+            "per_method_pixel from `run --fast` at 1920x1080 with one and two methods; each base less the "
+            "default 256^2 cubemap"),
     "scope": ("CPU (LLVM) only: with SSRTRUTH_DEVICE=gpu Dr.Jit's buffers live on the GPU and host memory "
               "is lower; the Monte Carlo sample count does not change the peak (one symbolic loop)"),
 }
@@ -321,11 +324,11 @@ def check_memory(command: str, width: int, height: int, **options) -> int:
 def release_memory() -> None:
     """Hand freed memory back to the system between the stages of a job.
 
-    Collects garbage (arrays kept alive by reference cycles) and, where Dr.Jit
-    is loaded, flushes its allocation cache: Dr.Jit keeps freed blocks for
-    re-use, so buffers dropped after the render (numpy views of its memory)
+    Collects garbage (arrays kept alive by reference cycles); where Dr.Jit
+    is loaded, flushes its allocation cache (Dr.Jit keeps freed blocks for
+    re-use, so buffers dropped after the render, numpy views of its memory,
     and the SSR kernels' inputs would otherwise stay resident through
-    ``compare``. Imports nothing heavy.
+    ``compare``); then :func:`trim_heap`. Imports nothing heavy.
     """
     import gc
     import sys
@@ -334,3 +337,29 @@ def release_memory() -> None:
     drjit = sys.modules.get("drjit")
     if drjit is not None:
         drjit.flush_malloc_cache()
+    trim_heap()
+
+
+_LIBC = []
+
+
+def trim_heap() -> None:
+    """Give the C heap's free pages back to the system (glibc ``malloc_trim(0)``; elsewhere nothing).
+
+    glibc serves arrays under its dynamic mmap threshold (up to 32 MiB: a
+    1080p image's arrays) from its heaps, one per thread that allocates, and
+    keeps their pages once freed; the worker threads of :mod:`ssrtruth.errors`
+    and the report leave hundreds of megabytes so. Measured on `run --fast`
+    at 1920x1080: peak 2691 MiB without trimming, 2183 MiB trimming every 50 ms.
+    A call costs milliseconds; a page given back costs a page fault when used
+    again, so call it between stages, not in loops.
+    """
+    if not _LIBC:
+        import ctypes
+
+        try:  # the symbols the process has loaded: glibc's where it runs on glibc
+            _LIBC.append(ctypes.CDLL(None).malloc_trim)
+        except (OSError, AttributeError):  # not glibc (musl, macOS): nothing to trim
+            _LIBC.append(None)
+    if _LIBC[0] is not None:
+        _LIBC[0](0)

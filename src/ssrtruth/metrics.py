@@ -398,9 +398,11 @@ class MethodMetrics:
         where SSR alone has no error there.
     composite : dict of str to ImageMetrics
         Per variant, in :data:`~ssrtruth.vocabulary.VARIANTS` order.
-    steps : StepStats
-    seconds : float
-        Wall-clock time of the trace's kernel.
+    steps : StepStats or None
+        None for an imported result that brought no steps.
+    seconds : float or None
+        Wall-clock time of the trace's kernel; None for an imported result
+        that brought no time.
     """
 
     method: str
@@ -418,9 +420,10 @@ class MethodMetrics:
     noise_floor: NoiseFloor
     recovered: dict[str, dict[str, float | None]]
     composite: dict[str, ImageMetrics]
-    steps: StepStats
-    seconds: float
+    steps: StepStats | None
+    seconds: float | None
     fallback: str | None = None
+    glossy: object = None  #: GlossyMetrics (ssrtruth.glossy_metrics) where the truth is glossy, else None
 
     def to_dict(self) -> dict:
         """The method's entry of ``report.json``'s ``methods`` (``fallback`` only where known)."""
@@ -444,9 +447,11 @@ class MethodMetrics:
             "noise_floor": self.noise_floor.to_dict(),
             "recovered": {name: dict(row) for name, row in self.recovered.items()},
             "composite": {name: image.to_dict() for name, image in self.composite.items()},
-            "steps": self.steps.to_dict(),
+            "steps": None if self.steps is None else self.steps.to_dict(),
             "seconds": self.seconds,
         })
+        if self.glossy is not None:
+            out["glossy"] = self.glossy.to_dict()
         return out
 
     @classmethod
@@ -470,10 +475,19 @@ class MethodMetrics:
             noise_floor=NoiseFloor.from_dict(data["noise_floor"]),
             recovered={name: dict(row) for name, row in data["recovered"].items()},
             composite={name: ImageMetrics.from_dict(image) for name, image in data["composite"].items()},
-            steps=StepStats.from_dict(data["steps"]),
+            steps=None if data["steps"] is None else StepStats.from_dict(data["steps"]),
             seconds=data["seconds"],
             fallback=data.get("fallback"),
+            glossy=_glossy_from_dict(data.get("glossy")),
         )
+
+
+def _glossy_from_dict(data):
+    if data is None:
+        return None
+    from .glossy_metrics import GlossyMetrics
+
+    return GlossyMetrics.from_dict(data)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -624,18 +638,27 @@ class ShadingSummary:
     environment_lighting : bool
         Environments light surfaces (Monte Carlo, so noisy); otherwise they
         are only seen by the rays that escape.
+    glossy_samples : int or None
+        Lobe samples per rough reflective pixel of the glossy truth; None
+        where the render has none (only the mirror truth).
     """
 
     samples: int
     environment_lighting: bool
+    glossy_samples: int | None = None
 
     def to_dict(self) -> dict:
-        return {"samples": self.samples, "environment_lighting": self.environment_lighting}
+        out = {"samples": self.samples, "environment_lighting": self.environment_lighting}
+        if self.glossy_samples is not None:
+            out["glossy_samples"] = self.glossy_samples
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping) -> ShadingSummary:
         _fields(data, ("samples", "environment_lighting"), "shading")
-        return cls(samples=int(data["samples"]), environment_lighting=bool(data["environment_lighting"]))
+        glossy = data.get("glossy_samples")
+        return cls(samples=int(data["samples"]), environment_lighting=bool(data["environment_lighting"]),
+                   glossy_samples=None if glossy is None else int(glossy))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -11,6 +11,7 @@ import numpy as np
 from . import images
 from .atomic import OutputSet, prepare_output_dir
 from .buffers import Cubemap, GBuffer, Truth
+from .exceptions import InputError
 from .exr import save_cubemap, save_gbuffer, save_truth
 from .vocabulary import VARIANTS, variant_with_fallback
 
@@ -25,13 +26,15 @@ GROUND_TRUTH_FILES = {
                    "shading (samples, environment_lighting) metadata",
     "truth.exr": "mirror-ray truth layers truth (reflected radiance), truth_stderr (its Monte Carlo standard "
                  "error), hit, hit_position, hit_normal, hit_geometric_normal, hit_distance, hit_shape, fresnel, "
-                 "composite",
+                 "composite; with rough reflective surfaces in view also the glossy truth: glossy (the lobe's "
+                 "mean incoming radiance, the reference reflection), glossy_stderr, lobe.escaped ... lobe.visible "
+                 "(share of lobe samples per category)",
     "cubemap.exr": "six cubemap faces px nx py ny pz nz (OpenGL order), probe and proxy box; the view's camera",
     "color.png": "G-buffer colour (base shading), tone-mapped",
     "normal.png": "view-space normals as n * 0.5 + 0.5",
     "depth.png": "linear depth, near white",
     "reflective.png": "reflective-pixel mask",
-    "truth.png": "exact reflection on reflective pixels",
+    "truth.png": "exact reflection on reflective pixels (the glossy truth on rough ones)",
     "composite.png": "ground-truth composite (1 - F) base + F reflection",
     "cubemap.png": "cubemap unfolded as a cross",
 }
@@ -64,8 +67,9 @@ def ground_truth_metadata(scene, view: str, *, mirror=None, truth: Truth | None 
     shading : dict, optional
         ``{"samples": int, "environment_lighting": bool}``: Monte Carlo samples
         per shaded point (area lights, lighting environments) and whether the
-        environment lit surfaces (or only escaped rays saw it). Stored under
-        ``"shading"``; omitted when None (e.g. the rasterizer's outputs).
+        environment lit surfaces (or only escaped rays saw it), and with the
+        glossy truth ``"glossy_samples"`` (lobe samples per rough pixel). Stored
+        under ``"shading"``; omitted when None (e.g. the rasterizer's outputs).
     """
     meta = {"scene": scene.name, "scene_file": str(scene.source), "view": view,
             "mirror": list(mirror or []) + list(getattr(scene, "mirror", ())),
@@ -73,6 +77,8 @@ def ground_truth_metadata(scene, view: str, *, mirror=None, truth: Truth | None 
     if shading is not None:
         meta["shading"] = {"samples": int(shading["samples"]),
                            "environment_lighting": bool(shading["environment_lighting"])}
+        if shading.get("glossy_samples") is not None:  # the glossy truth's lobe samples per rough pixel
+            meta["shading"]["glossy_samples"] = int(shading["glossy_samples"])
     if truth is not None:
         meta["preview_exposure"] = images.auto_exposure(truth.composite)  # write_ground_truth refines it
     meta.update(extra)
@@ -118,10 +124,34 @@ def stale_outputs(command: str) -> list[str]:
     raise ValueError(f"unknown command {command!r}")
 
 
+def _outputs_of_other_names(directory: Path, command: str) -> list[str]:
+    """Files an earlier command wrote for methods that are not built-in, as the directory's manifest lists
+    them: the reports of imported results (``compare --ssr``) for every command but ``raster``, a user
+    shader's raster files (``raster --shader``) for ``raster``; stale like the built-in methods' files."""
+    import re
+
+    from .atomic import read_manifest
+    from .vocabulary import METHODS
+
+    try:
+        manifest = read_manifest(directory)
+    except InputError:
+        return []  # prepare_output_dir has refused a foreign manifest already
+    pattern, files = ((r"raster-ssr-(\w+)\.exr", raster_files) if command == "raster"
+                      else (r"errors-(\w+)\.exr", report_files))
+    names = [m.group(1) for name in (manifest or {}).get("files", {})
+             if (m := re.fullmatch(pattern, name)) and m.group(1) not in METHODS]
+    return list(files(names)) if names else []
+
+
 def publication(directory: str | os.PathLike, command: str) -> "OutputSet":
     """The :class:`~ssrtruth.atomic.OutputSet` of one command's outputs in ``directory`` (created),
-    removing on success what :func:`stale_outputs` lists."""
-    return OutputSet(prepare_output_dir(directory), command=command, stale=stale_outputs(command))
+    removing on success what :func:`stale_outputs` lists (and the files of imported results and user
+    shaders that earlier commands wrote: :func:`_outputs_of_other_names`)."""
+    folder = prepare_output_dir(directory)
+    stale = stale_outputs(command)
+    stale += [name for name in _outputs_of_other_names(folder, command) if name not in stale]
+    return OutputSet(folder, command=command, stale=stale)
 
 
 @contextmanager
@@ -165,7 +195,7 @@ def write_ground_truth(directory: str | os.PathLike, gbuffer: GBuffer, truth: Tr
             "normal.png": lambda: images.normal_image(gbuffer.normal, gbuffer.valid),
             "depth.png": lambda: images.depth_image(gbuffer.linear_depth, gbuffer.valid),
             "reflective.png": lambda: images.mask_image(gbuffer.reflective),
-            "truth.png": lambda: images.tonemap(truth.reflection, exposure=exposure),
+            "truth.png": lambda: images.tonemap(truth.reference, exposure=exposure),
             "composite.png": lambda: images.tonemap(truth.composite, exposure=exposure),
             "cubemap.png": lambda: images.tonemap(images.cube_cross(cubemap), exposure=exposure),
         }
@@ -242,7 +272,8 @@ def raster_files(methods) -> dict:
     }
     for method in methods:
         files[f"raster-ssr-{method}.exr"] = ("GLSL SSR layers as in ssr-<method>.exr (ssr, hit, hit_pixel, ...), "
-                                             "plus reflection and composite of the chosen variant")
+                                             "plus reflection and composite of the chosen variant (a user "
+                                             "shader's: its file and SHA-256 in the metadata)")
         files[f"raster-composite-{method}.png"] = "the composite of the chosen variant, tone-mapped"
     return files
 
@@ -262,6 +293,9 @@ def write_raster(directory: str | os.PathLike, result, *, metadata: dict | None 
     timings = {"renderer": result.renderer, "clock": result.clock, "frames": result.frames,
                "size": list(gbuffer.camera.size), "depth_bits": result.depth_bits, **result.summary(),
                "samples_ms": result.timings}
+    shaders = getattr(result, "shaders", {})  # users' shaders (raster --shader): file, SHA-256, outputs
+    if shaders:
+        timings["shaders"] = shaders
     with publication(directory, "raster") as out:
         save_gbuffer(out.path("raster-gbuffer.exr"), gbuffer, metadata=meta)
         images.save_png(out.path("raster-color.png"), images.tonemap(gbuffer.color, exposure=exposure))
@@ -271,7 +305,8 @@ def write_raster(directory: str | os.PathLike, result, *, metadata: dict | None 
             extra = {"reflection": result.reflections[method],
                      _variant_layer_name(result.variant): result.composites[method]}
             save_trace(out.path(f"raster-ssr-{method}.exr"), trace, gbuffer.camera, extra_layers=extra,
-                       metadata=meta, shape_names=gbuffer.shape_names)
+                       metadata={**meta, "shader": shaders[method]} if method in shaders else meta,
+                       shape_names=gbuffer.shape_names)
             images.save_png(out.path(f"raster-composite-{method}.png"),
                             images.tonemap(result.composites[method], exposure=exposure))
         out.path("raster-timings.json").write_text(json.dumps(timings, indent=2) + "\n")

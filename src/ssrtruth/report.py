@@ -10,6 +10,7 @@ inside :func:`write_html`, so importing this module stays cheap.
 from __future__ import annotations
 
 import base64
+import copy
 import dataclasses
 import functools
 import math
@@ -29,16 +30,29 @@ from .vocabulary import FALLBACK_VARIANTS, METHODS, VARIANTS, variant_label, var
 
 __all__ = ["ScoredView", "ReportPictures", "build_report", "scene_summary", "setting_warnings", "trace_warnings",
            "cubemap_summary", "lead_sentence", "write_pages", "write_html",
-           "MISSING", "BUDGET_WARNING_SHARE", "NO_LIGHT_WARNING", "GLOSSY_TRUTH_NOTE",
+           "MISSING", "BUDGET_WARNING_SHARE", "NO_LIGHT_WARNING", "GLOSSY_TRUTH_NOTE", "MIRROR_TRUTH_NOTE",
            "ORACLE_NOTE", "NOISE_FLOOR_NOTE", "SHADING_NOTE", "DISPLAY_NOTE", "ORACLE_LABELS"]
 
 #: What a missing value (None, NaN) renders as.
 MISSING = "\u2013"
-#: What the truth is on glossy surfaces, said on every report page with reflective surfaces.
-GLOSSY_TRUTH_NOTE = ("The truth stays the exact mirror ray r = d \u2212 2 (n\u00b7d) n on every reflective "
-                     "pixel, glossy ones included: a glossy surface's roughness is recorded (the BSDF's alpha) "
-                     "but its blur is not integrated, neither in the truth nor in SSR, so both are compared "
-                     "as perfect mirrors there.")
+#: What the truth is on glossy surfaces when the render holds the glossy truth (the default where rough
+#: reflective surfaces are in view), said in the page's scene section.
+GLOSSY_TRUTH_NOTE = ("On glossy pixels (roughness > 0) the truth is the glossy truth: the mean incoming radiance "
+                     "over the BSDF's specular lobe, sampled through Mitsuba with the one shading function at "
+                     "every lobe hit, with its standard error; mirrors keep the exact mirror ray "
+                     "r = d \u2212 2 (n\u00b7d) n. SSR is judged against it there (see each method's glossy "
+                     "section).")
+#: The same note for a render without the glossy truth.
+MIRROR_TRUTH_NOTE = ("The truth is the exact mirror ray r = d \u2212 2 (n\u00b7d) n on every reflective pixel, "
+                     "glossy ones included: this render has no glossy truth (rendered without it, or before it "
+                     "existed), so a glossy surface's blur is integrated neither in the truth nor in SSR, and "
+                     "both are compared as perfect mirrors there.")
+#: What the glossy section of a method measures.
+GLOSSY_SECTION_NOTE = ("Rough reflective pixels (roughness = GGX alpha > 0) by roughness: each variant's reflection "
+                       "against the glossy truth (the lobe's mean incoming radiance, BSDF-sampled), the truth's own "
+                       "standard error there, where the lobe's samples went (their truth categories), and FLIP of "
+                       "the composite over the bin's pixels. SSR's class map on these pixels judges one ray "
+                       "against the mirror truth; these numbers judge the colour.")
 #: What the oracle rows are, said beside every error table.
 ORACLE_NOTE = ("The oracle rows are the floor of any screen-space method, what a perfect tracer would still get: "
                "the G-buffer colour at the pixel the truth's mirror hit projects to (nearest pixel), or, of that "
@@ -108,7 +122,7 @@ class ScoredView:
         return list(self.results)
 
 
-def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=None) -> ScoredView:
+def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=None, warnings=()) -> ScoredView:
     """Score every trace of a read-back render directory against its truth.
 
     Parameters
@@ -120,6 +134,9 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=N
     fallbacks : dict, optional
         :func:`ssrtruth.fallback.fallback_layers` of the view, when the caller
         has them already (``run`` does); computed here otherwise.
+    warnings : sequence of str
+        More warnings for the report (the self-checks of imported results),
+        after those of :func:`setting_warnings`.
 
     Returns
     -------
@@ -147,6 +164,16 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=N
                                              shared=shared, perceptual=perceptual)
         if trace_meta.get("fallback") is not None:
             metrics = dataclasses.replace(metrics, fallback=str(trace_meta["fallback"]))
+        if getattr(truth, "has_glossy", False):
+            metrics = dataclasses.replace(metrics, glossy=_glossy_section(
+                gbuffer, truth, cubemap, trace, trace_meta, layers, exposure=exposure, perceptual=perceptual,
+                shared=shared))
+        description = getattr(trace, "description", None)
+        if description is not None:  # an imported result (ssrtruth.external): none of our parameters
+            metrics = dataclasses.replace(
+                metrics, params={"imported": copy.deepcopy(description)},
+                steps=metrics.steps if trace.has_steps else None,
+                seconds=metrics.seconds if trace.has_seconds else None)
         # The report needs the composites and the error maps; the reflection and oracle layers
         # (a full-size RGB image per variant) go now, not after the last method (memory).
         results[method] = (metrics, class_map, {k: layers[k] for k in ("composite", "error")})
@@ -172,10 +199,62 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=N
         files=sorted(report_files(results)),
         shading=None if shading is None else ShadingSummary.from_dict(shading),
         cubemap=cubemap_summary(cubemap),
-        warnings=setting_warnings(gbuffer, cubemap, methods),
+        warnings=setting_warnings(gbuffer, cubemap, methods) + list(warnings),
     )
     return ScoredView(report=report, results=results, gbuffer=gbuffer, truth=truth, exposure=exposure,
                       traces={method: trace for method, (trace, _) in inputs.traces.items()})
+
+
+def _glossy_section(gbuffer, truth, cubemap, trace, trace_meta: dict, layers: dict, *, exposure: float,
+                    perceptual: bool, shared: dict):
+    """:func:`ssrtruth.glossy_metrics.glossy_metrics` of one method: its reflection layers against the
+    glossy truth by roughness bin; FLIP of the chosen variant's composite with the perceptual metrics; the
+    noise split of a stochastic trace over :data:`~ssrtruth.glossy_metrics.NOISE_SEEDS` seeds (traced again
+    here, with the trace's own blend and blur)."""
+    from .glossy_metrics import NOISE_SEEDS, glossy_metrics, noise_split
+
+    rough = np.asarray(gbuffer.reflective, dtype=bool) & (np.asarray(gbuffer.roughness) > 0)
+    if not rough.any():
+        return None
+    chosen = _COMPARED_VARIANT  # as the methods' comparison (the page labels it so)
+    flip_map = _flip_map(truth.composite, layers["composite"][chosen], rough, exposure) if perceptual else None
+    params = getattr(trace, "params", None)
+    mode = getattr(params, "glossy", "none") if getattr(trace, "description", None) is None else "imported"
+    noise = None
+    if mode == "stochastic":
+        from .fallback import resolve_variants
+        from .ssr import trace as trace_again
+
+        seeded = [layers["reflection"][chosen]]
+        for offset in range(1, NOISE_SEEDS):
+            again = trace_again(gbuffer, method=trace.method,
+                                params=dataclasses.replace(params, glossy_seed=params.glossy_seed + offset))
+            resolved = resolve_variants(gbuffer, again, cubemap, blend_mode=trace_meta.get("blend", "fade"),
+                                        blur=float(trace_meta.get("blur", 0.0)), fallbacks=shared.get("fallbacks"))
+            seeded.append(resolved.reflection[chosen])
+        noise = noise_split(gbuffer, truth, seeded, variant=chosen)
+    return glossy_metrics(gbuffer, truth, layers["reflection"], mode=mode, flip_map=flip_map, noise=noise)
+
+
+def _flip_map(reference: np.ndarray, test: np.ndarray, mask: np.ndarray, exposure: float) -> np.ndarray:
+    """NVIDIA's LDR FLIP map of two composites as displayed, (H, W) float32, over the bounding box of
+    ``mask`` plus FLIP's filter reach (0 elsewhere, where it is not read)."""
+    import flip_evaluator
+
+    from .images import tonemap
+
+    rows, cols = np.nonzero(mask)
+    margin = 32  # FLIP's widest filter at its default 67 pixels per degree stays within it
+    h, w = mask.shape
+    crop = (slice(max(rows.min() - margin, 0), min(rows.max() + margin + 1, h)),
+            slice(max(cols.min() - margin, 0), min(cols.max() + margin + 1, w)))
+    shown = [np.ascontiguousarray(tonemap(np.asarray(image)[crop], exposure=exposure), dtype=np.float32)
+             for image in (reference, test)]
+    error, _, _ = flip_evaluator.evaluate(shown[0], shown[1], "LDR", inputsRGB=True, applyMagma=False,
+                                          computeMeanError=False)
+    out = np.zeros((h, w), dtype=np.float32)
+    out[crop] = np.asarray(error, dtype=np.float32).reshape(shown[0].shape[:2])
+    return out
 
 
 def cubemap_summary(cubemap) -> CubemapSummary | None:
@@ -234,6 +313,7 @@ def setting_warnings(gbuffer, cubemap, methods) -> list[str]:
         line = _budget_warning(method, share, (metrics.params or {}).get("max_steps"), auto_budget)
         if line:
             out.append(line)
+        out += _glossy_warnings(gbuffer, method, (metrics.params or {}).get("glossy"))
         escaped = float((metrics.shares.category or {}).get(CATEGORY_NAMES[Category.ESCAPED]) or 0.0)
         if metrics.fallback == "none" and escaped > 0:
             out.append(f"{method}: --fallback none while {format_share(escaped)} of rays escape the scene: their "
@@ -254,7 +334,18 @@ def trace_warnings(gbuffer, trace) -> list[str]:
                              & (np.asarray(trace.end_reason) == int(EndReason.BUDGET)))
     camera = gbuffer.camera
     line = _budget_warning(trace.method, ended / total, trace.params.max_steps, max(camera.width, camera.height))
-    return [line] if line else []
+    return ([line] if line else []) + _glossy_warnings(gbuffer, trace.method, trace.params.glossy)
+
+
+def _glossy_warnings(gbuffer, method: str, glossy) -> list[str]:
+    """A glossy mode on a view without rough reflective pixels changes nothing: say so."""
+    if glossy in (None, "none"):
+        return []
+    rough = np.asarray(gbuffer.reflective, dtype=bool) & (np.asarray(gbuffer.roughness) > 0)
+    if rough.any():
+        return []
+    return [f"{method}: --glossy {glossy} on a view without rough reflective pixels (roughness > 0): every "
+            "reflective pixel is a mirror, traced as without it"]
 
 
 def _budget_warning(method: str, share: float, steps, auto_budget: int) -> str | None:
@@ -566,7 +657,7 @@ def write_html(path, report: Report | dict, images: dict, *, pictures: dict | No
     resolution. Below: the report's ``warnings`` come first, in a box under
     the title; the header's table (cubemap, shading :data:`SHADING_NOTE`,
     display transform :data:`DISPLAY_NOTE`); the "Scene" section (with
-    :data:`GLOSSY_TRUTH_NOTE`) when the report has ``defaults``,
+    :data:`GLOSSY_TRUTH_NOTE` or :data:`MIRROR_TRUTH_NOTE`) when the report has ``defaults``,
     ``roughness`` or ``gbuffer_source``; each method's tables with oracle
     rows (:data:`ORACLE_NOTE`) and a noise-floor row
     (:data:`NOISE_FLOOR_NOTE`); the classes per method as stacked bars; the
@@ -624,10 +715,18 @@ def write_html(path, report: Report | dict, images: dict, *, pictures: dict | No
         viewer_data=markupsafe.Markup(_script_json(viewer)) if (config and viewer) else None,
         viewer_script=markupsafe.Markup(_viewer_script()) if config else None,
         variant_rows=[(name, v.label) for name, v in VARIANTS.items()],
-        notes={"glossy": GLOSSY_TRUTH_NOTE, "oracle": ORACLE_NOTE, "noise": NOISE_FLOOR_NOTE,
-               "shading": SHADING_NOTE, "display": DISPLAY_NOTE})
+        notes={"glossy": GLOSSY_TRUTH_NOTE if _has_glossy_truth(data) else MIRROR_TRUTH_NOTE,
+               "oracle": ORACLE_NOTE, "noise": NOISE_FLOOR_NOTE,
+               "shading": SHADING_NOTE, "display": DISPLAY_NOTE, "glossy_section": GLOSSY_SECTION_NOTE},
+        chosen_variant=_COMPARED_VARIANT)
     with open(path, "w", encoding="utf-8") as handle:
         handle.write(page)
+
+
+def _has_glossy_truth(data) -> bool:
+    """The report's render holds the glossy truth (its shading says how many lobe samples)."""
+    shading = data.get("shading") if isinstance(data, dict) else None
+    return isinstance(shading, dict) and shading.get("glossy_samples") is not None
 
 
 def _is_size(size) -> bool:
@@ -694,7 +793,8 @@ def _environment():
                                      keep_trailing_newline=True, bytecode_cache=_bytecode_cache())
     environment.filters.update(text=_text, number=_number, percent=_percent, seconds=_seconds, steps=_steps,
                                share_of=_share_of, measure=_measure, change=_change, method_label=_method_label,
-                               variant_label=_estimate_label, parameters=_parameters, vector=_vector_text)
+                               variant_label=_estimate_label, parameters=_parameters, vector=_vector_text,
+                               lobe_label=lambda category: f"lobe {category}")
     environment.globals.update(lookup=_lookup, variants=_variants, oracles=_oracles,
                                fallback_variants=_fallback_variants, confusion_table=_confusion_table,
                                classes_present=_classes_present)

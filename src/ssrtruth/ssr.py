@@ -9,6 +9,8 @@ runs the method's kernel (:mod:`ssrtruth.kernels`) and returns a
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .buffers import GBuffer, Trace
@@ -98,12 +100,31 @@ def trace(gbuffer: GBuffer, camera: Camera | None = None, *, method: str = "scre
     check_gbuffer(gbuffer, camera)
     params = (params or SSRParams()).resolved(camera)
     start = time.perf_counter()
-    out = kernel(gbuffer, params, method=method)
+    if params.glossy == "stochastic":
+        from .glossy_ssr import glossy_pixels, trace_stochastic
+
+        traced, cut = glossy_pixels(gbuffer, params)
+        mirror_only = dataclasses.replace(gbuffer, reflective=gbuffer.reflective & ~traced & ~cut)
+        out = trace_stochastic(gbuffer, params, kernel, method=method,
+                               mirror=kernel(mirror_only, params, method=method))
+    else:
+        out = kernel(gbuffer, params, method=method)
     seconds = time.perf_counter() - start
     _release_cached_blocks()
     h, w = camera.height, camera.width
-    return Trace(method=method, params=params, hit=out["hit"].reshape(h, w),
+    result = Trace(method=method, params=params, hit=out["hit"].reshape(h, w),
                  hit_pixel=out["hit_pixel"].reshape(h, w, 2), hit_position=out["hit_position"].reshape(h, w, 3),
                  march_steps=out["march_steps"].reshape(h, w), refine_steps=out["refine_steps"].reshape(h, w),
                  color=out["color"].reshape(h, w, 3), confidence=out["confidence"].reshape(h, w),
                  end_reason=out["end_reason"].reshape(h, w), seconds=seconds)
+    if params.glossy == "mip":
+        from .glossy_ssr import apply_mip
+
+        start = time.perf_counter()
+        result = apply_mip(gbuffer, result, params)
+        result.seconds = seconds + time.perf_counter() - start
+    elif params.glossy == "blur":  # the resolve blurs; the cut-off is the trace's
+        from .glossy_ssr import cut_off, glossy_pixels
+
+        cut_off(result, glossy_pixels(gbuffer, params)[1])
+    return result

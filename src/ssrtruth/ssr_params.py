@@ -87,6 +87,48 @@ point on the ray, the pixel ``(floor(y), floor(x))`` whose colour is fetched,
 ``thickness`` keeps its value: as in the thesis, a constant threshold on
 non-linear depth is far too loose at a distance and too tight near the camera.
 
+.. --- layers (per-pixel thickness, second depth layer) ---
+
+Per-pixel thickness and a second depth layer (every method)
+-----------------------------------------------------------
+``thickness_mode="constant"`` (default): every thickness test of the marches
+uses ``thickness``. ``"backface"``: the test at pixel ``(r, c)`` uses that
+pixel's own thickness ``T[r, c] = back[r, c] - scene[r, c]``, ``back`` being
+``GBuffer.back_depth`` (the nearest back face behind the visible surface;
+``"ndc"``: ``camera.window_depth(-back_depth)``), clamped at 0, and
+``thickness`` where ``back_depth`` is +inf (no back face behind: an open
+surface) or the pixel is background (Babylon.js and three.js take it from a
+back-face depth pass). The pixel is the one whose depth the test compares:
+``screen``/``view``: the pixel of the refined sample ``hi``; ``dda``: the
+sample's (``behind`` is ``lo > scene + T``); ``hiz``: the mip-0 pixel of the
+wall read; ``linear``: the nearest texel of the final point (both
+``penetration`` and ``distance`` compare with ``T``).
+
+``layers=2`` also tests the G-buffer's second layer (``GBuffer.second_depth``:
+the nearest front-facing surface behind the visible one; ``"ndc"``: its window
+depth; +inf where there is none), with the constant ``thickness``:
+``delta2 = ray - second`` at the same pixel. A march sample that is behind
+layer 1 and gives no layer-1 hit hits layer 2 where
+``0 <= delta2 <= thickness``; no refinement, the hit is the sample itself:
+
+- ``screen``/``view``: a march sample with ``delta >= 0`` and not
+  ``near_origin`` that is not accepted as a layer-1 hit (still behind, or its
+  refinement rejected for thickness);
+- ``dda``: a sample that is behind (``lo > scene + T``); it hits layer 2 where
+  ``[lo, hi]`` meets ``[second, second + thickness]``;
+- ``hiz``: a mip-0 wall read that is not a layer-1 hit;
+- ``linear``: the final point of a crossing rejected for thickness (reason
+  ``thickness`` today), tested once.
+
+A layer-2 hit ends the march with reason ``hit``; its colour is
+``GBuffer.second_color`` at its pixel. In front of layer 1 the ray is in front
+of layer 2 too (``second >= scene``), so nothing else changes: with
+``layers=1`` and ``thickness_mode="constant"`` the outputs are bit for bit
+those of the methods above. Either option needs its G-buffer layers
+(``ssrtruth render --layers 2``).
+
+.. --- end layers ---
+
 .. --- dda (McGuire & Mara 2014) ---
 
 ``dda`` — McGuire & Mara 2014 (JCGT 3(4)): perspective-correct DDA over pixels
@@ -329,6 +371,44 @@ on the screen's edge, ``x = W``).
 
 .. --- end linear ---
 
+Glossy modes (``glossy``, on pixels with roughness ``alpha > 0``; mirror pixels
+are traced as above in every mode; pixels with ``alpha > roughness_cutoff``
+are not traced):
+
+.. --- begin glossy ---
+``mip`` (Godot, HDRP "approximation", Unreal; Uludag's cone, GPU Pro 5):
+1. March the mirror ray as the method does.
+2. Cone half-angle ``theta = acos(0.244 ** (1 / (n + 1)))`` with the
+   Blinn-Phong exponent ``n = 2 / alpha^2 - 2`` (Walter et al.): 0 at
+   ``alpha = 0``, 76 degrees at ``alpha = 1``.
+3. Footprint diameter at the hit ``d = 2 l tan(theta)`` pixels, ``l`` the
+   screen distance from the pixel's centre to the hit; level
+   ``clamp(log2(max(d, 1)), 0, levels - 1)``, ``levels`` of
+   :func:`hiz_level_limit`.
+4. Fetch trilinearly from the mean-colour pyramid of the G-buffer's colour
+   (level ``l``: the mean of each ``2^l``-pixel block that exists, texel
+   centres at ``(c + 0.5) 2^l``, clamped at the edges); the confidence stays
+   the mirror hit's edge fade.
+
+``stochastic`` (HDRP "PBR accumulation", FidelityFX SSSR, Bevy), per pixel:
+1. ``K = glossy_rays`` uniform pairs ``(u1, u2)_k = frac(((k + 0.5) / K,
+   (k g mod K) / K) + (s1, s2))``: a rank-1 lattice (``g`` the integer
+   nearest ``K / phi`` coprime with ``K``) rotated by
+   ``s1 = h >> 8 / 2^24``, ``s2 = pcg(h) >> 8 / 2^24``,
+   ``h = pcg(pixel ^ pcg(glossy_seed))`` (Jarzynski & Olano's PCG hash).
+2. A GGX visible normal ``m_k`` of ``(u1, u2)_k`` for the view direction
+   ``wo = -normalize(P)`` in the shading normal's frame (Heitz 2018, listing 1;
+   the frame of Duff et al. 2017); the ray mirrors the view ray about ``m_k``.
+3. Weight ``w_k = G1(wi_k) = 2 / (1 + sqrt(1 + alpha^2 tan^2 theta_i))``
+   (Smith, GGX: the visible-normal sample's weight without Fresnel), 0 where
+   ``wi_k`` or ``wo`` is below the surface.
+4. March each ray as the method does; ``f_k`` its confidence (edge fade), 0
+   without a hit.
+5. ``color = sum(w f c) / sum(w f)``, ``confidence = sum(w f) / sum(w)``;
+   the hit geometry is that of the ray with the largest ``w f`` (none if no
+   ray hit: then the end reason of the heaviest ray); the steps are summed.
+.. --- end glossy ---
+
 Confidence (for the ``fade`` blend): 0 without a hit, else
 ``min(1, e / (edge_fade * min(W, H)))`` where ``e = min(x, W - x, y, H - y)`` is
 the hit's distance to the nearest screen edge in pixels (the thesis's edge
@@ -341,9 +421,11 @@ from dataclasses import asdict, dataclass, replace
 
 from .exceptions import InputError
 
-__all__ = ["SSRParams", "DEPTH_MODES", "NEAR_CLIP_MARGIN", "SCREEN_PHASE"]
+__all__ = ["SSRParams", "DEPTH_MODES", "GLOSSY_MODES", "NEAR_CLIP_MARGIN", "SCREEN_PHASE"]
 
 DEPTH_MODES = ("linear", "ndc")
+#: ``SSRParams.glossy``'s values (:mod:`ssrtruth.glossy_ssr`).
+GLOSSY_MODES = ("none", "blur", "mip", "stochastic")
 NEAR_CLIP_MARGIN = 1.01
 SCREEN_PHASE = 1.0 / 3.0
 
@@ -365,6 +447,13 @@ def hiz_level_limit(width: int, height: int) -> int:
 
 
 __all__ += ["HIZ_CROSS_EPSILON", "hiz_level_limit"]
+
+# layers (per-pixel thickness, second depth layer)
+#: ``SSRParams.thickness_mode``'s values.
+THICKNESS_MODES = ("constant", "backface")
+#: ``SSRParams.layers``'s values.
+DEPTH_LAYERS = (1, 2)
+__all__ += ["THICKNESS_MODES", "DEPTH_LAYERS"]
 
 
 @dataclass(frozen=True)
@@ -436,6 +525,33 @@ class SSRParams:
         ``linear`` only: offset the first linear step by Bevy's per-pixel
         procedural noise at frame 0 (deterministic, see the specification);
         False: no jitter (Bevy's ``jitter = 1``). Default True.
+    glossy : {"none", "blur", "mip", "stochastic"}
+        What every method does on pixels with roughness > 0 (GGX alpha; see
+        "Glossy modes" above and :mod:`ssrtruth.glossy_ssr`): ``none`` traces
+        the mirror ray (the thesis); ``blur`` the mirror ray with the resolve's
+        distance blur (``--blur``, required > 0); ``mip`` the mirror ray with
+        the colour fetched from a mean-colour pyramid at the cone footprint's
+        level; ``stochastic`` ``glossy_rays`` GGX visible-normal rays. Default
+        ``none``.
+    glossy_rays : int
+        ``stochastic`` only: rays per glossy pixel, 1-64. Default 4 (HDRP's
+        and FidelityFX's one ray a frame, four accumulated).
+    roughness_cutoff : float
+        Glossy modes only: pixels with roughness (alpha) above it are not
+        traced (the fallback alone), in [0, 1]. Default 1 (every pixel traced).
+    glossy_seed : int
+        ``stochastic`` only: seed of the per-pixel sample rotation, >= 0. Default 0.
+    thickness_mode : {"constant", "backface"}
+        Every method (see "Per-pixel thickness and a second depth layer"):
+        ``constant`` tests ``thickness`` everywhere; ``backface`` each pixel's
+        own thickness ``back_depth - depth`` (``GBuffer.back_depth``), falling
+        back to ``thickness`` where no back face lies behind. Default
+        ``constant``.
+    layers : {1, 2}
+        Every method: depth layers tested; 2 also tests the G-buffer's second
+        layer behind the first (``GBuffer.second_depth``, colour
+        ``second_color``) where the ray is behind layer 1 beyond its
+        thickness. Default 1.
     """
 
     max_steps: int | None = None
@@ -457,6 +573,14 @@ class SSRParams:
     bisection_steps: int = 4
     use_secant: bool = True
     linear_jitter: bool = True
+    # glossy modes (ssrtruth.glossy_ssr)
+    glossy: str = "none"
+    glossy_rays: int = 4
+    roughness_cutoff: float = 1.0
+    glossy_seed: int = 0
+    # layers (per-pixel thickness, second depth layer)
+    thickness_mode: str = "constant"
+    layers: int = 1
 
     def __post_init__(self):
         def bad(name, value, rule):
@@ -500,6 +624,21 @@ class SSRParams:
         for name in ("use_secant", "linear_jitter"):
             if not isinstance(getattr(self, name), bool):
                 bad(name, getattr(self, name), "must be True or False")
+        # glossy modes
+        if self.glossy not in GLOSSY_MODES:
+            bad("glossy", self.glossy, f"must be one of {', '.join(GLOSSY_MODES)}")
+        for name, low, high in (("glossy_rays", 1, 64), ("glossy_seed", 0, (1 << 32) - 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                bad(name, value, f"must be an integer between {low} and {high}")
+        value = self.roughness_cutoff
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
+            bad("roughness_cutoff", value, "must be a number between 0 and 1")
+        # layers (per-pixel thickness, second depth layer)
+        if self.thickness_mode not in THICKNESS_MODES:
+            bad("thickness_mode", self.thickness_mode, f"must be one of {', '.join(THICKNESS_MODES)}")
+        if isinstance(self.layers, bool) or not isinstance(self.layers, int) or self.layers not in DEPTH_LAYERS:
+            bad("layers", self.layers, f"must be {' or '.join(map(str, DEPTH_LAYERS))}")
 
     def resolved(self, camera) -> "SSRParams":
         """The parameters with ``None`` defaults filled in from ``camera``.

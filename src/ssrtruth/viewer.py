@@ -146,6 +146,7 @@ def _pack(scored, blobs, reflective, width, height) -> dict:
             entry["ssr_hit"] = blobs.add(lambda trace=trace: _pixels(
                 np.asarray(trace.hit_pixel)[reflective].astype(np.float64), np.asarray(trace.hit, bool)[reflective],
                 width, height), planes=(0, 1))
+        if trace is not None and getattr(trace, "has_steps", True):  # an import may bring no steps
             entry["steps"] = blobs.add(lambda trace=trace: np.clip(
                 np.asarray(trace.steps)[reflective], 0, np.iinfo(np.uint16).max).astype(np.uint16), planes=(0, 1))
         entry["errors"] = {}

@@ -21,7 +21,7 @@ import numpy as np
 from ssrtruth._array import clip, minimum
 
 __all__ = ["OUTPUTS", "Ray", "edge_confidence", "empty_outputs", "hit_outputs", "occluding_depth", "ray_setup",
-           "scatter_outputs"]
+           "scatter_outputs", "DepthLayers", "check_layers", "pixel_thickness", "second_layer_depth"]
 
 #: Output name -> (channels, dtype, value where the pixel has no hit).
 OUTPUTS = {
@@ -188,20 +188,108 @@ def occluding_depth(xp, gbuffer, depth: str):
     return xp.Float(np.where(gbuffer.valid, scene_depth, np.inf).astype(np.float32).ravel())
 
 
+# --- layers (per-pixel thickness, second depth layer) ---
+def check_layers(gbuffer, params) -> None:
+    """:class:`InputError` naming the parameter where ``params`` asks for a depth layer the G-buffer lacks
+    (``thickness_mode="backface"`` needs ``back_depth``, ``layers=2`` the second layer)."""
+    from ssrtruth.exceptions import InputError
+
+    if params.thickness_mode == "backface" and gbuffer.back_depth is None:
+        raise InputError.for_parameter("thickness_mode", "backface", "needs a G-buffer with a back-face depth "
+                                       "layer (back_depth.Z; render with --layers 2)")
+    if params.layers == 2 and gbuffer.second_depth is None:
+        raise InputError.for_parameter("layers", 2, "needs a G-buffer with a second depth layer (layer2_*; "
+                                       "render with --layers 2)")
+
+
+def _compared(camera, linear: np.ndarray, depth: str) -> np.ndarray:
+    """Linear depths (+inf allowed) in the units a march compares: themselves, or window depth (``"ndc"``)."""
+    if depth == "linear":
+        return linear.astype(np.float32)
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        window = camera.window_depth(-linear.astype(np.float32))
+    return np.where(np.isfinite(linear), window, np.inf).astype(np.float32)
+
+
+def pixel_thickness(gbuffer, params) -> np.ndarray:
+    """(H, W) float32: each pixel's thickness for ``thickness_mode="backface"`` (the specification's ``T``):
+    ``back - scene`` in the compared units (clamped at 0), ``params.thickness`` where ``back_depth`` is +inf
+    or the pixel is background."""
+    scene_depth = gbuffer.linear_depth if params.depth == "linear" else gbuffer.depth
+    back = _compared(gbuffer.camera, np.asarray(gbuffer.back_depth), params.depth)
+    with np.errstate(invalid="ignore"):
+        own = np.maximum(back - scene_depth.astype(np.float32), np.float32(0.0))
+    usable = gbuffer.valid & np.isfinite(gbuffer.back_depth)
+    return np.where(usable, own, np.float32(params.thickness)).astype(np.float32)
+
+
+def second_layer_depth(gbuffer, depth: str) -> np.ndarray:
+    """(H, W) float32: the second layer's depth in the compared units (the specification's ``second``),
+    +inf where the pixel has no second layer."""
+    second = np.where(gbuffer.second_valid, gbuffer.second_depth, np.inf).astype(np.float32)
+    return _compared(gbuffer.camera, second, depth)
+
+
+@dataclass(frozen=True, eq=False)
+class DepthLayers:
+    """What a march reads for ``thickness_mode`` and ``layers`` (Dr.Jit; :meth:`of`).
+
+    ``thickness(index, active)`` is the thickness a test at pixel ``index`` uses: the opaque constant
+    (``"constant"``, the kernel as before) or the pixel's :func:`pixel_thickness`; ``second(index,
+    active)`` the second layer's depth there (+inf where none), only with ``layers == 2`` (``two``).
+    """
+
+    constant: object
+    per_pixel: object
+    second_texture: object
+    two: bool
+
+    @classmethod
+    def of(cls, xp, dr, gbuffer, params) -> "DepthLayers":
+        check_layers(gbuffer, params)
+        Float = xp.Float
+        per_pixel = second = None
+        if params.thickness_mode == "backface":
+            per_pixel = Float(pixel_thickness(gbuffer, params).ravel())
+        if params.layers == 2:
+            second = Float(second_layer_depth(gbuffer, params.depth).ravel())
+        return cls(constant=dr.opaque(Float, params.thickness), per_pixel=per_pixel, second_texture=second,
+                   two=params.layers == 2)
+
+    def thickness(self, xp, dr, index, active):
+        if self.per_pixel is None:
+            return self.constant
+        return dr.gather(xp.Float, self.per_pixel, index, active)
+
+    def second(self, xp, dr, index, active):
+        return dr.gather(xp.Float, self.second_texture, index, active)
+
+    def second_hit(self, xp, dr, ray_depth, index, active):
+        """Lanes in ``active`` whose ray depth is within ``[second, second + thickness]`` at pixel ``index``."""
+        delta2 = ray_depth - self.second(xp, dr, index, active)
+        return active & (delta2 >= 0) & (delta2 <= self.constant)
+
+
 def hit_outputs(xp, dr, gbuffer, params, ray: Ray, *, hit, x, y, position, march_steps, refine_steps, end_reason,
-                fetch=None) -> dict:
+                fetch=None, second_hit=None) -> dict:
     """The common tail of every march: the colour at the hit pixel, the edge-fade
     confidence, one evaluation of the per-ray results, and the scatter into full-size
     outputs (:func:`scatter_outputs`).
 
     ``fetch`` (UInt32) is the flat index of the pixel whose colour is fetched;
-    default: ``floor(y) * W + floor(x)`` (the hit is on screen).
+    default: ``floor(y) * W + floor(x)`` (the hit is on screen). ``second_hit`` (Bool, ``layers=2``):
+    the hits on the second layer, whose colour is ``GBuffer.second_color``.
     """
     Float, UInt32 = xp.Float, xp.UInt32
     w, h = gbuffer.camera.width, gbuffer.camera.height
     if fetch is None:
         fetch = UInt32(dr.floor(y)) * w + UInt32(dr.floor(x))
-    color = dr.gather(xp.Array3f, Float(gbuffer.color.ravel()), fetch, hit)
+    if second_hit is None:
+        color = dr.gather(xp.Array3f, Float(gbuffer.color.ravel()), fetch, hit)
+    else:
+        color = dr.select(second_hit,
+                          dr.gather(xp.Array3f, Float(gbuffer.second_color.ravel()), fetch, hit & second_hit),
+                          dr.gather(xp.Array3f, Float(gbuffer.color.ravel()), fetch, hit & ~second_hit))
     fade_scale = dr.opaque(Float, 1.0 / (params.edge_fade * min(w, h))) if params.edge_fade > 0 else None
     confidence = dr.select(hit, edge_confidence(x, y, w, h, params.edge_fade, scale=fade_scale), 0.0)
     # The march runs in one kernel; the scatters only copy its results.

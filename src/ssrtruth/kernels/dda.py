@@ -17,7 +17,7 @@ from ssrtruth.buffers import GBuffer
 from ssrtruth.ssr_params import DDA_JITTER_PATTERN, SCREEN_PHASE, SSRParams
 from ssrtruth.vocabulary import EndReason
 
-from . import empty_outputs, hit_outputs, occluding_depth, ray_setup
+from . import DepthLayers, empty_outputs, hit_outputs, occluding_depth, ray_setup
 
 __all__ = ["march", "jitter_offsets"]
 
@@ -62,6 +62,7 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "dda") -> dict:
     camera = gbuffer.camera
     w, h = camera.width, camera.height
     depth_tex = occluding_depth(xp, gbuffer, params.depth)
+    layers = DepthLayers.of(xp, dr, gbuffer, params)
     ray = ray_setup(xp, dr, gbuffer, params)
     if ray is None:
         return empty_outputs(w * h)
@@ -92,13 +93,13 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "dda") -> dict:
     min_distance2 = dr.opaque(Float, params.min_hit_distance ** 2)
 
     def sample(u, active):
-        """Screen point at ``u``, off-screen flag, scene depth there (+inf off-screen), near-origin flag."""
+        """Off-screen flag at ``u``, scene depth there (+inf off-screen), near-origin flag, pixel index."""
         x, y = dr.fma(u, dx, x0), dr.fma(u, dy, y0)
         off = (x < 0) | (x >= w) | (y < 0) | (y >= h)
         index = UInt32(y) * w + UInt32(x)  # truncation is floor for on-screen (non-negative) points
         scene = dr.select(off, dr.inf, dr.gather(Float, depth_tex, index, active & ~off))
         near_origin = dr.square(x - x0) + dr.square(y - y0) < min_distance2
-        return off, scene, near_origin
+        return off, scene, near_origin, index
 
     n = dr.width(p.x)
 
@@ -110,7 +111,7 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "dda") -> dict:
 
         def body(lo, hi, found, rounds, b):
             mid = (lo + hi) * 0.5
-            off, scene, _ = sample(mid, enter)
+            off, scene, _, _ = sample(mid, enter)
             behind = off | (ray_depth(mid) >= scene)  # off-screen counts as behind (but is never the hit)
             return (dr.select(behind, lo, mid), dr.select(behind, mid, hi), found | (behind & ~off), rounds + 1,
                     b + 1)
@@ -121,40 +122,46 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "dda") -> dict:
 
     reasons = {reason: UInt32(int(reason)) for reason in EndReason}
 
-    def cond(k, b, front, z_prev, hit, u_hit, reason, done):
+    def cond(k, b, front, z_prev, hit, u_hit, reason, on_second, done):
         return ~done
 
-    def body(k, b, front, z_prev, hit, u_hit, reason, done):
+    def body(k, b, front, z_prev, hit, u_hit, reason, on_second, done):
         k = k + 1
         u = dr.fma(Float(k) + offset, stride, SCREEN_PHASE)
         budget = k > max_steps
         exhausted = budget | (u > span)
-        off, scene, near_origin = sample(u, ~exhausted)
+        off, scene, near_origin, index = sample(u, ~exhausted)
         on_screen = ~exhausted & ~off
         z_next = ray_depth(dr.minimum(u + stride * 0.5, span))
         lo, hi = dr.minimum(z_prev, z_next), dr.maximum(z_prev, z_next)
         in_front = near_origin | (hi < scene)
-        behind = ~in_front & (lo > scene + thickness)
+        behind = ~in_front & (lo > scene + layers.thickness(xp, dr, index, on_screen))
         meets = on_screen & ~in_front & ~behind
         front = dr.select(on_screen, ~behind, front)
         refined, b = refine(meets & refines, u, b)
+        u_hit = dr.select(meets, dr.select(refines, refined, u), u_hit)
+        if layers.two:  # behind layer 1: does the step's depth range meet layer 2's slab? (no refinement)
+            second_depth = layers.second(xp, dr, index, on_screen & behind)
+            second = on_screen & behind & ~(hi < second_depth) & ~(lo > second_depth + thickness)
+            u_hit = dr.select(second, u, u_hit)
+            on_second = on_second | second
+            meets = meets | second
         ended = dr.select(budget, reasons[EndReason.BUDGET],
                           dr.select(exhausted, reasons[EndReason.END], reasons[EndReason.OFFSCREEN]))
         reason = dr.select(meets, reasons[EndReason.HIT], dr.select(exhausted | off, ended, reason))
-        u_hit = dr.select(meets, dr.select(refines, refined, u), u_hit)
-        return (k, b, front, dr.select(on_screen, z_next, z_prev), hit | meets, u_hit, reason,
+        return (k, b, front, dr.select(on_screen, z_next, z_prev), hit | meets, u_hit, reason, on_second,
                 exhausted | off | meets)
 
     zero = dr.zeros(Float, n)
     initial_reason = dr.select(usable, reasons[EndReason.NOT_TRACED], reasons[EndReason.END])
     first_low = ray_depth(dr.fma(1.0 + offset, stride, SCREEN_PHASE) - stride * 0.5)  # the first step's lower end
     state = (dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(Bool, True, n), first_low, dr.zeros(Bool, n),
-             zero, initial_reason, ~usable)
-    k, b, front, _, hit, u_hit, reason, done = dr.while_loop(state, cond, body)
+             zero, initial_reason, dr.zeros(Bool, n), ~usable)
+    k, b, front, _, hit, u_hit, reason, on_second, done = dr.while_loop(state, cond, body)
     # Ended behind a surface thicker than `thickness`.
     reason = dr.select(~hit & ~front, reasons[EndReason.THICKNESS], reason)
     # A miss's last step only detected the end (budget, segment end, off-screen) and read no depth.
     k = dr.select(hit, k, dr.maximum(k, 1) - 1)
     x, y = dr.fma(u_hit, dx, x0), dr.fma(u_hit, dy, y0)
     return hit_outputs(xp, dr, gbuffer, params, ray, hit=hit, x=x, y=y, position=position(u_hit), march_steps=k,
-                       refine_steps=b, end_reason=reason)
+                       refine_steps=b, end_reason=reason, second_hit=on_second if layers.two else None)

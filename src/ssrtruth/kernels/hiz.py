@@ -20,7 +20,7 @@ from ssrtruth.buffers import GBuffer
 from ssrtruth.ssr_params import HIZ_CROSS_EPSILON, SSRParams
 from ssrtruth.vocabulary import EndReason
 
-from . import empty_outputs, hit_outputs, occluding_depth, ray_setup
+from . import DepthLayers, empty_outputs, hit_outputs, occluding_depth, ray_setup
 from .pyramid import flatten_pyramid, min_depth_pyramid
 
 __all__ = ["march"]
@@ -52,6 +52,7 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "hiz") -> dict:
     Float, UInt32, Bool = xp.Float, xp.UInt32, xp.Bool
     camera = gbuffer.camera
     w, h = camera.width, camera.height
+    layers = DepthLayers.of(xp, dr, gbuffer, params)
     ray = ray_setup(xp, dr, gbuffer, params)
     if ray is None:
         return empty_outputs(w * h)
@@ -70,7 +71,6 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "hiz") -> dict:
     p, end, usable = ray.origin, ray.end, ray.usable
     max_steps = dr.opaque(UInt32, params.max_steps)
     top_level = dr.opaque(UInt32, levels - 1)
-    thickness = dr.opaque(Float, params.thickness)
     epsilon = dr.opaque(Float, HIZ_CROSS_EPSILON)
     min_distance2 = dr.opaque(Float, params.min_hit_distance ** 2)
 
@@ -108,10 +108,10 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "hiz") -> dict:
     initial_reason = dr.select(start_end, reasons[EndReason.END],
                                dr.select(start_off, reasons[EndReason.OFFSCREEN], reasons[EndReason.NOT_TRACED]))
 
-    def cond(s, level, k, front, hit, reason, done):
+    def cond(s, level, k, front, hit, reason, on_second, done):
         return ~done
 
-    def body(s, level, k, front, hit, reason, done):
+    def body(s, level, k, front, hit, reason, on_second, done):
         active = ~done
         k = k + 1
         x, y, kk = point(s)
@@ -136,7 +136,13 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "hiz") -> dict:
             delta = camera.window_depth(-1.0 / kk) - scene
         else:
             delta = ray_depth - zmin
-        wall_hit = wall & front & (delta <= thickness)
+        # At mip 0 the texel index is the pixel's.
+        wall_hit = wall & front & (delta <= layers.thickness(xp, dr, index, active & wall))
+        if layers.two:  # a wall read without a layer-1 hit: layer 2's slab at s
+            compared = camera.window_depth(-1.0 / kk) if ndc else ray_depth
+            second = layers.second_hit(xp, dr, compared, index, wall & ~wall_hit)
+            on_second = on_second | second
+            wall_hit = wall_hit | second
         ends_inside = in_front & (dr.minimum(s_plane, s_exit) > 1)
         plane_first = in_front & ~ends_inside & (s_plane < s_exit)
         plane_hit = plane_first & at_mip0
@@ -161,14 +167,15 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "hiz") -> dict:
                                      dr.select(off, reasons[EndReason.OFFSCREEN],
                                                dr.select(budget, reasons[EndReason.BUDGET], reason))))
         s = dr.select(hit_now | moved, s_new, s)
-        return s, level, k, front, hit | hit_now, reason, hit_now | ends_inside | past_end | off | budget
+        return s, level, k, front, hit | hit_now, reason, on_second, hit_now | ends_inside | past_end | off | budget
 
     n = dr.width(p.x)
     state = (s_start, dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(Bool, True, n), dr.zeros(Bool, n),
-             initial_reason, start_end | start_off)
-    s_hit, _, k, front, hit, reason, _ = dr.while_loop(state, cond, body)
+             initial_reason, dr.zeros(Bool, n), start_end | start_off)
+    s_hit, _, k, front, hit, reason, on_second, _ = dr.while_loop(state, cond, body)
     # Ended behind a surface thicker than `thickness`: it passed behind everything it met since.
     reason = dr.select(~hit & ~front, reasons[EndReason.THICKNESS], reason)
     x, y, _ = point(s_hit)
     return hit_outputs(xp, dr, gbuffer, params, ray, hit=hit, x=x, y=y, position=position(s_hit), march_steps=k,
-                       refine_steps=dr.zeros(UInt32, n), end_reason=reason)
+                       refine_steps=dr.zeros(UInt32, n), end_reason=reason,
+                       second_hit=on_second if layers.two else None)

@@ -19,7 +19,7 @@ from ssrtruth.buffers import GBuffer
 from ssrtruth.ssr_params import SSRParams
 from ssrtruth.vocabulary import EndReason
 
-from . import empty_outputs, hit_outputs, ray_setup
+from . import DepthLayers, empty_outputs, hit_outputs, ray_setup
 
 __all__ = ["march", "bevy_jitter", "depth_texture", "BEVY_DEPTH_BIAS", "SECANT_IMPROVEMENT"]
 
@@ -93,6 +93,7 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "linear") -> dic
     Float, UInt32, Int32, Bool = xp.Float, xp.UInt32, xp.Int32, xp.Bool
     camera = gbuffer.camera
     w, h = camera.width, camera.height
+    layers = DepthLayers.of(xp, dr, gbuffer, params)
     ray = ray_setup(xp, dr, gbuffer, params)
     if ray is None:
         return empty_outputs(w * h)
@@ -196,17 +197,23 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str = "linear") -> dic
              zero, zero, zero, ~usable)
     (_, n, b, _, hi_t, _, hi_d, hi_pen, found, sec_ok, sec_t, sec_d, sec_pen, _) = dr.while_loop(state, cond, body)
     hit_t = dr.select(sec_ok, sec_t, hi_t)
+    x, y, hit_depth = point(hit_t)
+    # The colour's pixel, clamped into the image.
+    fetch = UInt32(dr.clip(Int32(dr.floor(y)), 0, h - 1)) * w + UInt32(dr.clip(Int32(dr.floor(x)), 0, w - 1))
+    if layers.per_pixel is not None:  # the final point's nearest texel's own thickness
+        thickness = layers.thickness(xp, dr, fetch, found)
     hit = found & (dr.select(sec_ok, sec_pen, hi_pen) < thickness) & (dr.select(sec_ok, sec_d, hi_d) < thickness)
+    second = None
+    if layers.two:  # a crossing rejected for thickness: layer 2's slab at the final point, once
+        second = layers.second_hit(xp, dr, hit_depth, fetch, found & ~hit)
+        hit = hit | second
     reasons = {reason: UInt32(int(reason)) for reason in EndReason}
     reason = dr.select(clipped, reasons[EndReason.OFFSCREEN], reasons[EndReason.END])
     reason = dr.select(found, reasons[EndReason.THICKNESS], reason)
     reason = dr.select(hit, reasons[EndReason.HIT], reason)
     reason = dr.select(usable, reason, reasons[EndReason.END])
 
-    x, y, _ = point(hit_t)
     k = k0 + hit_t * seg_k
     q = (p * k0 + (hit_t * clip) * (end * k1 - p * k0)) / k
-    # The colour's pixel, clamped into the image.
-    fetch = UInt32(dr.clip(Int32(dr.floor(y)), 0, h - 1)) * w + UInt32(dr.clip(Int32(dr.floor(x)), 0, w - 1))
     return hit_outputs(xp, dr, gbuffer, params, ray, hit=hit, x=x, y=y, position=q, march_steps=n, refine_steps=b,
-                       end_reason=reason, fetch=fetch)
+                       end_reason=reason, fetch=fetch, second_hit=second)

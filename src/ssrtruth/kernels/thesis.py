@@ -15,7 +15,7 @@ from ssrtruth.buffers import GBuffer
 from ssrtruth.ssr_params import SCREEN_PHASE, SSRParams
 from ssrtruth.vocabulary import EndReason
 
-from . import empty_outputs, hit_outputs, occluding_depth, ray_setup
+from . import DepthLayers, empty_outputs, hit_outputs, occluding_depth, ray_setup
 
 __all__ = ["march"]
 
@@ -48,6 +48,7 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str) -> dict:
     camera = gbuffer.camera
     w, h = camera.width, camera.height
     depth_tex = occluding_depth(xp, gbuffer, params.depth)
+    layers = DepthLayers.of(xp, dr, gbuffer, params)
     ray = ray_setup(xp, dr, gbuffer, params)
     if ray is None:
         return empty_outputs(w * h)
@@ -91,10 +92,13 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str) -> dict:
     origin_x, origin_y = ray.x0, ray.y0
     min_distance2 = dr.opaque(Float, params.min_hit_distance ** 2)
 
+    def pixel(x, y):
+        off = (x < 0) | (x >= w) | (y < 0) | (y >= h)
+        return off, UInt32(y) * w + UInt32(x)  # truncation is floor for on-screen (non-negative) points
+
     def sample(s, active):
         x, y, ray_depth = point(s)
-        off = (x < 0) | (x >= w) | (y < 0) | (y >= h)
-        index = UInt32(y) * w + UInt32(x)  # truncation is floor for on-screen (non-negative) points
+        off, index = pixel(x, y)
         scene = dr.gather(Float, depth_tex, index, active & ~off)
         delta = dr.select(off, dr.inf, ray_depth - scene)
         near_origin = dr.square(x - origin_x) + dr.square(y - origin_y) < min_distance2
@@ -120,10 +124,10 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str) -> dict:
 
     reasons = {reason: UInt32(int(reason)) for reason in EndReason}
 
-    def cond(k, b, front, hit, s_hit, reason, done):
+    def cond(k, b, front, hit, s_hit, reason, on_second, done):
         return ~done
 
-    def body(k, b, front, hit, s_hit, reason, done):
+    def body(k, b, front, hit, s_hit, reason, on_second, done):
         k = k + 1
         s = (Float(k) + phase) * ds
         budget = k > max_steps
@@ -135,20 +139,32 @@ def march(gbuffer: GBuffer, params: SSRParams, *, method: str) -> dict:
         enter = on_screen & crossing & front
         front = dr.select(on_screen, ~crossing, front)
         hi, delta_hi, b = refine(enter, s, delta, b)
-        accept = enter & (delta_hi <= thickness)
+        if layers.per_pixel is None:
+            accept = enter & (delta_hi <= thickness)
+        else:  # the refined sample's own pixel's thickness (an off-screen hi has delta +inf: rejected)
+            hi_off, hi_index = pixel(*point(hi)[:2])
+            accept = enter & (delta_hi <= layers.thickness(xp, dr, hi_index, enter & ~hi_off))
+        s_hit = dr.select(accept, hi, s_hit)
+        if layers.two:  # behind layer 1 without a layer-1 hit: layer 2's slab at the sample itself
+            x, y, ray_depth = point(s)
+            _, index = pixel(x, y)
+            second = layers.second_hit(xp, dr, ray_depth, index, on_screen & crossing & ~accept)
+            s_hit = dr.select(second, s, s_hit)
+            on_second = on_second | second
+            accept = accept | second
         ended = dr.select(budget, reasons[EndReason.BUDGET],
                           dr.select(exhausted, reasons[EndReason.END], reasons[EndReason.OFFSCREEN]))
         reason = dr.select(accept, reasons[EndReason.HIT], dr.select(exhausted | off, ended, reason))
-        return k, b, front, hit | accept, dr.select(accept, hi, s_hit), reason, exhausted | off | accept
+        return k, b, front, hit | accept, s_hit, reason, on_second, exhausted | off | accept
 
     initial_reason = dr.select(usable, reasons[EndReason.NOT_TRACED], reasons[EndReason.END])
     state = (dr.zeros(UInt32, n), dr.zeros(UInt32, n), dr.full(Bool, True, n), dr.zeros(Bool, n), zero,
-             initial_reason, ~usable)
-    k, b, front, hit, s_hit, reason, done = dr.while_loop(state, cond, body)
+             initial_reason, dr.zeros(Bool, n), ~usable)
+    k, b, front, hit, s_hit, reason, on_second, done = dr.while_loop(state, cond, body)
     # Still behind the surface a rejected refinement found: it passed behind everything.
     reason = dr.select(~hit & ~front, reasons[EndReason.THICKNESS], reason)
     # A miss's last step only detected the end (budget, s_end, off-screen) and read no depth.
     k = dr.select(hit, k, dr.maximum(k, 1) - 1)
     x, y, _ = point(s_hit)
     return hit_outputs(xp, dr, gbuffer, params, ray, hit=hit, x=x, y=y, position=position(s_hit), march_steps=k,
-                       refine_steps=b, end_reason=reason)
+                       refine_steps=b, end_reason=reason, second_hit=on_second if layers.two else None)

@@ -1,0 +1,267 @@
+"""The files of ``ssrtruth path``: per-frame EXRs and previews, ``path.json``, the metrics table, plots,
+the video and ``path.html``.
+
+Per frame (``frame-NNNN/``, numbered from 1): ``gbuffer.exr``, ``truth.exr``
+(the layers of a render), ``motion.exr`` (``motion.X``/``motion.Y``: current
+minus previous screen position, pixels; ``disoccluded.A``), each method's
+``ssr-<method>.exr`` with its previews (as ``ssrtruth trace`` writes them),
+``composite.png`` (the truth's) and ``frame.json``. Previews of every frame
+share frame 1's exposure, so the pictures do not flicker by themselves.
+
+The motion vectors are a file of their own rather than a ``motion.XY``
+layer of ``gbuffer.exr``: :class:`ssrtruth.buffers.GBuffer` reads every
+layer it lists as required, so a new layer there would make the G-buffers
+of ``render`` and ``raster`` unreadable without it (README, the path section).
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["FRAME_FILES", "write_frame", "video_panel", "write_path_files", "metrics_table", "encode_video"]
+
+#: What every frame folder holds besides the traces' files (``ssrtruth.outputs.trace_files``).
+FRAME_FILES = {
+    "gbuffer.exr": "the frame's G-buffer (the layers of a render's gbuffer.exr)",
+    "truth.exr": "the frame's mirror truth (the layers of a render's truth.exr)",
+    "motion.exr": "motion.X, motion.Y: current minus previous screen position, pixels (x right, y down); "
+                  "disoccluded.A: the previous frame did not see the point (frame 1: zero motion, none)",
+    "composite.png": "the truth's composite, at frame 1's exposure",
+    "frame.json": "the frame's number, time and camera",
+}
+
+#: Largest width of one video panel in pixels (three panels side by side, one row per method).
+VIDEO_PANEL_WIDTH = 320
+#: Frames per second of the video.
+VIDEO_FPS = 12
+
+
+def write_frame(folder: Path, gbuffer, truth, motion, traces: dict, resolved: dict, *, metadata: dict,
+                exposure: float, fallback: str) -> list[Path]:
+    """Write one frame's files into ``folder`` (created), all or nothing."""
+    from ..atomic import OutputSet
+    from ..exr import common_attributes, save_gbuffer, save_truth, write_exr
+    from ..images import save_png, tonemap
+    from ..outputs import render_metadata, write_trace
+
+    folder.mkdir()
+    meta = render_metadata(gbuffer, truth, metadata)
+    meta["preview_exposure"] = exposure  # one exposure for the whole path
+    with OutputSet(folder, command="path", manifest=False) as out:
+        save_gbuffer(out.path("gbuffer.exr"), gbuffer, metadata=meta)
+        save_truth(out.path("truth.exr"), truth, gbuffer.camera, metadata=meta, shape_names=gbuffer.shape_names)
+        write_exr(out.path("motion.exr"), motion.to_channels(),
+                  common_attributes(gbuffer.camera, motion.KIND, dict(meta, motion_sign="current minus previous",
+                                                                      motion_units="pixels")))
+        save_png(out.path("composite.png"), tonemap(truth.composite, exposure=exposure))
+        for method, result in traces.items():
+            write_trace(folder, gbuffer, result, resolved[method], fallback=fallback, metadata=meta, out=out)
+        frame = {"frame": meta["path"]["frame"], "time": meta["path"]["time"], "kind": meta["path"]["kind"],
+                 "camera": gbuffer.camera.to_dict(), "files": sorted(FRAME_FILES)}
+        out.path("frame.json").write_text(json.dumps(frame, indent=1) + "\n")
+    return out.written
+
+
+def _downscaled(image: np.ndarray, *, nearest: bool) -> np.ndarray:
+    from PIL import Image
+
+    height, width = image.shape[:2]
+    if width <= VIDEO_PANEL_WIDTH:
+        return image
+    size = (VIDEO_PANEL_WIDTH, max(1, round(height * VIDEO_PANEL_WIDTH / width)))
+    method = Image.Resampling.NEAREST if nearest else Image.Resampling.BOX
+    return np.asarray(Image.fromarray(image).resize(size, method))
+
+
+def video_panel(truth, state, resolved: dict, *, exposure: float, fallback: str) -> np.ndarray:
+    """One video frame: truth composite | the method's composite (``fallback``'s variant) | class map,
+    one row per method; (rows * h, 3 * w, 3) uint8, panels at most :data:`VIDEO_PANEL_WIDTH` wide."""
+    from ..figures import class_map_image
+    from ..images import to_uint8, tonemap
+    from ..vocabulary import variant_with_fallback
+
+    variant = variant_with_fallback(fallback).name
+    shown_truth = _downscaled(to_uint8(tonemap(truth.composite, exposure=exposure)), nearest=False)
+    rows = []
+    for method, frame in state.methods.items():
+        composite = _downscaled(to_uint8(tonemap(resolved[method].composite[variant], exposure=exposure)),
+                                nearest=False)
+        classes = _downscaled(class_map_image(frame.code), nearest=True)
+        rows.append(np.concatenate([shown_truth, composite, classes], axis=1))
+    return np.concatenate(rows, axis=0)
+
+
+def encode_video(frames: list, out, *, fps: int = VIDEO_FPS) -> Path:
+    """Write ``frames`` (uint8 (H, W, 3), one size) as ``path.mp4`` through imageio-ffmpeg where installed,
+    else as ``path.gif`` (Pillow); returns the final name."""
+    try:
+        import imageio.v2 as imageio
+        import imageio_ffmpeg  # noqa: F401  (the encoder; without it, the GIF)
+    except ImportError:
+        imageio = None
+    if imageio is not None:
+        name = "path.mp4"
+        # H.264 in yuv420p needs even sides: pad by a black row/column rather than let imageio resize.
+        height, width = frames[0].shape[:2]
+        pad = ((0, height % 2), (0, width % 2), (0, 0))
+        with imageio.get_writer(out.path(name), format="FFMPEG", fps=fps, codec="libx264", macro_block_size=1,
+                                pixelformat="yuv420p", ffmpeg_log_level="error") as writer:
+            for frame in frames:
+                writer.append_data(np.pad(frame, pad))
+        return out.directory / name
+    from PIL import Image
+
+    name = "path.gif"
+    pictures = [Image.fromarray(frame) for frame in frames]
+    pictures[0].save(out.path(name), format="GIF", save_all=True, append_images=pictures[1:],
+                     duration=round(1000 / fps), loop=0)
+    return out.directory / name
+
+
+def metrics_table(rows: list) -> tuple[list[str], list[dict]]:
+    """Columns (in first-seen order) and one flat dict per frame and method."""
+    flat = [row.to_row() for row in rows]
+    columns = list(dict.fromkeys(key for row in flat for key in row))
+    return columns, flat
+
+
+def _plot_metrics(rows: list, summary: dict, *, variant: str) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .metrics import FrameMetrics  # noqa: F401  (the rows' type)
+
+    shown = [("flip_rate", "outcome flip rate"), (f"temporal_error:{variant}", f"temporal error ({variant})"),
+             ("hit_jump_rate", "hit jump rate"), ("correct_share_of_visible", "correct share of visible")]
+    figure, axes = plt.subplots(2, 2, figsize=(9, 6), constrained_layout=True)
+    for axis, (key, label) in zip(axes.ravel(), shown):
+        for method in summary:
+            mine = [r for r in rows if r.method == method]
+            if key.startswith("temporal_error:"):
+                values = [r.temporal_error.get(key.split(":", 1)[1]) for r in mine]
+            else:
+                values = [getattr(r, key) for r in mine]
+            x = [r.frame for r, v in zip(mine, values) if v is not None]
+            y = [v for v in values if v is not None]
+            axis.plot(x, y, marker="o", markersize=3, label=method)
+        axis.set_title(label)
+        axis.set_xlabel("frame")
+        axis.grid(alpha=0.3)
+    axes[0, 0].legend()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=100)
+    plt.close(figure)
+    return buffer.getvalue()
+
+
+def _plot_distance(rows: list, summary: dict, max_steps) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    for method, entry in summary.items():
+        points = entry.get("distance_dependence", {}).get("points", [])
+        if points:
+            axis.plot([d for d, _ in points], [s for _, s in points], marker="o", markersize=3, label=method)
+    axis.set_xlabel("camera distance to the point the view looks at (scene units)")
+    axis.set_ylabel("correct share of visible pixels")
+    axis.set_title(f"distance dependence (step budget {max_steps})")
+    axis.grid(alpha=0.3)
+    axis.legend()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=100)
+    plt.close(figure)
+    return buffer.getvalue()
+
+
+def _data_uri(png: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+
+
+def _html(camera_path, rows, summary, settings, *, pictures: dict, video: str | None) -> str:
+    import jinja2
+
+    environment = jinja2.Environment(loader=jinja2.PackageLoader("ssrtruth", "templates"), autoescape=True,
+                                     trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True)
+
+    def number(value, fmt=".4f"):
+        return "\u2013" if value is None else format(value, fmt)
+
+    def percent(value):
+        return "\u2013" if value is None else f"{100 * value:.2f} %"
+
+    environment.filters.update(number=number, percent=percent)
+    columns, flat = metrics_table(rows)
+    return environment.get_template("path.html.j2").render(
+        path=camera_path.to_dict(), summary=summary, settings=settings, pictures=pictures, video=video,
+        columns=columns, rows=flat)
+
+
+def _json_default(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def write_path_files(out, camera_path, rows: list, summary: dict, settings: dict, *, panels: list, video: bool,
+                     cubemap: Path) -> list[Path]:
+    """Write the path's top-level files into the publication ``out`` (see :data:`ssrtruth.temporal.job.PATH_FILES`).
+
+    Returns
+    -------
+    list of Path
+        Their final names.
+    """
+    import os
+
+    from ..outputs import versions
+    from ..vocabulary import variant_with_fallback
+
+    first = len(out.planned)
+    frames = [f"frame-{i + 1:04d}" for i in range(len(camera_path))]
+    document = {"path": camera_path.to_dict(), "settings": settings, "summary": summary,
+                "motion_vectors": {"file": "frame-NNNN/motion.exr", "layers": ["motion.X", "motion.Y", "disoccluded.A"],
+                                   "sign": "current minus previous screen position", "units": "pixels, x right, "
+                                   "y down"},
+                "frames": frames, "versions": versions()}
+    out.path("path.json").write_text(json.dumps(document, indent=1, default=_json_default) + "\n")
+    columns, flat = metrics_table(rows)
+    with open(out.path("metrics.csv"), "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(flat)
+    try:
+        import pyarrow
+        import pyarrow.parquet
+    except ImportError:
+        pyarrow = None
+    if pyarrow is not None:
+        pyarrow.parquet.write_table(pyarrow.Table.from_pylist(flat), out.path("metrics.parquet"))
+    variant = variant_with_fallback(settings["fallback"]).name
+    pictures = {}
+    png = _plot_metrics(rows, summary, variant=variant)
+    out.path("metrics.png").write_bytes(png)
+    pictures["metrics over the path"] = _data_uri(png)
+    if camera_path.kind == "dolly":
+        png = _plot_distance(rows, summary, settings["params"].get("max_steps"))
+        out.path("distance.png").write_bytes(png)
+        pictures["distance dependence"] = _data_uri(png)
+    shown = None
+    if video and panels:
+        shown = encode_video(panels, out).name
+    if cubemap.is_file():
+        os.replace(cubemap, out.path("cubemap.exr"))
+    out.path("path.html").write_text(_html(camera_path, rows, summary, settings, pictures=pictures, video=shown))
+    return out.planned[first:]
