@@ -62,7 +62,8 @@ class CompositePass:
         self.program = program(self.ctx, "fullscreen_vertex", "composite_fragment")
 
     def render(self, gbuffer: GBufferTextures, trace, cubemap_texture, cubemap: Cubemap, *, variant: str = "ssr+cm",
-               blend_mode: str = "fade", blur: float = 0.0, timer=None, timer_name: str = "composite"):
+               blend_mode: str = "fade", blur: float = 0.0, blur_rough_only: bool = False, timer=None,
+               timer_name: str = "composite"):
         """Composite ``variant``; returns the (composite, reflection) textures, reused by the next call.
 
         ``trace`` has ``result``, ``color`` and ``hit_position`` textures (an
@@ -86,6 +87,7 @@ class CompositePass:
         set_uniforms(self.program, gbuffer_color=0, gbuffer_position=1, gbuffer_normal=2, gbuffer_material=3,
                      ssr_result=4, ssr_color=5, ssr_hit_position=6, cubemap=7, fallback=FALLBACKS[chosen.fallback].code,
                      blend_mode=blend.code, ssr_enabled=use_ssr, blur_pixels_per_metre=float(blur),
+                     blur_rough_only=bool(blur_rough_only),
                      height=camera.height, view_to_world=camera.camera_to_world[:3, :3],
                      view_origin_world=camera.eye, probe=cubemap.probe, proxy_min=cubemap.proxy_min,
                      proxy_max=cubemap.proxy_max)

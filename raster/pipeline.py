@@ -175,6 +175,7 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
                         traced = ssr_pass(ctx, textures, method=method, params=params, pyramid=pyramid)
                     composite_textures = composite_pass.render(textures, traced, cube_texture, cubemap,
                                                                variant=variant, blend_mode=blend_mode, blur=blur,
+                                                               blur_rough_only=params.glossy == "blur",
                                                                timer=record, timer_name=f"composite-{method}")
                     if frame == frames:  # the last frame is read back
                         outputs[method] = (read_trace(traced), *read_composite(composite_textures))

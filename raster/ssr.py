@@ -563,8 +563,9 @@ _GL_TYPES = {"float": 0x1406, "int": 0x1404, "vec2": 0x8B50, "mat4": 0x8B5C, "sa
 _SHADER_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_]{0,39}")
 _COMMENT = re.compile(r"//[^\n]*|/\*.*?\*/", re.DOTALL)
 #: ``[layout(...)] out TYPE NAME;`` at global scope (function parameters end with ``,`` or ``)``).
-_OUTPUT_DECLARATION = re.compile(r"(?:\blayout\s*\(([^)]*)\)\s*)?\bout\s+(?:(?:highp|mediump|lowp)\s+)?"
-                                 r"(\w+)\s+(\w+)\s*;")
+# Interpolation qualifiers may sit between the layout and `out` (`layout(location = 2) flat out ivec4 ...`).
+_OUTPUT_DECLARATION = re.compile(r"(?:\blayout\s*\(([^)]*)\)\s*)?(?:(?:flat|smooth|noperspective)\s+)?"
+                                 r"\bout\s+(?:(?:highp|mediump|lowp)\s+)?(\w+)\s+(\w+)\s*;")
 _LOCATION = re.compile(r"\blocation\s*=\s*(\d+)")
 _USER_TARGETS_KEY = "ssrtruth.ssr.user_targets"
 

@@ -120,14 +120,16 @@ def reference_fetch(pyramid, x: float, y: float, level: float) -> np.ndarray:
 
 
 def reference_cone_level(alpha: float, length: float, levels: int) -> float:
-    """Uludag's cone of the Blinn-Phong exponent n = 2 / alpha^2 - 2, footprint 2 l tan(theta)."""
-    if alpha == 0:
-        theta = 0.0
-    else:
-        n = 2.0 / alpha ** 2 - 2.0
-        theta = math.acos(0.244 ** (1.0 / (n + 1.0)))
-    diameter = 2.0 * length * math.tan(theta)
-    return min(max(math.log2(max(diameter, 1.0)), 0.0), levels - 1)
+    """Uludag (GPU Pro 5): the cone's half-angle is half of acos(0.244^(1/(n+1))) for the Blinn-Phong
+    exponent n = 2 / alpha^2 - 2; the footprint is the incircle of the isosceles triangle of height l and
+    base a = 2 l tan(theta): r = a (sqrt(a^2 + 4 l^2) - a) / (4 l), his own expression."""
+    if alpha == 0 or length == 0:
+        return 0.0
+    n = 2.0 / alpha ** 2 - 2.0
+    theta = 0.5 * math.acos(0.244 ** (1.0 / (n + 1.0)))
+    a = 2.0 * length * math.tan(theta)
+    radius = a * (math.sqrt(a * a + 4.0 * length * length) - a) / (4.0 * length)
+    return min(max(math.log2(max(2.0 * radius, 1.0)), 0.0), levels - 1)
 
 
 def reference_resolve(rays, weights):

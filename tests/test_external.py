@@ -271,6 +271,36 @@ def test_refuses_unknown_convention_names_and_files(rendered, directory, tmp_pat
     _assert_refused(capsys, directory, "--ssr", f"x={text}", fragments=(str(text), "not a readable EXR"))
 
 
+def test_refuses_device_depths_outside_the_unit_range(rendered, directory, tmp_path, capsys):
+    def push(ch):
+        rows, cols = np.nonzero(ch["hit.A"] > 0.5)
+        ch["hit_depth.Z"][rows[0], cols[0]] = -1.0  # -1 would read as a depth in front of the camera
+    path = _bad_file(tmp_path, rendered, push)
+    _assert_refused(capsys, directory, "--ssr", f"x={path}", fragments=(str(path), "outside [0, 1]", "hit_depth"))
+
+
+def test_arrays_that_are_not_numbers_are_one_line(rendered, directory):
+    import ssrtruth
+    from ssrtruth.exceptions import InputError
+
+    _, gbuffer, trace = rendered
+    hit = np.full(gbuffer.reflective.shape, "yes")
+    with pytest.raises(InputError, match="hit is not numeric"):
+        ssrtruth.score(directory, "words", hit=hit, hit_pixel=np.zeros(hit.shape + (2,)), perceptual=False)
+
+
+def test_the_engine_depth_reads_back_as_ours(rendered):
+    _, gbuffer, trace = rendered
+    camera = gbuffer.camera
+    depth = conventions.depth_from_ours(gbuffer.linear_depth.astype(np.float64), camera, "d3d")
+    channels = external.result_channels(trace, camera, "d3d")
+    result = external.result_from_arrays(
+        "engine", camera, hit=channels["hit.A"], hit_uv=np.stack([channels["hit_uv.U"], channels["hit_uv.V"]], -1),
+        depth=np.where(gbuffer.valid, depth, 1.0), convention="d3d")
+    valid = gbuffer.valid
+    np.testing.assert_allclose(result.depth[valid], gbuffer.linear_depth[valid], rtol=1e-5)
+
+
 def test_refuses_both_coordinates_and_bad_codes(rendered, directory, tmp_path, capsys):
     def both(ch):
         ch["hit_pixel.X"], ch["hit_pixel.Y"] = ch["hit_uv.U"] * 96, ch["hit_uv.V"] * 64

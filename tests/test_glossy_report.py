@@ -53,8 +53,8 @@ def test_every_mode_gets_a_glossy_section_by_roughness(scored):
         rough = gbuffer.reflective & (gbuffer.roughness > 0)
         assert glossy["pixels"] == int(rough.sum()) > 0
         assert sum(b["pixels"] for b in glossy["bins"]) == glossy["pixels"]
-        # The strips are alpha 0.02, 0.05, 0.1, 0.2, 0.35, 0.5: bins (0, 0.05], (0.05, 0.15], (0.15, 0.3],
-        # (0.3, 0.6] have pixels, > 0.6 none (left out).
+        # The strips are alpha 0.02, 0.05, 0.1, 0.2, 0.35, 0.5 (float32): bins (0, 0.05] (two strips),
+        # (0.05, 0.15], (0.15, 0.3], (0.3, 0.6] have pixels, > 0.6 none (left out).
         assert [b["label"] for b in glossy["bins"]] == ["0-0.05", "0.05-0.15", "0.15-0.3", "0.3-0.6"]
         for entry in glossy["bins"]:
             assert sum(entry["lobe_shares"].values()) == pytest.approx(1.0, abs=GLOSSY_REPORT.share_sum)
@@ -86,8 +86,8 @@ def test_the_stochastic_split_adds_up(scored):
     split = report["methods"]["screen"]["glossy"]["noise"]
     assert split["seeds"] == 4 and split["variant"] == "ssr+pccm"
     assert split["variance"] > 0 and split["bias_squared"] > 0
-    # One seed's mean squared error is, in expectation, bias^2 plus the variance over seeds.
-    total = split["bias_squared"] + split["variance"]
+    # One seed's mean squared error is, in expectation, bias^2 + the variance over seeds + the truth's own.
+    total = split["bias_squared"] + split["variance"] + split["truth_variance"]
     assert abs(split["mean_squared_error"] - total) <= GLOSSY_REPORT.split_relative * total
     for mode in ("none", "mip"):
         assert scored[mode][1]["methods"]["screen"]["glossy"]["noise"] is None
@@ -107,7 +107,8 @@ def test_the_metrics_on_hand_made_arrays():
     0.1, 0.2, 0.3 above the truth give bias 0.2 and variance 0.01."""
     from types import SimpleNamespace
 
-    roughness = np.array([[0.02, 0.02, 0.4, 0.0]], np.float32)
+    # The float32 roughness 0.05 sits on an edge: it belongs to (0, 0.05], as a cut-off of 0.05 keeps it.
+    roughness = np.array([[0.02, 0.05, 0.4, 0.0]], np.float32)
     gbuffer = SimpleNamespace(roughness=roughness, reflective=np.array([[True, True, True, False]]))
     reference = np.zeros((1, 4, 3), np.float32)
     truth = SimpleNamespace(has_glossy=True, glossy=reference, glossy_stderr=np.full((1, 4, 3), 0.01, np.float32),
@@ -124,6 +125,7 @@ def test_the_metrics_on_hand_made_arrays():
     assert ROUGHNESS_BINS[-1] == float("inf")
     seeded = [np.full((1, 4, 3), value, np.float32) for value in (0.1, 0.2, 0.3)]
     split = noise_split(gbuffer, truth, seeded, variant="ssr")
-    assert split.bias_squared == pytest.approx(0.04) and split.variance == pytest.approx(0.01)
+    # (0.2)^2 of the seeds' mean, less variance / 3 and the truth's 1e-4.
+    assert split.bias_squared == pytest.approx(0.04 - 0.01 / 3 - 1e-4) and split.variance == pytest.approx(0.01)
     assert split.mean_squared_error == pytest.approx(0.01) and split.truth_variance == pytest.approx(1e-4)
     assert GlossyMetrics.from_dict(metrics.to_dict()) == metrics

@@ -26,17 +26,19 @@ def _camera(eye, target, *, size=(96, 64), fov=50.0) -> Camera:
     return Camera(size[0], size[1], fov, 0.05, 50.0, camera_to_world_matrix(eye=eye, up=(0, 1, 0), target=target))
 
 
-def _plane_gbuffer(camera: Camera, *, height: float = 0.0) -> GBuffer:
-    """The G-buffer of the plane y = ``height`` (world), exactly, from the camera's pixel rays (float32)."""
+def _plane_gbuffer(camera: Camera, *, height: float = 0.0, normal=(0.0, 1.0, 0.0)) -> GBuffer:
+    """The G-buffer of the plane ``normal . x = height`` (world; default y = ``height``), exactly, from the
+    camera's pixel rays (float32)."""
+    plane_normal = np.asarray(normal, dtype=np.float64)
     directions = camera.view_ray_directions()
     world_dir = camera.view_to_world_directions(directions)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = (height - camera.eye[1]) / world_dir[..., 1]
-    view_point = directions * t[..., None]
+        t = (height - camera.eye @ plane_normal) / (world_dir @ plane_normal)
+        view_point = directions * t[..., None]  # inf * 0 on rays parallel to the plane: NaN, not valid
     valid = np.isfinite(t) & (t > 0) & (-view_point[..., 2] < camera.far) & (-view_point[..., 2] > camera.near)
     far_point = directions * (camera.far / -directions[..., 2])[..., None]
     position = np.where(valid[..., None], view_point, far_point)
-    normal = np.broadcast_to(camera.world_to_view_directions(np.array([0.0, 1.0, 0.0])), position.shape)
+    normal = np.broadcast_to(camera.world_to_view_directions(plane_normal), position.shape)
     normal = np.where(valid[..., None], normal, 0.0)
     linear = -position[..., 2]
     h, w = valid.shape
@@ -77,6 +79,19 @@ def test_catmull_rom_passes_through_the_keys_and_two_keys_are_a_line():
     line = catmull_rom(points[:2], times[:2], np.linspace(0, 1, 5))
     # Mirrored end points: a straight line at constant speed.
     np.testing.assert_allclose(line, np.linspace(0, 1, 5)[:, None] * points[1], atol=1e-12)
+
+
+def test_catmull_rom_speed_is_continuous_across_unevenly_spaced_keys():
+    # Keys 0.3 s then 1.7 s then 0.5 s apart: the speed just before and just after each middle key agree.
+    points = np.array([[0.0, 0, 0], [1, 2, 0], [3, 2, 1], [4, 0, 5], [6, 1, 5]])
+    times = np.array([0.0, 0.3, 2.0, 2.5, 4.0])
+    step = PATH.key_speed_step
+    for key in times[1:-1]:
+        before, at, after = catmull_rom(points, times, np.array([key - step, key, key + step]))
+        speed_before = np.linalg.norm(at - before) / step
+        speed_after = np.linalg.norm(after - at) / step
+        assert abs(speed_after - speed_before) <= PATH.key_speed_relative * speed_before, (key, speed_before,
+                                                                                        speed_after)
 
 
 def test_catmull_rom_handles_a_repeated_key_position():
@@ -189,6 +204,22 @@ def test_moving_off_the_plane_edge_is_disoccluded():
     assert not motion.disoccluded[inner][after.valid[inner]].any()
 
 
+def test_a_plane_seen_edge_on_in_the_previous_frame_is_checked_at_the_points_own_depth():
+    # Both cameras look level down -Z (odd sizes: the middle row's centre ray is exactly level). The previous
+    # eye lies in the floor's plane (y = 0), so every floor point projects onto its middle row, whose rays
+    # run parallel to the floor: the tangent plane's depth there is +inf. The previous frame saw a wall at
+    # z = 5 (1 m from its eye), nearer than any floor point the current view sees (3.2 m and more): each
+    # of them is hidden, so disoccluded, not matched against an infinite depth (|1 - inf| <= 0.02 * inf).
+    size = (95, 63)
+    after = _plane_gbuffer(_camera((0.0, 1.5, 6.0), (0.0, 1.5, 0.0), size=size))
+    before = _plane_gbuffer(_camera((0.0, 0.0, 6.0), (0.0, 0.0, 0.0), size=size), height=5.0, normal=(0, 0, 1))
+    assert before.valid.all() and after.valid.sum() > 1000
+    motion = motion_vectors(after, before)
+    world = after.camera.view_to_world(after.position.astype(np.float64))
+    assert np.all(6.0 - world[..., 2][after.valid] > 3.0)  # depth in the previous view, behind the wall
+    assert motion.disoccluded[after.valid].all()
+
+
 def test_path_summary_weighs_frames_by_pixels_and_reads_distance_dependence():
     gbuffer = _plane_gbuffer(_camera((0.0, 1.5, 6.0), (0.0, 0.0, 0.0)))
     first, second = _frame(gbuffer, seed=1), _frame(gbuffer, seed=2)
@@ -203,6 +234,15 @@ def test_path_summary_weighs_frames_by_pixels_and_reads_distance_dependence():
     rising = distance_dependence([3.0, 1.0, 2.0], [0.3, 0.1, 0.2])
     assert rising["monotone"] == "increasing" and rising["spearman"] == pytest.approx(1.0)
     assert distance_dependence([1.0, 2.0, 3.0], [0.3, 0.1, 0.2])["monotone"] == "no"
+
+
+def test_distance_dependence_ranks_ties_at_their_average_and_sorts_by_distance_alone():
+    # Shares 0.5, 0.5, 0.6, 0.7 at distances 1 .. 4: share ranks 1.5, 1.5, 3, 4 against 1, 2, 3, 4; their
+    # Pearson correlation is 4.5 / sqrt(5 * 4.5) = 3 / sqrt(10) (by hand), not 1 as with ranks by position.
+    tied = distance_dependence([1.0, 2.0, 3.0, 4.0], [0.5, 0.5, 0.6, 0.7])
+    assert tied["spearman"] == pytest.approx(3 / math.sqrt(10), abs=1e-12)
+    # Frames at one distance keep their order along the path (not re-sorted by share).
+    assert distance_dependence([1.0, 1.0, 2.0], [0.9, 0.1, 0.5])["points"] == [(1.0, 0.9), (1.0, 0.1), (2.0, 0.5)]
 
 
 # --------------------------------------------------------------- bad input
@@ -301,6 +341,84 @@ def test_a_gltf_file_without_an_animated_camera_is_one_line(tmp_path):
     path.write_text(json.dumps(document))
     with pytest.raises(InputError, match="has no animation that moves its perspective camera"):
         gltf_camera_path(path, frames=3)
+
+
+def _bad_glb(document_bytes: bytes) -> bytes:
+    import struct
+
+    document_bytes += b" " * (-len(document_bytes) % 4)
+    return (struct.pack("<4sII", b"glTF", 2, 20 + len(document_bytes))
+            + struct.pack("<I4s", len(document_bytes), b"JSON") + document_bytes)
+
+
+def _bad_gltf(name):
+    """A .gltf/.glb file that is wrong in one way, for the test below."""
+    document, blob = _gltf_document([(0, 0, 0, 1), (0, 0, 0, 1)], [(0, 1, 5), (1, 1, 5)])
+    import base64
+
+    document["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(blob).decode()
+    if name == "glb JSON":
+        return ".glb", _bad_glb(b'{"asset": {"version": "2.0"')
+    if name == "not an object":
+        return ".gltf", b'[{"asset": {"version": "2.0"}}]'
+    if name == "bad base64":
+        document["buffers"][0]["uri"] = "data:application/octet-stream;base64,@@not base64@@"
+    elif name == "data URI without data":
+        document["buffers"][0]["uri"] = "data:application/octet-stream;base64"
+    elif name == "no yfov":
+        document["cameras"] = [{"type": "perspective", "perspective": {"znear": 0.1}}]
+    elif name == "no perspective":
+        document["cameras"] = [{"type": "perspective"}]
+    elif name == "camera index":
+        document["nodes"][1]["camera"] = "0"
+    return ".gltf", json.dumps(document).encode()
+
+
+@pytest.mark.parametrize("name, expected", [
+    ("glb JSON", "JSON chunk is not valid JSON"),
+    ("not an object", "the glTF JSON is a list, not an object"),
+    ("bad base64", "buffer 0: its data URI is not valid base64"),
+    ("data URI without data", "buffer 0: a data URI without its ',' and data"),
+    ("no yfov", "camera 0: a perspective camera without a numeric perspective.yfov"),
+    ("no perspective", "camera 0: a perspective camera without a numeric perspective.yfov"),
+    ("camera index", "node 1: camera '0' is not the index of one of its 1 camera(s)"),
+])
+def test_bad_gltf_files_are_one_line_naming_the_file(tmp_path, name, expected):
+    from ssrtruth.temporal.gltf_camera import gltf_camera_path
+
+    suffix, data = _bad_gltf(name)
+    path = tmp_path / f"camera{suffix}"
+    path.write_bytes(data)
+    with pytest.raises(InputError) as raised:
+        gltf_camera_path(path, frames=3)
+    message = str(raised.value)
+    assert "\n" not in message and str(path) in message and expected in message, message
+
+
+def test_the_gif_is_streamed_to_disk_frame_by_frame(tmp_path, monkeypatch):
+    # Without imageio-ffmpeg: each frame reaches the file as it is added (nothing kept for the end).
+    import builtins
+
+    from ssrtruth.temporal.files import VideoWriter
+
+    real_import = builtins.__import__
+
+    def no_ffmpeg(name, *args, **kwargs):
+        if name == "imageio_ffmpeg":
+            raise ImportError(name)
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_ffmpeg)
+    writer = VideoWriter(tmp_path)
+    rng = np.random.default_rng(3)
+    sizes = []
+    for _ in range(3):
+        writer.append(rng.integers(0, 256, (24, 32, 3), dtype=np.uint8))
+        sizes.append(writer.path.stat().st_size)
+    assert sizes[0] > 0 and sizes[1] > sizes[0] and sizes[2] > sizes[1]
+    with pytest.raises(ValueError, match="differs from the first frame's"):
+        writer.append(np.zeros((25, 32, 3), np.uint8))
+    assert writer.close() == tmp_path / "path.gif"
 
 
 @pytest.mark.parametrize("encoder", ["gif", "mp4"])

@@ -150,6 +150,99 @@ def test_a_failure_in_a_later_frame_leaves_the_directory_as_it_was(tmp_path, mon
     assert after == before  # the same files, untouched; no staging folder left
 
 
+def test_each_frame_has_its_own_far_plane_and_the_ssr_distances_stay_frame_ones(tmp_path):
+    # Backwards 3 m: the last frame's eye is farther from the floor's far corners than the first's, so
+    # frame 1's far plane (clipped to the scene from its own eye) would cut them off.
+    import imageio.v2 as imageio
+
+    from ssrtruth.camera import farthest_corner_distance
+    from ssrtruth.gt import load_scene
+
+    scene = write_scene(tmp_path)
+    out = tmp_path / "out"
+    result = run_path(str(scene), frames=2, dolly=-3.0, size=SIZE, methods=("screen",), cubemap_size=8,
+                      output=out, progress=False)
+    bbox = load_scene(str(scene)).mitsuba.bbox()
+    lo, hi = np.array(bbox.min, dtype=np.float64), np.array(bbox.max, dtype=np.float64)
+    # The renderer's own clip (gt/render.py camera_for): the farthest bounding-box corner, 0.1 % more.
+    expected = [farthest_corner_distance(eye, bounds_min=lo, bounds_max=hi) * 1.001 for eye in result.path.eyes]
+    far = [json.loads((out / f"frame-000{k}" / "frame.json").read_text())["camera"]["far"] for k in (1, 2)]
+    # The frames' eyes pass through Mitsuba's float32 sensor transform: measured 1.7e-8 relative.
+    assert far == pytest.approx(expected, rel=1e-6)
+    assert far[1] > far[0] + 2.0
+    settings = json.loads((out / "path.json").read_text())["settings"]
+    # SSRParams' far-plane defaults, resolved once from frame 1 (ssr_params.py: far and far / 256).
+    assert settings["params"]["max_distance"] == pytest.approx(far[0], rel=1e-12)
+    assert settings["params"]["view_step"] == pytest.approx(far[0] / 256, rel=1e-12)
+    video = next(out.glob("path.*[fg4]"))  # path.mp4 or path.gif, streamed frame by frame
+    assert len(imageio.mimread(video, memtest=False)) == 2
+
+
+def test_a_failed_publish_keeps_the_earlier_paths_frames_and_files(tmp_path):
+    from ssrtruth.exceptions import InputError
+
+    scene = write_scene(tmp_path)
+    out = tmp_path / "out"
+    run_path(str(scene), frames=2, orbit=0.0, size=SIZE, methods=("screen",), cubemap_size=8, output=out,
+             progress=False, video=False)
+    (out / "path.html").unlink()
+    (out / "path.html").mkdir()  # the next publish cannot put its page there
+    before = {p.relative_to(out): p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
+    with pytest.raises(InputError, match="exists and is not a file"):
+        # One frame: a publish that went through would replace frame-0001 and remove frame-0002.
+        run_path(str(scene), frames=1, orbit=2.0, size=SIZE, methods=("screen",), cubemap_size=8, output=out,
+                 progress=False, video=False)
+    after = {p.relative_to(out): p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
+    assert after == before
+    assert not list(out.glob(".path-staging.*"))
+
+
+def test_a_folder_in_the_frames_way_is_refused_before_any_rendering(tmp_path, monkeypatch):
+    import ssrtruth.gt
+    from ssrtruth.exceptions import InputError
+
+    def no_rendering(*args, **kwargs):
+        raise AssertionError("rendered before refusing")
+
+    monkeypatch.setattr(ssrtruth.gt, "render_cubemap", no_rendering)
+    out = tmp_path / "out"
+    (out / "frame-0002").mkdir(parents=True)  # a user's folder: no frame.json
+    with pytest.raises(InputError, match="frame-0002: exists and is not a frame of an earlier path"):
+        run_path(str(write_scene(tmp_path)), frames=2, orbit=2.0, size=SIZE, methods=("screen",), cubemap_size=8,
+                 output=out, progress=False, video=False)
+    assert sorted(p.name for p in out.iterdir()) == ["frame-0002"]
+
+
+def test_a_failed_run_removes_the_output_folder_it_created(tmp_path, monkeypatch):
+    import ssrtruth.gt
+
+    def failing(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(ssrtruth.gt, "render_cubemap", failing)
+    out = tmp_path / "new" / "out"
+    with pytest.raises(OSError):
+        run_path(str(write_scene(tmp_path)), frames=2, orbit=2.0, size=SIZE, methods=("screen",), cubemap_size=8,
+                 output=out, progress=False, video=False)
+    assert not out.exists()
+
+
+def test_without_frames_path_json_lists_none_and_glossy_samples_are_passed_on(tmp_path):
+    from ssrtruth.exceptions import InputError
+
+    out = tmp_path / "out"
+    scene = str(write_scene(tmp_path))
+    with pytest.raises(InputError, match="glossy"):  # checked before the scene loads
+        run_path(scene, frames=2, orbit=2.0, size=SIZE, cubemap_size=8, output=out, progress=False,
+                 glossy_samples=0)
+    assert not out.exists()
+    run_path(scene, frames=2, orbit=2.0, size=SIZE, methods=("screen",), cubemap_size=8, output=out,
+             progress=False, video=False, write_frames=False, glossy_samples=8)
+    document = json.loads((out / "path.json").read_text())
+    assert document["frames"] == [] and document["settings"]["glossy_samples"] == 8
+    assert not list(out.glob("frame-*"))
+
+
 def _glb_with_animated_camera(path):
     """A trimesh-made .glb (a 1 m box on a floor slab) with an animated camera added: from (0, 0.5, 5) to
     (1, 0.5, 5), looking down -Z at the box."""

@@ -238,6 +238,16 @@ def test_outputs_outside_the_interface_are_one_line_naming_the_file(capsys, tmp_
     assert_nothing_written(out)
 
 
+def test_interpolation_qualifiers_are_allowed_on_outputs(tmp_path):
+    # `flat` is valid (and usual) on an integer output; the interface check must read through it.
+    from ssrtruth.raster.ssr import load_user_shader
+
+    path = _write(tmp_path, HEADER + "layout(location = 2) flat out ivec4 ssr_steps;\n"
+                  "void main() { ssr_hit = vec4(0.0); ssr_steps = ivec4(0); }\n")
+    shader = load_user_shader(path)
+    assert "ssr_steps" in shader.outputs
+
+
 @pytest.mark.parametrize("declaration, fragment", [
     ("uniform float exposure;", "uses the uniform 'exposure'"),
     ("uniform int thickness;", "'uniform float thickness;'"),

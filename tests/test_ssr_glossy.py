@@ -176,6 +176,7 @@ def test_alpha_to_zero_is_the_mirror_march():
             # Every lobe ray is the mirror ray: the same pixel's colour, the same fade.
             same = np.all(np.floor(glossy.hit_pixel[both]) == np.floor(mirror.hit_pixel[both]), axis=-1)
             assert np.mean(same) >= GLOSSY_SSR.limit_hit_agreement
+            # sum(w f c) / sum(w f) of K equal colours: the colour itself (measured: exactly, 0 difference).
             np.testing.assert_allclose(glossy.color[both][same], mirror.color[both][same], rtol=0, atol=1e-6)
         else:
             # A cone of no width: level 0, the bilinear fetch of the G-buffer's colour at the mirror hit.

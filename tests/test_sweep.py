@@ -70,6 +70,13 @@ def test_spec_expands_lists_ranges_and_method_grids():
     assert sweep.parse_spec(text.replace("0.4", "0.5")).digest != spec.digest
 
 
+def test_integer_ranges_by_count_stay_integers_and_glossy_blur_is_refused():
+    spec = sweep.parse_spec(spec_text(grid="max_steps = {start = 16, stop = 64, num = 4}\n"))
+    assert sorted({c.params["max_steps"] for c in spec.cases}) == [16, 32, 48, 64]
+    assert all(isinstance(c.params["max_steps"], int) for c in spec.cases)
+    assert "grid.glossy" in error_of(spec_text(grid='glossy = ["none", "blur"]\n'))
+
+
 def test_a_grid_over_the_depth_layers_renders_them():
     plain = sweep.parse_spec(spec_text(grid="thickness = [0.1, 0.4]\n"))
     layered = sweep.parse_spec(spec_text(grid='thickness_mode = ["constant", "backface"]\nlayers = [1, 2]\n'))

@@ -660,6 +660,13 @@ class PathTolerances:
     #: (tests/scene_files.py's mirror floor and ball, 96x64); at 8 steps it was not monotone (0.05 .. 0.17
     #: with a dip at the end), at 4 steps all but zero.
     dolly_max_steps: int = 16
+    #: One-sided finite-difference step (s) of the key speed test; tests/test_path.py's keys 0.3, 1.7, 0.5 s
+    #: apart, speeds about 1 .. 9 m/s.
+    key_speed_step: float = 1e-6
+    #: Relative difference of the speeds just before and after a middle key (the curve's own curvature over
+    #: one step): measured at most 3.2e-6 with the key times as knots; the earlier per-segment time mapping
+    #: differed by 0.77 .. 3.9 (relative) there.
+    key_speed_relative: float = 1e-4
 
 
 PATH = PathTolerances()

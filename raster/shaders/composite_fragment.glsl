@@ -22,6 +22,7 @@ uniform int fallback;
 uniform int blend_mode;
 uniform bool ssr_enabled;            // false: the fallback alone
 uniform float blur_pixels_per_metre; // 0: no blur
+uniform bool blur_rough_only;        // the glossy mode "blur": mirrors keep the sharp fetch
 uniform mat3 view_to_world;
 uniform vec3 view_origin_world;      // the eye
 uniform vec3 probe;
@@ -86,7 +87,7 @@ void main() {
         vec4 result = texelFetch(ssr_result, texel, 0);
         bool hit = result.z > 0.5;
         vec3 color = texelFetch(ssr_color, texel, 0).rgb;
-        if (hit && blur_pixels_per_metre > 0.0)
+        if (hit && blur_pixels_per_metre > 0.0 && (!blur_rough_only || texelFetch(gbuffer_material, texel, 0).a > 0.0))
             color = blurred_ssr(result.xy, length(texelFetch(ssr_hit_position, texel, 0).xyz - p));
         if (fallback == FALLBACK_NONE) reflection = hit ? color : vec3(0.0);  // SSR alone
         else if (blend_mode == BLEND_ADD) reflection = (hit ? color : vec3(0.0)) + fallback_color;

@@ -60,9 +60,11 @@ void main() {
         hit_point = vec4(result.xy, 0.0, 0.0);
         position = vec4(texelFetch(ray_position, texel, 0).xyz, 1.0);
     }
-    if (!hit && w > weights.b) {
+    // The reason of the heaviest ray that found nothing usable: a miss, or a hit of no strength (faded to
+    // 0 at the screen's edge: offscreen), as the Dr.Jit driver.
+    if ((!hit || strength <= 0.0) && w > weights.b) {
         weights.b = w;
-        steps.z = ray.z;
+        steps.z = hit ? END_REASON_OFFSCREEN : ray.z;
     }
     out_color = color;
     out_weight = weights;

@@ -54,12 +54,17 @@ void main() {
     if (!glossy || !(result.z > 0.5)) {
         return;
     }
-    // Cone half-angle: cos theta = 0.244^(1 / (n + 1)), n = 2 / alpha^2 - 2 (Walter et al.).
-    float a2 = alpha * alpha;
-    float cos_theta = clamp(exp(LOG_0244 * a2 / (2.0 - a2)), -1.0, 1.0);
-    float tan_theta = sqrt(max(1.0 - cos_theta * cos_theta, 0.0)) / cos_theta;
+    // Cone half-angle: half of acos(c), c = 0.244^(1 / (n + 1)), n = 2 / alpha^2 - 2 (Walter et al.; Uludag).
+    // tan(acos(c) / 2) = sqrt((1 - c) / (1 + c)), with 1 - c = -expm1(k) by its series where k is small:
+    // acos and 1 - exp(k) in float32 lose the digits a smooth floor's small cone needs.
+    float a = clamp(alpha, 0.0, 1.0);
+    float a2 = a * a;
+    float k = LOG_0244 * a2 / (2.0 - a2);
+    float one_minus_c = abs(k) < 0.03 ? -k * (1.0 + k * (0.5 + k * (1.0 / 6.0 + k / 24.0))) : 1.0 - exp(k);
+    float tan_theta = sqrt(one_minus_c / (2.0 - one_minus_c));
     vec2 centre = vec2(float(texel.x) + 0.5, float(size.y - 1 - texel.y) + 0.5);
-    float diameter = 2.0 * length(result.xy - centre) * tan_theta;
+    // Uludag's incircle of the cone's triangle: 2 r = 2 l t (sqrt(1 + t^2) - t).
+    float diameter = 2.0 * length(result.xy - centre) * tan_theta * (sqrt(1.0 + tan_theta * tan_theta) - tan_theta);
     int top = levels - 1;
     float level = clamp(log2(max(diameter, 1.0)), 0.0, float(top));
     float lower = min(floor(level), float(max(top - 1, 0)));

@@ -42,7 +42,8 @@ uniform float far;                       // far plane distance, scene units
 // so that one set of numbers drives your march and the built-in ones.
 uniform int max_steps;                   // step budget (default max(W, H))
 uniform int binary_steps;                // refinement steps after a crossing (default 8)
-uniform float thickness;                 // accepted depth behind a surface, scene units (default 0.2)
+uniform float thickness;                 // accepted depth behind a surface: scene units of linear depth
+                                         // (default 0.2); window-depth units with --depth ndc
 uniform float max_distance;              // longest ray, scene units (default: far)
 
 // ----------------------------------------------------------------- outputs

@@ -274,7 +274,8 @@ def _cmd_path(args) -> int:
                       keys=args.keys, about=parse_vector(args.about, name="--about") if args.about else None,
                       view=args.view, size=_size(args), methods=args.method, params=_ssr_params(args),
                       mirror=args.mirror, fallback=args.fallback, blend=args.blend, blur=args.blur,
-                      cubemap_size=args.cubemap_size, probe=_probe(args), samples=args.samples, output=args.output,
+                      cubemap_size=args.cubemap_size, probe=_probe(args), samples=args.samples,
+                      glossy_samples=args.glossy_samples, output=args.output,
                       jump_pixels=args.jump_pixels, video=args.video, camera=_camera_choice(args),
                       mirror_floor=args.mirror_floor, progress=not args.quiet)
     for method, entry in result.summary.items():
@@ -624,6 +625,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="no MP4/GIF of truth, SSR and class map (default: written)")
     _cubemap_options(p)
     _samples_option(p)
+    _glossy_option(p)
     _ssr_options(p)
     _resolve_options(p)
     p.add_argument("-o", "--output", required=True, help="output directory (required)")

@@ -35,6 +35,12 @@ ORACLES = {"oracle": 1, "oracle-3x3": 3}
 _CODES = 10 * (max(CATEGORY_NAMES) + 1)
 
 
+def _reference(truth) -> np.ndarray:
+    """What SSR is judged against: :attr:`Truth.reference` (the glossy truth on rough pixels where the
+    render has it, else the mirror ray)."""
+    return getattr(truth, "reference", truth.reflection)
+
+
 def pixel_error(reflection: np.ndarray, truth_reflection: np.ndarray) -> np.ndarray:
     """Per-pixel reflection error: mean absolute difference over RGB, (H, W) float32."""
     return np.mean(np.abs(reflection - truth_reflection), axis=-1).astype(np.float32)
@@ -117,7 +123,7 @@ def oracle_reflection(gbuffer: GBuffer, truth: Truth, *, neighbourhood: int = 1,
         best_row, best_col = row.copy(), col.copy()
         best = np.full(where.size, np.inf)
         hit_shape = truth.hit_shape.ravel()[where]
-        truth_reflection = truth.reflection.reshape(-1, 3)[where]
+        truth_reflection = _reference(truth).reshape(-1, 3)[where]
         offsets = [(0, 0)] + [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
         for dr, dc in offsets:
             r, c = row + dr, col + dc
@@ -184,9 +190,10 @@ def _take(image, index: np.ndarray) -> np.ndarray:
 def _noise_floor_at(gbuffer: GBuffer, truth: Truth, oracle: Oracle, take) -> np.ndarray:
     """:func:`noise_floor` on the pixels ``take`` picks, (N,) float64."""
     shape = gbuffer.reflective.shape + (3,)
-    _check_image("truth.reflection_stderr", truth.reflection_stderr, shape)
+    reference_stderr = getattr(truth, "reference_stderr", truth.reflection_stderr)  # the glossy truth's, if any
+    _check_image("truth.reference_stderr", reference_stderr, shape)
     _check_image("gbuffer.color_stderr", gbuffer.color_stderr, shape)
-    truth_stderr = take(truth.reflection_stderr).astype(np.float64)
+    truth_stderr = take(reference_stderr).astype(np.float64)
     gbuffer_stderr = np.asarray(gbuffer.color_stderr, dtype=np.float64)
     row, col = take(oracle.row), take(oracle.col)
     at_hit = np.where(take(oracle.defined)[:, None], gbuffer_stderr[row, col], 0.0)
@@ -407,7 +414,7 @@ class _View:
         reflective = gbuffer.reflective
         self.exposure = exposure
         self.index = np.flatnonzero(reflective)
-        reference = self.take(truth.reflection)
+        reference = self.take(_reference(truth))
         self.reference = reference.astype(np.float64)
         self.reference_display = tonemap(reference, exposure=exposure)
         self.fresnel32 = self.take(truth.fresnel)

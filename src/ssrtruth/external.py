@@ -286,6 +286,14 @@ def load_result(name: str, source, camera, *, convention: str = "opengl", depth_
     return read_result(source, camera, name=name, **options)
 
 
+def _numbers(values, source: str, what: str) -> np.ndarray:
+    """``values`` as float64, or one line naming the input where they are not numbers."""
+    try:
+        return np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{source}: {what} is not numeric (dtype {np.asarray(values).dtype})") from None
+
+
 def _first_pixel(mask: np.ndarray) -> str:
     row, col = np.argwhere(mask)[0]
     return f"first at row {row}, column {col}"
@@ -332,12 +340,12 @@ def result_from_arrays(name: str, camera, *, hit, hit_pixel=None, hit_uv=None, h
     if hit.ndim != 2:
         raise InputError(f"{source}: hit must be one channel (H, W), got shape {hit.shape}")
     if hit.dtype != bool:
-        hit = np.nan_to_num(np.asarray(hit, dtype=np.float64), nan=0.0) > 0.5
+        hit = np.nan_to_num(_numbers(hit, source, "hit"), nan=0.0) > 0.5
     if (hit_pixel is None) == (hit_uv is None):
         raise InputError(f"{source}: give exactly one of hit_pixel and hit_uv")
     coordinates = "uv" if hit_uv is not None else "pixels"
     layer = "hit_uv" if coordinates == "uv" else "hit_pixel"
-    given = _plane(hit_uv if hit_uv is not None else hit_pixel, source, layer, shape).astype(np.float64)
+    given = _numbers(_plane(hit_uv if hit_uv is not None else hit_pixel, source, layer, shape), source, layer)
     if given.shape != shape + (2,):
         raise InputError(f"{source}: {layer} must be (H, W, 2), got shape {given.shape}")
     claimed = int(hit.sum())
@@ -369,13 +377,18 @@ def result_from_arrays(name: str, camera, *, hit, hit_pixel=None, hit_uv=None, h
     raw = {layer: given}
 
     def depth_to_ours(values, what: str, px, py, where) -> np.ndarray:
-        values = _plane(values, source, what, shape).astype(np.float64)
+        values = _numbers(_plane(values, source, what, shape), source, what)
         if values.shape != shape:
             raise InputError(f"{source}: {what} must be one channel (H, W), got shape {values.shape}")
         broken = where & ~np.isfinite(values)
         if broken.any():
             raise InputError(f"{source}: {what} is NaN or infinite on {int(broken.sum())} pixels "
                              f"({_first_pixel(broken)})")
+        if kind == "device":
+            outside = where & ((values < 0) | (values > 1))
+            if outside.any():
+                raise InputError(f"{source}: {what} is a device depth outside [0, 1] on {int(outside.sum())} "
+                                 f"pixels ({_first_pixel(outside)}); check --ssr-depth")
         raw[what] = values
         with np.errstate(divide="ignore", invalid="ignore"):
             linear = conventions.linear_depth_to_ours(values, camera, c, kind=kind, px=px, py=py)
@@ -390,15 +403,23 @@ def result_from_arrays(name: str, camera, *, hit, hit_pixel=None, hit_uv=None, h
     linear_hit = None if hit_depth is None else depth_to_ours(hit_depth, "hit_depth", px, py, hit)
     engine_depth = None
     if depth is not None:
-        engine_depth = depth_to_ours(depth, "depth", None, None, np.zeros(shape, dtype=bool))
+        # The engine's own depth buffer, for the self-checks only: converted where it reads as a depth in
+        # front of the camera (its background may hold anything), NaN elsewhere; never refused.
+        values = _numbers(_plane(depth, source, "depth", shape), source, "depth")
+        if values.shape != shape:
+            raise InputError(f"{source}: depth must be one channel (H, W), got shape {values.shape}")
+        raw["depth"] = values
+        with np.errstate(divide="ignore", invalid="ignore"):
+            linear = conventions.linear_depth_to_ours(values, camera, c, kind=kind)
+        engine_depth = np.where(np.isfinite(linear) & (linear > 0), linear, np.nan)
     engine_normal = None
     if normal is not None:
-        normal = _plane(normal, source, "normal", shape).astype(np.float64)
+        normal = _numbers(_plane(normal, source, "normal", shape), source, "normal")
         if normal.shape != shape + (3,):
             raise InputError(f"{source}: normal must be (H, W, 3), got shape {normal.shape}")
         engine_normal = conventions.normals_to_ours(normal, camera, c, space=space)
     if color is not None:
-        color = _plane(color, source, "color", shape).astype(np.float32)
+        color = _numbers(_plane(color, source, "color", shape), source, "color").astype(np.float32)
         if color.shape != shape + (3,):
             raise InputError(f"{source}: color must be (H, W, 3), got shape {color.shape}")
         broken = hit & ~np.isfinite(color).all(axis=-1)
@@ -407,7 +428,7 @@ def result_from_arrays(name: str, camera, *, hit, hit_pixel=None, hit_uv=None, h
                              f"({_first_pixel(broken)})")
         color = np.where(hit[..., None], color, np.float32(0))
     if confidence is not None:
-        confidence = _plane(confidence, source, "confidence", shape).astype(np.float32)
+        confidence = _numbers(_plane(confidence, source, "confidence", shape), source, "confidence").astype(np.float32)
         if confidence.shape != shape:
             raise InputError(f"{source}: confidence must be one channel (H, W), got shape {confidence.shape}")
         broken = hit & ~((confidence >= 0) & (confidence <= 1))
@@ -417,7 +438,7 @@ def result_from_arrays(name: str, camera, *, hit, hit_pixel=None, hit_uv=None, h
         confidence = np.where(hit, confidence, np.float32(0))
     if steps is not None:
         steps = _plane(steps, source, "steps", shape)
-        numbers = np.asarray(steps, dtype=np.float64)
+        numbers = _numbers(steps, source, "steps")
         if numbers.shape != shape:
             raise InputError(f"{source}: steps must be one channel (H, W), got shape {numbers.shape}")
         broken = ~(np.isfinite(numbers) & (numbers >= 0) & (numbers <= np.iinfo(np.int32).max))
@@ -426,7 +447,7 @@ def result_from_arrays(name: str, camera, *, hit, hit_pixel=None, hit_uv=None, h
                              f"({_first_pixel(broken)})")
         steps = np.rint(numbers).astype(np.int32)
     if end_reason is not None:
-        codes = np.asarray(_plane(end_reason, source, "end_reason", shape), dtype=np.float64)
+        codes = _numbers(_plane(end_reason, source, "end_reason", shape), source, "end_reason")
         if codes.shape != shape:
             raise InputError(f"{source}: end_reason must be one channel (H, W), got shape {codes.shape}")
         known = np.isin(codes, [int(r) for r in EndReason])

@@ -208,12 +208,17 @@ def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_
     reflection term alone. ``fallbacks`` may pass :func:`fallback_layers`
     computed once for several methods; ``alone`` an earlier result of the
     same view, whose fallback-alone variants and Fresnel (they depend on no
-    trace) are reused, the very arrays, instead of made again.
+    trace) are reused, the very arrays, instead of made again. ``blur`` (the
+    thesis's distance blur) blurs every hit's colour, or only the rough
+    pixels' where the trace's glossy mode is ``blur``.
     """
     check_blend(blend_mode)
     reflective = gbuffer.reflective
     cm, pccm = fallbacks if fallbacks is not None else fallback_layers(gbuffer, cubemap)
     ssr_color = blur_along_screen_y(gbuffer, trace, pixels_per_metre=blur) if blur else trace.color
+    if blur and getattr(trace.params, "glossy", "none") == "blur":
+        # The glossy mode "blur" blurs rough pixels only: mirrors keep the sharp fetch.
+        ssr_color = np.where((np.asarray(gbuffer.roughness) > 0)[..., None], ssr_color, trace.color)
     # Every layer is 0 and every composite the G-buffer colour off the reflective pixels: compute
     # on those only (compact, row-major; the same operations on the same values), then spread.
     height, width = reflective.shape

@@ -10,9 +10,10 @@ FLIP of the composite over the bin's pixels (with the perceptual metrics).
 For a ``stochastic`` trace, the error is split into bias and noise: the
 reflection of ``seeds`` traces with other seeds gives each pixel a mean and a
 variance over seeds; ``bias^2`` is the mean squared difference of that mean
-from the truth, ``variance`` the mean variance over seeds, and the truth's own
-variance (its squared standard error) says how much of either the reference
-itself could explain.
+from the truth less what the seeds' and the truth's noise add to it,
+``variance`` the mean variance over seeds, and the truth's own variance (its
+squared standard error) is the part of one seed's error the reference's own
+noise explains.
 
 Pure numpy: arrays in, dataclasses out (the traces of other seeds are made
 by the caller, :func:`ssrtruth.report.build_report`).
@@ -95,11 +96,16 @@ class NoiseSplit:
     mean_squared_error : float
         Of one seed's reflection against the truth (the report's seed), per channel.
     bias_squared : float
-        Mean over pixels and channels of ``(mean over seeds - truth)^2``.
+        Mean over pixels and channels of ``(mean over seeds - truth)^2``, less
+        what the seeds' and the truth's own noise put into it (its expectation
+        is ``bias^2 + variance / seeds + truth_variance``), clipped at 0.
     variance : float
         Mean over pixels and channels of the variance over seeds (unbiased).
     truth_variance : float
         Mean of the truth's squared standard error: the reference's own noise.
+
+    One seed's ``mean_squared_error`` is, in expectation, ``bias_squared +
+    variance + truth_variance``.
     """
 
     seeds: int
@@ -186,7 +192,8 @@ def glossy_metrics(gbuffer, truth, reflections: dict, *, mode: str = "none", fli
     """
     if not getattr(truth, "has_glossy", False):
         return None
-    roughness = np.asarray(gbuffer.roughness, dtype=np.float64)
+    # float32 as stored (and as the cut-off compares it): float32(0.05) is above 0.05 in float64.
+    roughness = np.asarray(gbuffer.roughness, dtype=np.float32)
     rough = np.asarray(gbuffer.reflective, dtype=bool) & (roughness > 0)
     total = int(rough.sum())
     if total == 0:
@@ -196,7 +203,7 @@ def glossy_metrics(gbuffer, truth, reflections: dict, *, mode: str = "none", fli
     shares = np.asarray(truth.lobe_shares, dtype=np.float64)
     bins, low = [], 0.0
     for high in ROUGHNESS_BINS:
-        chosen = rough & (roughness > low) & (roughness <= high)
+        chosen = rough & (roughness > np.float32(low)) & (roughness <= np.float32(high))
         count = int(chosen.sum())
         if count:
             finite = np.isfinite(stderr[chosen]).all(axis=-1)
@@ -226,8 +233,10 @@ def noise_split(gbuffer, truth, seeded: list, *, variant: str) -> NoiseSplit | N
     reference = np.asarray(truth.glossy, dtype=np.float64)[rough]
     stack = np.stack([np.asarray(layer, dtype=np.float64)[rough] for layer in seeded])
     stderr = np.asarray(truth.glossy_stderr, dtype=np.float64)[rough]
+    variance = float(np.mean(stack.var(axis=0, ddof=1)))
+    truth_variance = float(np.nanmean(stderr ** 2))
+    of_mean = float(np.mean((stack.mean(axis=0) - reference) ** 2))
     return NoiseSplit(seeds=len(seeded), variant=variant,
                       mean_squared_error=float(np.mean((stack[0] - reference) ** 2)),
-                      bias_squared=float(np.mean((stack.mean(axis=0) - reference) ** 2)),
-                      variance=float(np.mean(stack.var(axis=0, ddof=1))),
-                      truth_variance=float(np.nanmean(stderr ** 2)))
+                      bias_squared=max(0.0, of_mean - variance / len(seeded) - truth_variance),
+                      variance=variance, truth_variance=truth_variance)

@@ -5,7 +5,8 @@ above 0 an engine reflects a lobe, not a ray. Three modes, as engines ship
 them (specification in :mod:`ssrtruth.ssr_params`, "Glossy modes"):
 
 - ``blur``: the thesis's distance blur of the fetched colour (the resolve's
-  ``blur``, pixels per metre of ray length; :func:`ssrtruth.fallback.blur_reflection`).
+  ``blur``, pixels per metre of ray length; :func:`ssrtruth.fallback.blur_along_screen_y`), on the
+  rough pixels only.
 - ``mip``: the mirror march, then the colour fetched from a mean-colour
   pyramid at the level of the reflection cone's footprint (Godot, HDRP's
   "approximation", Unreal; Uludag's cone, GPU Pro 5).
@@ -16,7 +17,13 @@ them (specification in :mod:`ssrtruth.ssr_params`, "Glossy modes"):
   temporal accumulation.
 
 Pixels whose roughness is above ``roughness_cutoff`` are not traced at all
-(SSR gives up to the fallback: no hit, reason ``not traced``).
+(SSR gives up to the fallback: no hit, end reason ``not traced``, which the
+classes show as ``none: unknown``, the miss without a march's reason).
+
+The lobe rays are weighted by ``G1(wi)`` (the visible-normal sample's weight
+without Fresnel), as engines resolve them; the glossy truth's samples carry
+the BSDF's own weight, Fresnel included, so the two differ by the variation of
+Fresnel over the lobe.
 
 The result is a :class:`~ssrtruth.buffers.Trace` like the mirror march's,
 so it is composited and scored unchanged. Its ``color`` and ``confidence``
@@ -52,17 +59,18 @@ def glossy_pixels(gbuffer, params) -> tuple[np.ndarray, np.ndarray]:
 
 
 def cone_levels(gbuffer, trace, pixels: np.ndarray, *, levels: int) -> np.ndarray:
-    """The ``mip`` level of each hit at flat ``pixels``: ``log2`` of the cone's footprint diameter
-    ``2 l tan(theta)`` in pixels (``l`` the screen distance from the pixel's centre to its hit, ``theta``
-    :func:`ssrtruth.kernels.glossy.cone_angle` of its roughness), clamped to ``[0, levels - 1]``."""
-    from .kernels.glossy import cone_angle
+    """The ``mip`` level of each hit at flat ``pixels``: ``log2`` of the cone's footprint diameter in pixels
+    (:func:`ssrtruth.kernels.glossy.footprint_diameter` of ``l``, the screen distance from the pixel's
+    centre to its hit, and :func:`~ssrtruth.kernels.glossy.cone_angle` of its roughness), clamped to
+    ``[0, levels - 1]``."""
+    from .kernels.glossy import cone_angle, footprint_diameter
 
     width = gbuffer.camera.width
     rows, cols = np.divmod(pixels.astype(np.int64), width)
     hit_pixel = np.asarray(trace.hit_pixel).reshape(-1, 2)[pixels].astype(np.float64)
     length = np.hypot(hit_pixel[:, 0] - (cols + 0.5), hit_pixel[:, 1] - (rows + 0.5))
     alpha = np.asarray(gbuffer.roughness).ravel()[pixels]
-    diameter = 2.0 * length * np.tan(cone_angle(alpha))
+    diameter = footprint_diameter(length, cone_angle(alpha))
     return np.clip(np.log2(np.maximum(diameter, 1.0)), 0.0, levels - 1).astype(np.float32)
 
 
@@ -102,7 +110,7 @@ def apply_mip(gbuffer, trace, params):
     return out
 
 
-def trace_stochastic(gbuffer, params, kernel, *, method: str, mirror=None):
+def trace_stochastic(gbuffer, params, kernel, *, method: str, mirror: dict):
     """The ``stochastic`` mode: ``params.glossy_rays`` lobe rays per glossy pixel, marched by ``kernel``
     (a :mod:`ssrtruth.kernels` function), resolved into one Trace; the mirror pixels keep ``mirror``
     (the kernel's trace of them, as full-size outputs) unchanged.
@@ -165,9 +173,13 @@ def trace_stochastic(gbuffer, params, kernel, *, method: str, mirror=None):
         best = np.where(stronger, strength, best)
         hit_pixel[stronger] = ray["hit_pixel"].reshape(-1, 2)[pixels][stronger]
         hit_position[stronger] = ray["hit_position"].reshape(-1, 3)[pixels][stronger]
-        heavier = ~hit & (weight > miss_weight)
+        # The reason of the heaviest ray that found nothing usable: a miss, or a hit of no strength (its
+        # fade 0 at the screen's edge: reason offscreen).
+        useless = ~hit | (strength <= 0)
+        reason = np.where(hit, int(EndReason.OFFSCREEN), ray["end_reason"][pixels])
+        heavier = useless & (weight > miss_weight)
         miss_weight = np.where(heavier, weight, miss_weight)
-        miss_reason = np.where(heavier, ray["end_reason"][pixels], miss_reason)
+        miss_reason = np.where(heavier, reason, miss_reason)
     found = hit_weight > 0
     with np.errstate(invalid="ignore", divide="ignore"):
         colour = np.where(found[:, None], colour_sum / hit_weight[:, None], 0.0)

@@ -62,7 +62,7 @@ class Coefficients:
     raster_pixel: float = 0.0
 
 
-#: Multiplies every estimate. The fits' largest residual is 8 % (run --fast, 320x180 to 2560x1440),
+#: Multiplies every estimate. The fits' largest residual is 4.9 % (run, 320x180 to 2560x1440),
 #: and peak RSS moves by a few percent from run to run with the allocator and the thread
 #: timing of the metrics; 1.25 keeps every measured peak under its estimate. A scene's own
 #: memory (meshes, textures) is added by :func:`check_memory` from the resident size once the
@@ -86,17 +86,17 @@ COEFFICIENTS: dict[str, Coefficients] = {
     # Within 2.6 %. trace and compare read the cubemap: 36 bytes per texel (its planes and the
     # stacked faces; not measured).
     "trace": Coefficients(base=149e6, per_pixel=386.0, held=READING, per_texel=36.0),
-    # compare --fast fitted at 939 B/px (2.5 %) and FLIP + SSIM at 72 B/px more (1011 B/px, 2.4 %), 320x180
+    # compare --fast fitted at 909 B/px (2.1 %) and FLIP + SSIM at 49 B/px more (958 B/px, 0.7 %), 320x180
     # to 2560x1440; each SSR method beyond the first holds 234 B/px (`run --fast` at 1920x1080 with one
-    # method and with two: 1640 and 2102 MiB). The base is the fit's with FLIP and SSIM (their imports:
-    # 21 MiB more than --fast's), so that one base bounds both.
-    "compare": Coefficients(base=66e6, per_pixel=939.0, held=READING, per_texel=36.0, per_method_pixel=234.0,
-                            perceptual_pixel=72.0),
-    # run --fast fitted at 986 B/px (8.0 %, 320x180 to 2560x1440); FLIP and SSIM add 54 B/px (run: 1040 B/px,
-    # 4.1 %). Measured peaks: 1.13 GB/MP for `run` at 1920x1080 (2231 MiB), 1.30 at 1280x720 (the base
-    # weighs more), 1.06 at 2560x1440. The base is the fit's with FLIP and SSIM, as compare's.
-    "run": Coefficients(base=130e6, per_pixel=986.0, held=LOADED_SCENE, per_texel=160.0, per_method_pixel=234.0,
-                        perceptual_pixel=54.0, raster_pixel=200.0),
+    # method and with two: 1640 and 2102 MiB, on the code of 13:00). The base is the fit's with FLIP and
+    # SSIM (their imports: 23 MiB more than --fast's), so that one base bounds both.
+    "compare": Coefficients(base=66e6, per_pixel=909.0, held=READING, per_texel=36.0, per_method_pixel=234.0,
+                            perceptual_pixel=49.0),
+    # run --fast fitted at 957 B/px (3.4 %, 320x180 to 2560x1440); FLIP and SSIM add 24 B/px (run: 981 B/px,
+    # 4.9 %). Measured peaks: 1.08 GB/MP for `run` at 1920x1080 (2129 MiB), 1.25 at 1280x720 (the base
+    # weighs more), 0.99 at 2560x1440. The base is the fit's with FLIP and SSIM, as compare's.
+    "run": Coefficients(base=130e6, per_pixel=957.0, held=LOADED_SCENE, per_texel=160.0, per_method_pixel=234.0,
+                        perceptual_pixel=24.0, raster_pixel=200.0),
     # Not measured (needs OpenGL): the rasterizer renders its G-buffer, cubemap and traces and
     # writes them, a subset of what `run --fast` held before the compare's cuts of 2026-12-17 afternoon
     # (which the rasterizer does not run), so that model (1277 B/px) bounds it.
@@ -111,9 +111,9 @@ PROVENANCE = {
     "how": ("tools/measure_memory.py: ru_maxrss of one fresh `python -m ssrtruth` process per case (os.wait4), "
             "default bundled scene (mirror-sphere), --samples 16, least squares on relative residuals per "
             "command; render on the code of 2026-12-17 10:45 at 320x180, 1280x720, 1920x1080, trace on that "
-            "of 10:19 at 320x180 to 2560x1440; compare and run on that of 13:00 (per-pixel errors in blocks, "
-            "sums in the workers, the C heap trimmed between stages) at 320x180, 1280x720, 1920x1080, "
-            "2560x1440; the cubemap term from `render` at 320x180 with --cubemap-size 64, 256, 512, 1024; "
+            "of 10:19 at 320x180 to 2560x1440; compare and run on that of 13:45 (per-pixel errors in blocks, "
+            "sums in the workers, oracles kept where defined, the C heap trimmed between stages) at 320x180, "
+            "1280x720, 1920x1080, 2560x1440; the cubemap term from `render` at 320x180 with --cubemap-size 64, 256, 512, 1024; "
             "per_method_pixel from `run --fast` at 1920x1080 with one and two methods; each base less the "
             "default 256^2 cubemap"),
     "scope": ("CPU (LLVM) only: with SSRTRUTH_DEVICE=gpu Dr.Jit's buffers live on the GPU and host memory "

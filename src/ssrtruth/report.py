@@ -177,6 +177,7 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=N
         # The report needs the composites and the error maps; the reflection and oracle layers
         # (a full-size RGB image per variant) go now, not after the last method (memory).
         results[method] = (metrics, class_map, {k: layers[k] for k in ("composite", "error")})
+        del layers  # this method's reflection layers go now, not when the next compare returns (memory)
     summary = scene_summary(gbuffer, meta)
     shading = meta.get("shading")
     methods = {m: r[0] for m, r in results.items()}
@@ -228,7 +229,7 @@ def _glossy_section(gbuffer, truth, cubemap, trace, trace_meta: dict, layers: di
         seeded = [layers["reflection"][chosen]]
         for offset in range(1, NOISE_SEEDS):
             again = trace_again(gbuffer, method=trace.method,
-                                params=dataclasses.replace(params, glossy_seed=params.glossy_seed + offset))
+                                params=dataclasses.replace(params, glossy_seed=(params.glossy_seed + offset) % 2 ** 32))
             resolved = resolve_variants(gbuffer, again, cubemap, blend_mode=trace_meta.get("blend", "fade"),
                                         blur=float(trace_meta.get("blur", 0.0)), fallbacks=shared.get("fallbacks"))
             seeded.append(resolved.reflection[chosen])

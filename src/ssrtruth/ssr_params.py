@@ -378,13 +378,15 @@ are not traced):
 .. --- begin glossy ---
 ``mip`` (Godot, HDRP "approximation", Unreal; Uludag's cone, GPU Pro 5):
 1. March the mirror ray as the method does.
-2. Cone half-angle ``theta = acos(0.244 ** (1 / (n + 1)))`` with the
-   Blinn-Phong exponent ``n = 2 / alpha^2 - 2`` (Walter et al.): 0 at
-   ``alpha = 0``, 76 degrees at ``alpha = 1``.
-3. Footprint diameter at the hit ``d = 2 l tan(theta)`` pixels, ``l`` the
-   screen distance from the pixel's centre to the hit; level
-   ``clamp(log2(max(d, 1)), 0, levels - 1)``, ``levels`` of
-   :func:`hiz_level_limit`.
+2. Cone half-angle ``theta = 0.5 acos(0.244 ** (1 / (n + 1)))`` (half
+   Uludag's lobe opening) with the Blinn-Phong exponent
+   ``n = 2 / alpha^2 - 2`` (Walter et al.), alpha clamped to [0, 1]: 0 at
+   ``alpha = 0``, 38 degrees at ``alpha = 1``.
+3. Footprint at the hit: the circle inscribed in the cone's isosceles
+   triangle of height ``l`` (the screen distance from the pixel's centre to
+   the hit), diameter ``d = 2 l t (sqrt(1 + t^2) - t)``, ``t = tan(theta)``
+   (Uludag's incircle); level ``clamp(log2(max(d, 1)), 0, levels - 1)``,
+   ``levels`` of :func:`hiz_level_limit`.
 4. Fetch trilinearly from the mean-colour pyramid of the G-buffer's colour
    (level ``l``: the mean of each ``2^l``-pixel block that exists, texel
    centres at ``(c + 0.5) 2^l``, clamped at the edges); the confidence stays
@@ -400,13 +402,16 @@ are not traced):
    ``wo = -normalize(P)`` in the shading normal's frame (Heitz 2018, listing 1;
    the frame of Duff et al. 2017); the ray mirrors the view ray about ``m_k``.
 3. Weight ``w_k = G1(wi_k) = 2 / (1 + sqrt(1 + alpha^2 tan^2 theta_i))``
-   (Smith, GGX: the visible-normal sample's weight without Fresnel), 0 where
-   ``wi_k`` or ``wo`` is below the surface.
+   (Smith, GGX: the visible-normal sample's weight without Fresnel, as
+   engines resolve; the glossy truth weights by the BSDF's own ``F G1``), 0
+   where ``wi_k`` or ``wo`` is below the surface.
 4. March each ray as the method does; ``f_k`` its confidence (edge fade), 0
    without a hit.
 5. ``color = sum(w f c) / sum(w f)``, ``confidence = sum(w f) / sum(w)``;
    the hit geometry is that of the ray with the largest ``w f`` (none if no
-   ray hit: then the end reason of the heaviest ray); the steps are summed.
+   ray hit with ``w f > 0``: then the end reason of the heaviest such ray,
+   ``offscreen`` for a hit faded to 0 at the screen's edge); the steps are
+   summed.
 .. --- end glossy ---
 
 Confidence (for the ``fade`` blend): 0 without a hit, else

@@ -253,8 +253,9 @@ def _expand_values(spec: _Spec, name: str, value, table: str) -> list:
             if count < 1:
                 raise spec.error(name, f"empty range: no value from {start} to {stop} in steps of {step}", table)
             values = [start + k * step for k in range(count)]
-        if all(isinstance(v, int) for v in (start, stop, value.get("step", 0))) and "num" not in value:
-            return [int(v) for v in values]
+        if all(isinstance(v, int) for v in (start, stop, value.get("step", 0))) and \
+                all(float(v).is_integer() for v in values):
+            return [int(round(v)) for v in values]  # {start = 16, stop = 64, num = 4}: 16, 32, 48, 64
         return [round(float(v), 12) for v in values]
     values = spec.nonempty_list(value, name, table)
     for v in values:
@@ -293,6 +294,9 @@ def _parameter_grid(spec: _Spec, grid: dict, methods: list[str]) -> dict[str, li
         names = sorted(axes)
         combos = [dict(zip(names, values)) for values in itertools.product(*(axes[n] for n in names))] or [{}]
         for combo in combos:
+            if combo.get("glossy") == "blur":  # that mode is the resolve's blur, which a sweep does not take
+                raise spec.error("grid.glossy", "'blur' is the distance blur of `trace --blur`, which sweeps do "
+                                 "not take: use none, mip or stochastic", "grid")
             try:
                 SSRParams(**combo)
             except (InputError, TypeError, ValueError) as exc:
@@ -699,8 +703,12 @@ def _render_raster_gbuffer(payload: dict, folder: Path, target: Path, bits: int,
     gbuffer, source = jobs._raster_gbuffer(chosen, tuple(payload["size"]), exact, cubemap,
                                            mirror=payload["mirror"] or None, depth_bits=bits)
     staging = folder / f".raster-{bits}.{socket.gethostname()}.{os.getpid()}.exr"
-    exr.save_gbuffer(staging, gbuffer, metadata=dict(meta, gbuffer_source=source))
-    os.replace(staging, target)
+    try:
+        exr.save_gbuffer(staging, gbuffer, metadata=dict(meta, gbuffer_source=source))
+        os.replace(staging, target)
+    except BaseException:
+        staging.unlink(missing_ok=True)
+        raise
 
 
 #: This worker's loaded views: cache folder + G-buffer source -> (gbuffer, truth, cubemap, meta, shared).
@@ -888,7 +896,10 @@ class _RayEngine:
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise InputError.for_parameter("ray", address, f"cannot connect ({_one_line(exc)})") from None
         gpus = ray.cluster_resources().get("GPU", 0)
-        self.options = {"num_cpus": 1, "num_gpus": 1 if gpus else 0}
+        # A task that holds a GPU runs only on a GPU node, one at a time: ask for one only where the
+        # tasks will use it (SSRTRUTH_DEVICE=gpu: Mitsuba's CUDA variant); the LLVM variant runs anywhere.
+        wants_gpu = os.environ.get("SSRTRUTH_DEVICE", "").lower() == "gpu"
+        self.options = {"num_cpus": 1, "num_gpus": 1 if (gpus and wants_gpu) else 0}
 
     def map(self, function, payloads):
         ray = self.ray
@@ -1034,9 +1045,9 @@ def run_sweep(spec: SweepSpec | str | os.PathLike, output: str | os.PathLike, *,
     """
     if not isinstance(spec, SweepSpec):
         spec = load_spec(spec)
-    directory = Path(output)
     if os.fspath(output) == "":
         raise InputError.for_parameter("output", "", "empty path (give a directory, e.g. -o sweep-out)")
+    directory = Path(output).resolve()  # absolute: workers (Ray's on other nodes too) read the cache by path
     _check_engine(workers, ray_address)
     _check_directory(directory, spec, resume)
     engine = _engine(workers, ray_address)
@@ -1047,7 +1058,7 @@ def run_sweep(spec: SweepSpec | str | os.PathLike, output: str | os.PathLike, *,
     except BaseException:
         engine.close()
         raise
-    cache = spec.cache or directory / "cache"
+    cache = (spec.cache or directory / "cache").resolve()
     (directory / "cases").mkdir(parents=True, exist_ok=True)
     for leftover in (directory / "cases").glob(".*.tmp"):  # writes a killed sweep never finished
         leftover.unlink(missing_ok=True)
@@ -1342,9 +1353,15 @@ def write_sweep_report(directory: str | os.PathLike) -> Path:
         if png:
             plots.append({"title": f"{error_label} against {label}", "png": png})
     best = []
-    for (view, size, method) in sorted({(r["view_label"], f"{r['width']}x{r['height']}", r["method"]) for r in ok}):
+    # One best setting per view, size, G-buffer source (and depth bits) and method: a raster row and a
+    # Mitsuba row of the same setting are different cases, not rivals.
+    def source_of(r):
+        return r.get("gbuffer") if r.get("depth_bits") is None else f"{r.get('gbuffer')}-{r.get('depth_bits')}"
+
+    for (view, size, source, method) in sorted({(r["view_label"], f"{r['width']}x{r['height']}", str(source_of(r)),
+                                                 r["method"]) for r in ok}):
         mine = [r for r in ok if r["view_label"] == view and f"{r['width']}x{r['height']}" == size
-                and r["method"] == method and _value(r, error) is not None]
+                and str(source_of(r)) == source and r["method"] == method and _value(r, error) is not None]
         if not mine:
             continue
         top = min(mine, key=lambda r: (_value(r, error), _value(r, "steps_mean") or 0))

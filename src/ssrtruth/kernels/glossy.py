@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 __all__ = ["pcg_hash", "pcg_hash_int", "unit_float", "lattice_generator", "visible_normals", "colour_pyramid", "mip_fetch",
-           "cone_angle"]
+           "cone_angle", "footprint_diameter"]
 
 #: 2^-24: a uint32's top 24 bits as a float in [0, 1).
 _TO_UNIT = 1.0 / (1 << 24)
@@ -53,12 +53,22 @@ def lattice_generator(count: int) -> int:
 
 
 def cone_angle(alpha) -> np.ndarray:
-    """Half-angle (radians) of the reflection cone of GGX ``alpha`` (numpy): Uludag's
+    """Half-angle (radians) of the reflection cone of GGX ``alpha`` (numpy), as Uludag's cone tracer
+    (GPU Pro 5, "Hi-Z Screen-Space Cone-Traced Reflections"): half the lobe's opening
     ``acos(0.244 ** (1 / (n + 1)))`` of the Blinn-Phong exponent ``n = 2 / alpha^2 - 2`` (Walter et al.'s
-    equivalence), written ``acos(exp(ln 0.244 * alpha^2 / (2 - alpha^2)))``: 0 at ``alpha = 0``, 76 degrees
-    at ``alpha = 1``."""
-    a2 = np.square(np.asarray(alpha, dtype=np.float64))
-    return np.arccos(np.clip(np.exp(math.log(0.244) * a2 / (2.0 - a2)), -1.0, 1.0))
+    equivalence), written ``0.5 acos(exp(ln 0.244 * alpha^2 / (2 - alpha^2)))``, alpha clamped to [0, 1]:
+    0 at ``alpha = 0``, 38 degrees at ``alpha = 1``."""
+    a2 = np.square(np.clip(np.asarray(alpha, dtype=np.float64), 0.0, 1.0))
+    return 0.5 * np.arccos(np.clip(np.exp(math.log(0.244) * a2 / (2.0 - a2)), -1.0, 1.0))
+
+
+def footprint_diameter(length, theta) -> np.ndarray:
+    """Diameter (pixels) of the circle inscribed in the cone's isosceles triangle of height ``length``
+    (the screen distance from the pixel to its hit) and half-angle ``theta``, Uludag's footprint:
+    ``2 r`` with ``r = l t (sqrt(1 + t^2) - t)``, ``t = tan(theta)`` (his ``a (sqrt(a^2 + 4 l^2) - a) / (4 l)``
+    with ``a = 2 l t``, written without the division)."""
+    t = np.tan(np.asarray(theta, dtype=np.float64))
+    return 2.0 * np.asarray(length, dtype=np.float64) * t * (np.sqrt(1.0 + t * t) - t)
 
 
 def visible_normals(gbuffer, pixels: np.ndarray, *, sample: int, count: int, seed: int):

@@ -3,7 +3,7 @@
 Modules, by layer (docs/ARCHITECTURE.md):
 
 - :mod:`~ssrtruth.temporal.camera_path` (layer 0, numpy only): keyframes, their
-  smooth interpolation (centripetal Catmull-Rom) and the generated orbit,
+  smooth interpolation (Catmull-Rom, knots at the key times) and the generated orbit,
   dolly and pan paths, as one camera-to-world matrix per frame.
 - :mod:`~ssrtruth.temporal.gltf_camera`: a glTF file's camera animation as a path.
 - :mod:`~ssrtruth.temporal.motion` (layer 2): exact per-pixel motion vectors

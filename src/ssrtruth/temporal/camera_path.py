@@ -6,8 +6,9 @@ time. Paths come from
 
 - keyframes (:func:`load_keyframes`, :func:`keyframe_path`): position,
   target, fov and time per key; positions and targets are interpolated by
-  *centripetal* Catmull-Rom splines (alpha = 1/2: no cusps or self-loops
-  within a segment, Yuksel et al. 2011) in time, the fov linearly, and each
+  non-uniform Catmull-Rom splines whose knots are the key times (so the
+  velocity is continuous in time across keys, :func:`catmull_rom`), the fov
+  linearly, and each
   frame is oriented by look-at with one fixed ``up``: a frame's orientation
   depends on its own position, target and ``up`` only, so it cannot flip
   between frames unless the view direction passes through ``up`` itself,
@@ -289,21 +290,23 @@ def load_keyframes(path: str | os.PathLike) -> tuple[list[Keyframe], tuple[float
     return _parse_keys(data, source)
 
 
-def catmull_rom(points: np.ndarray, times: np.ndarray, at: np.ndarray, *, alpha: float = 0.5) -> np.ndarray:
-    """Catmull-Rom spline through ``points`` at key ``times``, evaluated at times ``at``.
+def catmull_rom(points: np.ndarray, times: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Non-uniform Catmull-Rom spline through ``points`` at key ``times``, evaluated at times ``at``.
 
-    The curve passes through every point at its time; between keys ``i`` and
-    ``i + 1`` it is the Barry-Goldman pyramid over ``points[i-1 .. i+2]`` with
-    knot intervals ``|P_{j+1} - P_j| ** alpha`` (alpha 0.5: centripetal), the
-    local parameter linear in time. The end points are mirrored
-    (``P_{-1} = 2 P_0 - P_1``), so two keys give a straight line travelled at
-    constant speed.
+    Between keys ``i`` and ``i + 1`` the curve is the Barry-Goldman pyramid
+    over ``points[i-1 .. i+2]`` with the key *times* as its knots, evaluated
+    at the time itself: the tangent at a key is the same from both of its
+    segments, so the velocity (and the speed) is continuous in time across the
+    keys, however unevenly they are spaced. The end points and end times are
+    mirrored (``P_{-1} = 2 P_0 - P_1``, ``t_{-1} = 2 t_0 - t_1``), so two keys
+    give a straight line travelled at constant speed. A segment whose two keys
+    are at one point stands still (a pause; the speed drops to zero there).
 
     Parameters
     ----------
     points : (K, D) array, K >= 2
-    times : (K,) strictly increasing array
-    at : (M,) array of times in ``[times[0], times[-1]]``
+    times : (K,) strictly increasing array, seconds
+    at : (M,) array of times in ``[times[0], times[-1]]`` (clamped)
 
     Returns
     -------
@@ -313,27 +316,19 @@ def catmull_rom(points: np.ndarray, times: np.ndarray, at: np.ndarray, *, alpha:
     times = np.asarray(times, dtype=np.float64)
     at = np.clip(np.asarray(at, dtype=np.float64), times[0], times[-1])
     padded = np.concatenate([2 * p[:1] - p[1:2], p, 2 * p[-1:] - p[-2:-1]])
-    segment = np.clip(np.searchsorted(times, at, side="right") - 1, 0, len(times) - 2)
-    u = (at - times[segment]) / (times[segment + 1] - times[segment])
-    out = np.empty((at.size, p.shape[1]))
-    for m, (i, local) in enumerate(zip(segment, u)):
-        p0, p1, p2, p3 = padded[i:i + 4]
-        span = np.linalg.norm(p2 - p1)
-        if span == 0.0:
-            out[m] = p1  # the point stands still over this segment
-            continue
-        floor = 1e-6 * span  # a repeated neighbour: a tiny interval, not a division by zero
-        t0 = 0.0
-        t1 = t0 + max(np.linalg.norm(p1 - p0), floor) ** alpha
-        t2 = t1 + span ** alpha
-        t3 = t2 + max(np.linalg.norm(p3 - p2), floor) ** alpha
-        t = t1 + local * (t2 - t1)
-        a1 = ((t1 - t) * p0 + (t - t0) * p1) / (t1 - t0)
-        a2 = ((t2 - t) * p1 + (t - t1) * p2) / (t2 - t1)
-        a3 = ((t3 - t) * p2 + (t - t2) * p3) / (t3 - t2)
-        b1 = ((t2 - t) * a1 + (t - t0) * a2) / (t2 - t0)
-        b2 = ((t3 - t) * a2 + (t - t1) * a3) / (t3 - t1)
-        out[m] = ((t2 - t) * b1 + (t - t1) * b2) / (t2 - t1)
+    knots = np.concatenate([[2 * times[0] - times[1]], times, [2 * times[-1] - times[-2]]])
+    i = np.clip(np.searchsorted(times, at, side="right") - 1, 0, len(times) - 2)
+    p0, p1, p2, p3 = (padded[i + k] for k in range(4))
+    t0, t1, t2, t3 = (knots[i + k][:, None] for k in range(4))
+    t = at[:, None]
+    a1 = ((t1 - t) * p0 + (t - t0) * p1) / (t1 - t0)
+    a2 = ((t2 - t) * p1 + (t - t1) * p2) / (t2 - t1)
+    a3 = ((t3 - t) * p2 + (t - t2) * p3) / (t3 - t2)
+    b1 = ((t2 - t) * a1 + (t - t0) * a2) / (t2 - t0)
+    b2 = ((t3 - t) * a2 + (t - t1) * a3) / (t3 - t1)
+    out = ((t2 - t) * b1 + (t - t1) * b2) / (t2 - t1)
+    still = np.all(p1 == p2, axis=1)
+    out[still] = p1[still]  # a repeated key position: standing still over this segment
     return out
 
 
@@ -341,7 +336,7 @@ def keyframe_path(keys, *, frames: int, fov_y: float, up=None, source: str = "ke
     """The path through ``keys`` (at least 2, times increasing), sampled at ``frames`` evenly spaced times
     from the first key's to the last's.
 
-    Positions and targets: :func:`catmull_rom` (centripetal); fov: linear in
+    Positions and targets: :func:`catmull_rom` (knots at the key times); fov: linear in
     time (a key without one has ``fov_y``, the view's); orientation: look-at
     with ``up`` (default +Y) at every frame.
 
@@ -374,5 +369,5 @@ def keyframe_path(keys, *, frames: int, fov_y: float, up=None, source: str = "ke
                                                            f"{up.tolist()} (orientation undefined; give another up)")
         matrices[i] = camera_to_world_matrix(eye=eye, up=up, target=target)
     parameters = {"keys": [{"time": k.time, "position": list(k.position), "target": list(k.target), "fov": k.fov}
-                           for k in keys], "up": up.tolist(), "interpolation": "centripetal Catmull-Rom"}
+                           for k in keys], "up": up.tolist(), "interpolation": "Catmull-Rom, knots at the key times"}
     return CameraPath("keys", matrices, fovs, at, pivot=None, parameters=parameters)

@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FRAME_FILES", "write_frame", "video_panel", "write_path_files", "metrics_table", "encode_video"]
+__all__ = ["FRAME_FILES", "write_frame", "video_panel", "write_path_files", "metrics_table", "encode_video",
+           "VideoWriter"]
 
 #: What every frame folder holds besides the traces' files (``ssrtruth.outputs.trace_files``).
 FRAME_FILES = {
@@ -97,31 +98,98 @@ def video_panel(truth, state, resolved: dict, *, exposure: float, fallback: str)
     return np.concatenate(rows, axis=0)
 
 
-def encode_video(frames: list, out, *, fps: int = VIDEO_FPS) -> Path:
-    """Write ``frames`` (uint8 (H, W, 3), one size) as ``path.mp4`` through imageio-ffmpeg where installed,
-    else as ``path.gif`` (Pillow); returns the final name."""
-    try:
-        import imageio.v2 as imageio
-        import imageio_ffmpeg  # noqa: F401  (the encoder; without it, the GIF)
-    except ImportError:
-        imageio = None
-    if imageio is not None:
-        name = "path.mp4"
-        # H.264 in yuv420p needs even sides: pad by a black row/column rather than let imageio resize.
-        height, width = frames[0].shape[:2]
-        pad = ((0, height % 2), (0, width % 2), (0, 0))
-        with imageio.get_writer(out.path(name), format="FFMPEG", fps=fps, codec="libx264", macro_block_size=1,
-                                pixelformat="yuv420p", ffmpeg_log_level="error") as writer:
-            for frame in frames:
-                writer.append_data(np.pad(frame, pad))
-        return out.directory / name
-    from PIL import Image
+class VideoWriter:
+    """A video written frame by frame as the frames are made, so the path's memory does not grow with its
+    length: ``path.mp4`` through imageio-ffmpeg (H.264) where installed, else ``path.gif`` (Pillow's GIF
+    encoder, one frame at a time, each with its own palette).
 
-    name = "path.gif"
-    pictures = [Image.fromarray(frame) for frame in frames]
-    pictures[0].save(out.path(name), format="GIF", save_all=True, append_images=pictures[1:],
-                     duration=round(1000 / fps), loop=0)
-    return out.directory / name
+    Parameters
+    ----------
+    folder : Path
+        Where the file is written (the path's staging folder; :func:`write_path_files` publishes it).
+    fps : int
+        Frames per second.
+    """
+
+    def __init__(self, folder: Path, *, fps: int = VIDEO_FPS):
+        try:
+            import imageio.v2 as imageio
+            import imageio_ffmpeg  # noqa: F401  (the encoder; without it, the GIF)
+        except ImportError:
+            imageio = None
+        self.fps = fps
+        self.frames = 0
+        self._imageio = imageio
+        self.path = Path(folder) / ("path.mp4" if imageio is not None else "path.gif")
+        self._writer = None  # opened with the first frame, which fixes the size
+        self._handle = None
+        self._shape = None
+
+    def append(self, frame: np.ndarray) -> None:
+        """Add one (H, W, 3) uint8 frame; every frame must have the first one's size."""
+        frame = np.ascontiguousarray(frame, dtype=np.uint8)
+        if self._shape is None:
+            self._shape = frame.shape
+            self._open(frame)
+        elif frame.shape != self._shape:
+            raise ValueError(f"frame: shape {frame.shape} differs from the first frame's {self._shape}")
+        if self._imageio is not None:
+            # H.264 in yuv420p needs even sides: pad by a black row/column rather than let imageio resize.
+            height, width = frame.shape[:2]
+            self._writer.append_data(np.pad(frame, ((0, height % 2), (0, width % 2), (0, 0))))
+        else:
+            from PIL import GifImagePlugin, Image
+
+            picture = Image.fromarray(frame).convert("P", palette=Image.Palette.ADAPTIVE)
+            for chunk in GifImagePlugin.getdata(picture, duration=round(1000 / self.fps), include_color_table=True):
+                self._handle.write(chunk)
+            self._handle.flush()
+        self.frames += 1
+
+    def _open(self, frame: np.ndarray) -> None:
+        if self._imageio is not None:
+            self._writer = self._imageio.get_writer(self.path, format="FFMPEG", fps=self.fps, codec="libx264",
+                                                    macro_block_size=1, pixelformat="yuv420p",
+                                                    ffmpeg_log_level="error")
+            return
+        from PIL import GifImagePlugin, Image
+
+        self._handle = open(self.path, "wb")
+        # The logical screen and the loop extension; every frame brings its own palette.
+        first = Image.fromarray(frame).convert("P", palette=Image.Palette.ADAPTIVE)
+        header, _ = GifImagePlugin.getheader(first, info={"loop": 0})
+        for chunk in header:
+            self._handle.write(chunk)
+
+    def close(self) -> Path | None:
+        """Finish the file; returns its path (None where no frame was added)."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+        if self._handle is not None:
+            self._handle.write(b";")  # the GIF trailer
+            self._handle.close()
+            self._handle = None
+        return self.path if self.frames else None
+
+
+def encode_video(frames, out, *, fps: int = VIDEO_FPS) -> Path:
+    """Write ``frames`` (an iterable of uint8 (H, W, 3), one size) as ``path.mp4`` (imageio-ffmpeg) or
+    ``path.gif`` into the publication ``out`` through :class:`VideoWriter`; returns the final name."""
+    import os
+    import tempfile
+
+    with tempfile.TemporaryDirectory(dir=out.directory, prefix=".path-video.") as folder:
+        writer = VideoWriter(Path(folder), fps=fps)
+        try:
+            for frame in frames:
+                writer.append(frame)
+        finally:
+            written = writer.close()
+        if written is None:
+            raise ValueError("frames: no frame to encode")
+        os.replace(written, out.path(written.name))
+    return out.directory / written.name
 
 
 def metrics_table(rows: list) -> tuple[list[str], list[dict]]:
@@ -215,9 +283,12 @@ def _json_default(value):
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
-def write_path_files(out, camera_path, rows: list, summary: dict, settings: dict, *, panels: list, video: bool,
-                     cubemap: Path) -> list[Path]:
+def write_path_files(out, camera_path, rows: list, summary: dict, settings: dict, *, video: Path | None,
+                     cubemap: Path, frames_written: bool = True) -> list[Path]:
     """Write the path's top-level files into the publication ``out`` (see :data:`ssrtruth.temporal.job.PATH_FILES`).
+
+    ``video`` and ``cubemap`` are files already made in the staging folder (:class:`VideoWriter`'s and the
+    cubemap's), moved into the publication; ``frames_written`` False lists no frame folders in ``path.json``.
 
     Returns
     -------
@@ -230,7 +301,7 @@ def write_path_files(out, camera_path, rows: list, summary: dict, settings: dict
     from ..vocabulary import variant_with_fallback
 
     first = len(out.planned)
-    frames = [f"frame-{i + 1:04d}" for i in range(len(camera_path))]
+    frames = [f"frame-{i + 1:04d}" for i in range(len(camera_path))] if frames_written else []
     document = {"path": camera_path.to_dict(), "settings": settings, "summary": summary,
                 "motion_vectors": {"file": "frame-NNNN/motion.exr", "layers": ["motion.X", "motion.Y", "disoccluded.A"],
                                    "sign": "current minus previous screen position", "units": "pixels, x right, "
@@ -259,8 +330,9 @@ def write_path_files(out, camera_path, rows: list, summary: dict, settings: dict
         out.path("distance.png").write_bytes(png)
         pictures["distance dependence"] = _data_uri(png)
     shown = None
-    if video and panels:
-        shown = encode_video(panels, out).name
+    if video is not None and video.is_file():
+        os.replace(video, out.path(video.name))
+        shown = video.name
     if cubemap.is_file():
         os.replace(cubemap, out.path("cubemap.exr"))
     out.path("path.html").write_text(_html(camera_path, rows, summary, settings, pictures=pictures, video=shown))

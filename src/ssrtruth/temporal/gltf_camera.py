@@ -48,7 +48,10 @@ def _read(path: Path) -> tuple[dict, bytes | None]:
             length, kind = struct.unpack_from("<I4s", data, offset)
             chunk = data[offset + 8: offset + 8 + length]
             if kind == b"JSON":
-                document = json.loads(chunk.decode("utf-8"))
+                try:
+                    document = json.loads(chunk.decode("utf-8"))
+                except (UnicodeDecodeError, ValueError) as exc:
+                    raise _fail(path, f"binary glTF whose JSON chunk is not valid JSON ({exc})") from None
             elif kind == b"BIN\x00":
                 binary = chunk
             offset += 8 + length
@@ -57,7 +60,7 @@ def _read(path: Path) -> tuple[dict, bytes | None]:
         return document, binary
     try:
         return json.loads(data.decode("utf-8")), None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, ValueError) as exc:  # ValueError: JSONDecodeError and NaN-like literals
         raise _fail(path, f"not valid glTF JSON ({exc})") from None
 
 
@@ -70,7 +73,12 @@ def _buffers(document: dict, binary: bytes | None, path: Path) -> list[bytes]:
                 raise _fail(path, f"buffer {i} has no uri and there is no binary chunk")
             out.append(binary)
         elif uri.startswith("data:"):
-            out.append(base64.b64decode(uri.split(",", 1)[1]))
+            if "," not in uri:
+                raise _fail(path, f"buffer {i}: a data URI without its ',' and data")
+            try:
+                out.append(base64.b64decode(uri.split(",", 1)[1], validate=True))
+            except ValueError as exc:  # binascii.Error
+                raise _fail(path, f"buffer {i}: its data URI is not valid base64 ({exc})") from None
         else:
             source = path.parent / uri
             if not source.is_file():
@@ -172,12 +180,14 @@ def gltf_camera_path(path, *, frames: int) -> CameraPath:
         document, binary = _read(path)
     except OSError as exc:
         raise _fail(path, f"cannot read ({exc.strerror})") from None
-    nodes = document.get("nodes", [])
-    parent = {child: i for i, node in enumerate(nodes) for child in node.get("children", [])}
-    buffers = _buffers(document, binary, path) if document.get("animations") else []
+    if not isinstance(document, dict):
+        raise _fail(path, f"the glTF JSON is a {type(document).__name__}, not an object")
     # node -> {"translation"/"rotation": (times, values, interpolation)} over every animation.
     animated: dict[int, dict] = {}
     try:
+        nodes = list(document.get("nodes", []))
+        parent = {child: i for i, node in enumerate(nodes) for child in node.get("children", [])}
+        buffers = _buffers(document, binary, path) if document.get("animations") else []
         for animation in document.get("animations", []):
             samplers = animation.get("samplers", [])
             for channel in animation.get("channels", []):
@@ -189,7 +199,7 @@ def gltf_camera_path(path, *, frames: int) -> CameraPath:
                 values = _accessor(document, buffers, sampler["output"], path)
                 animated.setdefault(target["node"], {})[target["path"]] = (
                     times, values, sampler.get("interpolation", "LINEAR"))
-    except (KeyError, IndexError, TypeError, ValueError) as exc:
+    except (KeyError, IndexError, TypeError, ValueError, AttributeError) as exc:
         raise _fail(path, f"malformed animation data ({type(exc).__name__}: {exc})") from None
 
     def chain(index: int) -> list[int]:
@@ -199,10 +209,17 @@ def gltf_camera_path(path, *, frames: int) -> CameraPath:
         return out[::-1]  # root first
 
     cameras = document.get("cameras", [])
+    if not isinstance(cameras, list) or not all(isinstance(c, dict) for c in cameras):
+        raise _fail(path, "cameras: expected a list of objects")
     chosen = None
     for index, node in enumerate(nodes):
         camera = node.get("camera")
-        if camera is None or camera >= len(cameras) or cameras[camera].get("type") != "perspective":
+        if camera is None:
+            continue
+        if isinstance(camera, bool) or not isinstance(camera, int) or not 0 <= camera < len(cameras):
+            raise _fail(path, f"node {index}: camera {camera!r} is not the index of one of its "
+                              f"{len(cameras)} camera(s)")
+        if cameras[camera].get("type") != "perspective":
             continue
         if any(i in animated for i in chain(index)):
             chosen = index
@@ -228,7 +245,14 @@ def gltf_camera_path(path, *, frames: int) -> CameraPath:
         if np.linalg.det(world[:3, :3]) < 0:
             raise _fail(path, "the camera's transform mirrors (negative scale): not a camera pose")
         matrices[k] = world
-    fov = math.degrees(float(cameras[nodes[chosen]["camera"]]["perspective"]["yfov"]))
+    try:
+        fov = math.degrees(float(cameras[nodes[chosen]["camera"]]["perspective"]["yfov"]))
+    except (KeyError, TypeError, ValueError):
+        raise _fail(path, f"camera {nodes[chosen]['camera']}: a perspective camera without a numeric "
+                          "perspective.yfov") from None
+    if not 0.0 < fov < 180.0:
+        raise _fail(path, f"camera {nodes[chosen]['camera']}: yfov {math.radians(fov):g} rad is not between 0 "
+                          "and pi")
     return CameraPath("keys", matrices, np.full(frames, fov), times, pivot=None,
                       parameters={"source": str(path), "camera_node": nodes[chosen].get("name", chosen),
                                   "interpolation": "glTF animation"})

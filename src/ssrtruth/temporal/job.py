@@ -12,9 +12,13 @@ through exact motion vectors (:mod:`ssrtruth.temporal.motion`,
 Publishing: every frame is written into a hidden staging folder inside the
 output directory as it is done; the path's own files (``path.json``,
 ``metrics.csv`` ...) are published with :class:`ssrtruth.atomic.OutputSet`
-once the last frame is scored, the frame folders moved in just before. A
-failure or bad input at any point before that leaves the directory as it was
-(the staging folder is removed).
+once the last frame is scored, the frame folders moved in just before and
+moved back out (the earlier path's restored) if the publish fails; an earlier,
+longer path's extra frames are removed only once the publish has succeeded. A
+failure or bad input at any point leaves the directory as it was (the staging
+folder is removed; an output folder this run created is removed again). The
+video is encoded frame by frame into the staging folder as the frames are
+made, so memory does not grow with the path's length.
 """
 
 from __future__ import annotations
@@ -74,7 +78,8 @@ class PathResult:
 
 def frame_scene(scene, camera, *, size):
     """A shallow copy of a loaded :class:`ssrtruth.gt.Scene` whose only view is a sensor with ``camera``'s pose
-    and vertical fov (near and far: the camera's; the renderer clips far to the scene's extent).
+    and vertical fov (near and far: the camera's; the renderer clips far to the scene's extent seen from this
+    camera's eye, so give it the view's unclipped far: :func:`_path_base_camera`).
 
     Only the sensor is new: meshes, materials and emitters are the loaded scene's.
     """
@@ -89,6 +94,19 @@ def frame_scene(scene, camera, *, size):
                            "film": {"type": "hdrfilm", "width": int(width), "height": int(height),
                                     "rfilter": {"type": "box"}}})
     return dataclasses.replace(scene, views={FRAME_VIEW: sensor}, default_view=FRAME_VIEW)
+
+
+def _path_base_camera(chosen):
+    """The chosen view's camera with the view's own far plane, not the one clipped to the scene's extent from
+    the view's eye: every frame's renderer clips it again from that frame's eye (a camera moving away from
+    the scene would otherwise lose its far geometry to frame 0's clip)."""
+    from ..camera import Camera
+    from ..gt.sensor import camera_from_sensor
+
+    camera = chosen.camera
+    far = camera_from_sensor(chosen.scene.sensor(chosen.view), size=camera.size).far
+    return Camera(camera.width, camera.height, camera.fov_y, camera.near, max(far, camera.far),
+                  camera.camera_to_world)
 
 
 def centre_hit(scene, camera) -> np.ndarray | None:
@@ -196,7 +214,7 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
              fallback: str = "pccm", blend: str = "fade", blur: float = 0.0, cubemap_size: int = 256, probe=None,
              samples: int | None = None, output: str | os.PathLike = "ssrtruth-path",
              jump_pixels: float | None = None, video: bool = True, write_frames: bool = True, camera=None,
-             mirror_floor: bool = False, progress: bool = True) -> PathResult:
+             mirror_floor: bool = False, glossy_samples: int | None = None, progress: bool = True) -> PathResult:
     """Render, trace and score every frame of a camera path; write the frames and the path's files
     (``ssrtruth path``).
 
@@ -217,6 +235,10 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
     methods, params, fallback, blend, blur, cubemap_size, probe, samples, mirror
         As :func:`ssrtruth.jobs.run` (the step budget ``params.max_steps`` is
         the distance dependence's parameter).
+    glossy_samples : int, optional
+        Lobe samples per rough reflective pixel of every frame's glossy truth,
+        as :func:`ssrtruth.jobs.run` (1-4096; default where rough pixels are in view:
+        :data:`ssrtruth.gt.glossy.DEFAULT_GLOSSY_SAMPLES`).
     jump_pixels : float, optional
         Hit jump threshold (default :data:`~ssrtruth.temporal.metrics.DEFAULT_JUMP_PIXELS`).
     video : bool
@@ -232,7 +254,8 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
     """
     from .. import memory
     from ..atomic import OutputSet, prepare_output_dir
-    from ..jobs import _check_cubemap_size, _check_probe, _check_resolve_options, _shading_options, load_view
+    from ..jobs import (_check_cubemap_size, _check_glossy_samples, _check_probe, _check_resolve_options,
+                        _shading_options, load_view)
     from ..ssr_params import SSRParams
     from ..vocabulary import check_methods
     from .metrics import DEFAULT_JUMP_PIXELS
@@ -256,6 +279,7 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
             raise InputError.for_parameter("about", None, "applies to orbit paths only")
     methods = check_methods(methods)
     options = _shading_options(samples)
+    glossy_samples = _check_glossy_samples(glossy_samples)
     _check_cubemap_size(cubemap_size)
     probe = _check_probe(probe)
     _check_resolve_options(fallback, blend, blur)
@@ -271,30 +295,53 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
     params.resolved(chosen.camera)
     camera_path = _build_path(kind, chosen, frames=frames, orbit=orbit, dolly=dolly, pan=pan, keys=keys,
                               about=about)
-    directory = prepare_output_dir(output)
-    _remove_dead_staging(directory)
-    staging = Path(tempfile.mkdtemp(prefix=f".path-staging.{os.getpid()}.", dir=directory))
-    try:
-        rows, timer, exposure, panels = _frames(chosen, camera_path, staging, methods=methods, params=params,
-                                                mirror=mirror, fallback=fallback, blend=blend, blur=blur,
-                                                cubemap_size=cubemap_size, probe=probe, options=options,
-                                                jump_pixels=jump_pixels, video=video, write_frames=write_frames,
-                                                progress=progress)
-        from . import files
-        from .metrics import path_summary
+    base = _path_base_camera(chosen)
+    # The SSR parameters that default from the far plane (max_distance, view_step) are fixed at frame 1's
+    # values for the whole path, so a frame's far (its own clip to the scene) does not change the trace.
+    from ..gt import camera_for
 
-        summary = path_summary(rows, distances_matter=camera_path.kind == "dolly")
-        settings = {"scene": chosen.scene.name, "view": chosen.view, "size": list(chosen.camera.size),
-                    "methods": methods, "params": params.resolved(chosen.camera).to_dict(), "fallback": fallback,
-                    "blend": blend, "blur": blur, "cubemap_size": cubemap_size, "jump_pixels": jump_pixels,
-                    "preview_exposure": exposure}
-        with OutputSet(directory, command="path", stale=list(PATH_FILES)) as out:
-            written = files.write_path_files(out, camera_path, rows, summary, settings, panels=panels,
-                                             video=video, cubemap=staging / "cubemap.exr")
-            written += _move_frames(staging, directory, len(camera_path) if write_frames else 0)
-        log.info(f"published {len(written)} outputs into {directory}")
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+    first = camera_for(frame_scene(chosen.scene, camera_path.camera(0, base), size=chosen.camera.size), FRAME_VIEW,
+                       chosen.camera.size)
+    params = params.resolved(first)
+    created = not Path(output).exists()
+    directory = prepare_output_dir(output)
+    try:
+        count = len(camera_path) if write_frames else 0
+        _check_frame_folders(directory, count)  # before any work: a folder in the way refuses the run now
+        _remove_dead_staging(directory)
+        staging = Path(tempfile.mkdtemp(prefix=f".path-staging.{os.getpid()}.", dir=directory))
+        try:
+            rows, timer, exposure, video_file = _frames(
+                chosen, camera_path, base, staging, methods=methods, params=params, mirror=mirror, fallback=fallback,
+                blend=blend, blur=blur, cubemap_size=cubemap_size, probe=probe, options=options,
+                glossy_samples=glossy_samples, jump_pixels=jump_pixels, video=video, write_frames=write_frames,
+                progress=progress)
+            from . import files
+            from .metrics import path_summary
+
+            summary = path_summary(rows, distances_matter=camera_path.kind == "dolly")
+            settings = {"scene": chosen.scene.name, "view": chosen.view, "size": list(chosen.camera.size),
+                        "methods": methods, "params": params.to_dict(),
+                        "params_note": "max_distance and view_step: frame 1's (its far plane), for every frame",
+                        "fallback": fallback, "blend": blend, "blur": blur, "cubemap_size": cubemap_size,
+                        "jump_pixels": jump_pixels, "glossy_samples": glossy_samples, "preview_exposure": exposure}
+            frames_in = _FrameMove(staging, directory, count)
+            try:
+                with OutputSet(directory, command="path", stale=list(PATH_FILES)) as out:
+                    written = files.write_path_files(out, camera_path, rows, summary, settings, video=video_file,
+                                                     cubemap=staging / "cubemap.exr", frames_written=write_frames)
+                    written += frames_in.move_in()
+            except BaseException:
+                frames_in.undo()  # the publish failed: the earlier path's frames back in place
+                raise
+            frames_in.remove_earlier()
+            log.info(f"published {len(written)} outputs into {directory}")
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+    except BaseException:
+        if created and directory.is_dir() and not any(directory.iterdir()):
+            directory.rmdir()  # this run made the folder and leaves nothing in it
+        raise
     return PathResult(path=camera_path, rows=rows, summary=summary, directory=directory, written=written,
                       seconds=timer.seconds)
 
@@ -320,33 +367,55 @@ def _frame_name(index: int) -> str:
     return f"frame-{index + 1:04d}"
 
 
-def _move_frames(staging: Path, directory: Path, count: int) -> list[Path]:
-    """Move the staged frame folders into ``directory``, replacing an earlier path's, and remove an earlier
-    path's frames past ``count`` (folders holding a ``frame.json``: ssrtruth's only)."""
-    moved = []
-    old = staging / "replaced"
-    old.mkdir()
-    for index in range(count):  # every folder checked before any moves
+def _check_frame_folders(directory: Path, count: int) -> None:
+    """Refuse a ``frame-NNNN`` among the first ``count`` that is not a frame of an earlier path (no
+    ``frame.json``): it would block the frames' move at the end."""
+    for index in range(count):
         final = directory / _frame_name(index)
         if final.exists() and not (final / "frame.json").is_file():
             raise InputError(f"{final}: exists and is not a frame of an earlier path; nothing was written")
-    for index in range(count):
-        name = _frame_name(index)
-        final = directory / name
-        if final.exists():
-            os.replace(final, old / name)
-        os.replace(staging / name, final)
-        moved.append(final)
-    for earlier in sorted(directory.glob("frame-[0-9][0-9][0-9][0-9]")):
-        if earlier not in moved and (earlier / "frame.json").is_file():
-            shutil.rmtree(earlier)
-            log.info(f"removed {earlier.name} of an earlier, longer path")
-    return moved
 
 
-def _frames(chosen, camera_path: CameraPath, staging: Path, *, methods, params, mirror, fallback, blend, blur,
-            cubemap_size, probe, options, jump_pixels, video, write_frames, progress):
-    """Render, trace, score and stage every frame; returns (rows, timer, exposure, video panels)."""
+class _FrameMove:
+    """Move the staged frame folders into ``directory`` (an earlier path's set aside in the staging folder),
+    undo it, or, once published, remove an earlier, longer path's frames past ``count`` (folders holding a
+    ``frame.json``: ssrtruth's only)."""
+
+    def __init__(self, staging: Path, directory: Path, count: int):
+        self.staging, self.directory, self.count = staging, directory, count
+        self.replaced = staging / "replaced"
+        self.moved: list[Path] = []
+
+    def move_in(self) -> list[Path]:
+        _check_frame_folders(self.directory, self.count)  # again: something may have appeared since
+        self.replaced.mkdir()
+        for index in range(self.count):
+            name = _frame_name(index)
+            final = self.directory / name
+            if final.exists():
+                os.replace(final, self.replaced / name)
+            os.replace(self.staging / name, final)
+            self.moved.append(final)
+        return list(self.moved)
+
+    def undo(self) -> None:
+        for final in reversed(self.moved):
+            os.replace(final, self.staging / final.name)
+            if (self.replaced / final.name).exists():
+                os.replace(self.replaced / final.name, final)
+        self.moved.clear()
+
+    def remove_earlier(self) -> None:
+        for earlier in sorted(self.directory.glob("frame-[0-9][0-9][0-9][0-9]")):
+            if earlier not in self.moved and (earlier / "frame.json").is_file():
+                shutil.rmtree(earlier)
+                log.info(f"removed {earlier.name} of an earlier, longer path")
+
+
+def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, params, mirror, fallback, blend, blur,
+            cubemap_size, probe, options, glossy_samples, jump_pixels, video, write_frames, progress):
+    """Render, trace, score and stage every frame (cameras: ``base``'s size, near and far with the path's
+    poses); returns (rows, timer, exposure, the staged video file or None)."""
     from ..categories import truth_categories
     from ..classes import classify
     from ..exr import save_cubemap
@@ -363,7 +432,8 @@ def _frames(chosen, camera_path: CameraPath, staging: Path, *, methods, params, 
     log.info(f"rendering the cubemap ({cubemap_size}x{cubemap_size} x 6) once for the path")
     cubemap = render_cubemap(chosen.scene, probe=probe, resolution=cubemap_size, mirror=mirror, shading=options)
     distances = camera_path.distances()
-    rows, panels = [], []
+    rows = []
+    writer = files.VideoWriter(staging) if video else None
     previous, exposure = None, None
     frame_iter = range(len(camera_path))
     bar = None
@@ -377,10 +447,11 @@ def _frames(chosen, camera_path: CameraPath, staging: Path, *, methods, params, 
     try:
         for index in frame_iter:
             start = time.perf_counter()
-            frame_camera = camera_path.camera(index, chosen.camera)
+            frame_camera = camera_path.camera(index, base)
             scene = frame_scene(chosen.scene, frame_camera, size=size)
             try:
-                gbuffer, truth = render_views(scene, view=FRAME_VIEW, size=size, mirror=mirror, shading=options)
+                gbuffer, truth = render_views(scene, view=FRAME_VIEW, size=size, mirror=mirror, shading=options,
+                                              glossy_samples=glossy_samples)
             except InputError as exc:
                 raise InputError(f"frame {index + 1} of the path: {exc}") from None
             if params.thickness_mode == "backface" or params.layers == 2:  # the depth layers the trace reads
@@ -421,9 +492,13 @@ def _frames(chosen, camera_path: CameraPath, staging: Path, *, methods, params, 
 
                 exposure = float(auto_exposure(truth.composite, valid=gbuffer.valid))
             if write_frames:
+                shading = {"samples": options.samples, "environment_lighting": chosen.scene.environment_lighting}
+                if truth.has_glossy:  # as ssrtruth.jobs records it
+                    from ..gt.glossy import DEFAULT_GLOSSY_SAMPLES
+
+                    shading["glossy_samples"] = DEFAULT_GLOSSY_SAMPLES if glossy_samples is None else glossy_samples
                 metadata = ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror, truth=truth,
-                                                 shading={"samples": options.samples,
-                                                          "environment_lighting": chosen.scene.environment_lighting})
+                                                 shading=shading)
                 metadata["path"] = {"kind": camera_path.kind, "frame": index + 1, "frames": len(camera_path),
                                     "time": frame_time}
                 files.write_frame(staging / _frame_name(index), gbuffer, truth, motion, traces, resolved_all,
@@ -433,13 +508,14 @@ def _frames(chosen, camera_path: CameraPath, staging: Path, *, methods, params, 
                                  shape_names=gbuffer.shape_names)
                 start = timer.add("write frames", start)
             if video:
-                panels.append(files.video_panel(truth, state, resolved_all, exposure=exposure, fallback=fallback))
+                writer.append(files.video_panel(truth, state, resolved_all, exposure=exposure, fallback=fallback))
                 timer.add("video", start)
             previous = state
     finally:
         if bar is not None:
             bar.close()
-    return rows, timer, exposure, panels
+        video_file = writer.close() if writer is not None else None
+    return rows, timer, exposure, video_file
 
 
 def bench_path(*, scene: str = "atrium", size=(1280, 720), frames: int = 6) -> int:

@@ -241,13 +241,15 @@ def distance_dependence(distances, shares) -> dict:
     -------
     dict
         ``spearman``: the rank correlation of share and distance over the
-        frames (None with fewer than 3 frames or a constant series);
+        frames, ties at their average rank (None with fewer than 3 frames or
+        a constant series of either);
         ``monotone``: ``"increasing"``, ``"decreasing"``, ``"constant"`` or
         ``"no"``, the shares in order of distance; ``points``: the
         (distance, share) pairs sorted by distance.
     """
-    pairs = sorted((float(d), float(s)) for d, s in zip(distances, shares)
-                   if d is not None and s is not None and np.isfinite(d))
+    # By distance alone (a stable sort): frames at one distance keep their order along the path.
+    pairs = sorted(((float(d), float(s)) for d, s in zip(distances, shares)
+                    if d is not None and s is not None and np.isfinite(d)), key=lambda pair: pair[0])
     out = {"points": pairs, "spearman": None, "monotone": "no"}
     if len(pairs) < 2:
         return out
@@ -259,10 +261,10 @@ def distance_dependence(distances, shares) -> dict:
         out["monotone"] = "increasing"
     elif np.all(steps <= 0):
         out["monotone"] = "decreasing"
-    if len(pairs) >= 3 and np.ptp(values) > 0:
-        rank_d = np.argsort(np.argsort([d for d, _ in pairs])).astype(np.float64)
-        rank_s = np.argsort(np.argsort(values, kind="stable")).astype(np.float64)
-        out["spearman"] = float(np.corrcoef(rank_d, rank_s)[0, 1])
+    if len(pairs) >= 3 and np.ptp(values) > 0 and np.ptp([d for d, _ in pairs]) > 0:
+        from scipy.stats import spearmanr  # tied values get their average rank
+
+        out["spearman"] = float(spearmanr([d for d, _ in pairs], values).statistic)
     return out
 
 

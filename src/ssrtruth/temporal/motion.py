@@ -130,6 +130,9 @@ def motion_vectors(gbuffer: GBuffer, previous: GBuffer, *, tolerance: CategoryTo
     point = before.world_to_view(world)
     check = ~disoccluded & ~background
     plane = tangent_plane_depth(before, point[check], normal[check], col[check] + 0.5, row[check] + 0.5)
+    # A plane seen edge-on or behind the eye has no finite depth (+inf would make every stored depth agree):
+    # the point's own depth instead, as ssrtruth.categories does.
+    plane = np.where(np.isfinite(plane), plane, -point[check][:, 2])
     stored = previous.linear_depth[row[check], col[check]].astype(np.float64)
     with np.errstate(invalid="ignore"):
         disagree = ~(np.abs(stored - plane) <= tolerance.depth_relative * plane)
