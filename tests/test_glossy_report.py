@@ -75,7 +75,7 @@ def test_every_mode_gets_a_glossy_section_by_roughness(scored):
 
 def test_glossy_modes_beat_the_mirror_ray_on_rough_pixels(scored):
     # Measured 2026-12-17 at 160x90 (16 lobe samples, 4 light samples): ssr+pccm MAE 0.172 (none),
-    # 0.157 (mip), 0.151 (stochastic, 4 rays).
+    # 0.156 (mip), 0.151 (stochastic, 4 rays).
     error = {mode: report["methods"]["screen"]["glossy"]["reflection_error"]["ssr+pccm"]
              for mode, (_, report) in scored.items()}
     assert error["mip"] < error["none"] and error["stochastic"] < error["none"], error
