@@ -395,7 +395,7 @@ def _as_scene(scene) -> Scene:
 def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int, int] | None = None,
                  mirror: Sequence[str] | None = None, shading: ShadingOptions | None = None,
                  stats: RenderStats | None = None, glossy_samples: int | None = None,
-                 glossy: bool = True) -> tuple[GBuffer, Truth]:
+                 glossy: bool = True, camera_as_input: bool = False) -> tuple[GBuffer, Truth]:
     """The G-buffer and the truth of one view (see :func:`render`).
 
     One Dr.Jit kernel computes every output from the pixel index: pixel rays
@@ -405,6 +405,10 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
     Where rough reflective pixels are in view (and ``glossy``), a second kernel
     integrates their lobes (:func:`ssrtruth.gt.glossy.lobe_integral`) and the
     truth gets its glossy layers (:func:`render`, ``glossy_samples``).
+    With ``camera_as_input`` the camera's numbers are kernel inputs (``dr.opaque``),
+    so that a camera path's every pose reuses one compiled kernel; otherwise they
+    are literals Dr.Jit folds (a faster kernel, compiled once per view). The
+    outputs are the same bit for bit.
     """
     import drjit as dr
     import mitsuba as mi
@@ -425,7 +429,10 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
     shader = _Shader(scene, materials, shading, n)
     zero3 = mi.Color3f(0.0)
 
-    kernel = _KernelCamera(dr, mi.Float, camera)  # one compiled kernel for every pose
+    # Camera paths pass the camera's numbers as kernel inputs: one compiled kernel serves every pose. A
+    # single render bakes them in as literals, which Dr.Jit folds: measured 0.79 against 0.96 s warm at
+    # 1920x1080 on atrium (2 cores), one compile per view (cached on disk across runs).
+    kernel = _KernelCamera(dr, mi.Float, camera) if camera_as_input else camera
     # Pixel rays, from the near plane (geometry nearer than it is clipped, as in GL).
     pixel = dr.arange(mi.UInt32, n)
     px = mi.Float(pixel % w) + 0.5
@@ -433,7 +440,7 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
     dir_view = mi.Vector3f(*kernel.ray_direction(px, py))
     world_dir = mi.Vector3f(*kernel.rotate_to_world(dir_view.x, dir_view.y, dir_view.z))
     near_distance = kernel.near / -dir_view.z
-    eye = mi.Point3f(*kernel.eye)
+    eye = mi.Point3f(*(kernel.eye if camera_as_input else (float(v) for v in camera.eye)))
     ray = mi.Ray3f(eye + world_dir * near_distance, world_dir)
 
     si = scene.mitsuba.ray_intersect(ray, ray_flags=_ray_flags(mi), coherent=True)

@@ -451,7 +451,7 @@ def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, pa
             scene = frame_scene(chosen.scene, frame_camera, size=size)
             try:
                 gbuffer, truth = render_views(scene, view=FRAME_VIEW, size=size, mirror=mirror, shading=options,
-                                              glossy_samples=glossy_samples)
+                                              glossy_samples=glossy_samples, camera_as_input=True)
             except InputError as exc:
                 raise InputError(f"frame {index + 1} of the path: {exc}") from None
             if params.thickness_mode == "backface" or params.layers == 2:  # the depth layers the trace reads
