@@ -1,7 +1,7 @@
 # Two commands do all the set-up on a fresh machine:
 #   make run    install everything, then run the main job (render, trace, compare, report) on the default scene
 #   make test   install everything (the ray and video extras too, so their tests run), then run the test suite
-# and `make test-fast` runs the numpy-only tests (no Mitsuba, no GL, no assets, nothing slow; < 30 s),
+# and `make test-fast` runs the numpy-only tests (no Mitsuba, no GL, no assets, nothing slow; about 35 s),
 # `make test-fuzz` the 10,000-case property-based fuzz run (hypothesis; a few minutes).
 PYTHON ?= python3
 VENV   ?= .venv
