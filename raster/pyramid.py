@@ -88,19 +88,23 @@ def pyramid_pass(ctx, textures, *, levels: int):
         R32F, ``levels`` mip levels, top-down rows, padded (:func:`pyramid_size`);
         owned by the context (reused by the next pass of the same size and levels).
     """
-    from ssrtruth.exceptions import InputError
-    from ssrtruth.ssr_params import hiz_level_limit
-
     width, height = textures.camera.size
-    limit = hiz_level_limit(width, height)
-    if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or not 1 <= levels <= limit:
-        raise InputError.for_parameter("hiz_levels", levels, f"must be an integer between 1 and {limit} for a "
-                                       f"{width}x{height} image")
-    texture = _texture(ctx, (width, height), int(levels))
-    first = _compute(ctx, True)
+    levels = _check_levels(levels, width, height, parameter="hiz_levels")
+    texture = _texture(ctx, (width, height), levels)
     textures.position.use(location=0)
     textures.linear_depth.use(location=1)
-    for name, value in (("position_texture", 0), ("depth_texture", 1), ("size", (width, height))):
+    _build_levels(ctx, texture, levels, SHADER, (("position_texture", 0), ("depth_texture", 1),
+                                                 ("size", (width, height))))
+    check_errors(ctx, "the hiz pyramid pass")
+    return texture
+
+
+def _build_levels(ctx, texture, levels: int, shader: str, level0_uniforms) -> None:
+    """Run ``shader``'s compute passes level by level: level 0 from the bound G-buffer textures (its
+    ``level0_uniforms`` set), each next level from the one before, with a barrier after each (the next
+    level, and the passes after, read it)."""
+    first = _compute(ctx, True, shader)
+    for name, value in level0_uniforms:
         if name in first:
             first[name].value = value
     level_width, level_height = texture.size
@@ -108,11 +112,10 @@ def pyramid_pass(ctx, textures, *, levels: int):
         if level:
             texture.bind_to_image(1, read=True, write=False, level=level - 1)
         texture.bind_to_image(0, read=False, write=True, level=level)
-        (first if level == 0 else _compute(ctx, False)).run(-(-level_width // _GROUP), -(-level_height // _GROUP))
-        ctx.memory_barrier()  # the next level reads this one
+        program = first if level == 0 else _compute(ctx, False, shader)
+        program.run(-(-level_width // _GROUP), -(-level_height // _GROUP))
+        ctx.memory_barrier()
         level_width, level_height = max(1, level_width // 2), max(1, level_height // 2)
-    check_errors(ctx, "the hiz pyramid pass")
-    return texture
 
 
 def read_pyramid(texture, levels: int) -> list[np.ndarray]:
@@ -125,13 +128,15 @@ def read_pyramid(texture, levels: int) -> list[np.ndarray]:
     return out
 
 
-def _check_levels(levels, width: int, height: int) -> int:
+def _check_levels(levels, width: int, height: int, *, parameter: str = "levels") -> int:
+    """``levels`` as an int between 1 and :func:`ssrtruth.ssr_params.hiz_level_limit`, else one line naming
+    ``parameter``."""
     from ssrtruth.exceptions import InputError
     from ssrtruth.ssr_params import hiz_level_limit
 
     limit = hiz_level_limit(width, height)
     if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or not 1 <= levels <= limit:
-        raise InputError.for_parameter("levels", levels, f"must be an integer between 1 and {limit} for a "
+        raise InputError.for_parameter(parameter, levels, f"must be an integer between 1 and {limit} for a "
                                        f"{width}x{height} image")
     return int(levels)
 
@@ -158,20 +163,8 @@ def colour_pyramid_pass(ctx, textures, *, levels: int):
     width, height = textures.camera.size
     levels = _check_levels(levels, width, height)
     texture = _texture(ctx, (width, height), levels, components=4, key=_COLOUR_TEXTURES_KEY)
-    first = _compute(ctx, True, COLOUR_SHADER)
     textures.color.use(location=0)
-    for name, value in (("color_texture", 0), ("size", (width, height))):
-        if name in first:
-            first[name].value = value
-    level_width, level_height = texture.size
-    for level in range(levels):
-        if level:
-            texture.bind_to_image(1, read=True, write=False, level=level - 1)
-        texture.bind_to_image(0, read=False, write=True, level=level)
-        program = first if level == 0 else _compute(ctx, False, COLOUR_SHADER)
-        program.run(-(-level_width // _GROUP), -(-level_height // _GROUP))
-        ctx.memory_barrier()  # the next level, and the fetch, read this one
-        level_width, level_height = max(1, level_width // 2), max(1, level_height // 2)
+    _build_levels(ctx, texture, levels, COLOUR_SHADER, (("color_texture", 0), ("size", (width, height))))
     check_errors(ctx, "the colour pyramid pass")
     return texture
 

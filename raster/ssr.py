@@ -22,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import re
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -281,21 +282,11 @@ def _march(ctx, textures: GBufferTextures, entry: Method, params: SSRParams, *, 
         for name, value in (("top_level", int(params.hiz_levels) - 1), ("cross_epsilon", HIZ_CROSS_EPSILON)):
             if name in prog:
                 prog[name].value = value
-    # A depth attachment read with texelFetch must not be in compare mode.
-    compare = depth.compare_func if getattr(depth, "depth", False) else ""
-    if compare:
-        depth.compare_func = ""
-    try:
-        for unit, (name, texture) in enumerate(bindings):
-            texture.use(location=unit)
-            if name in prog:
-                prog[name].value = unit
+    with _depth_as_values(depth):
+        _bind(prog, bindings)
         (result, hit_position, steps, color, framebuffer), cache, key = _targets(ctx, camera.size, method, reuse,
                                                                                  slot)
         fullscreen_pass(ctx, prog, framebuffer)
-    finally:
-        if compare:
-            depth.compare_func = compare
     check_errors(ctx, f"the SSR pass ({method})")
     return SSRTextures(camera=camera, method=method, params=params, result=result, hit_position=hit_position,
                        steps=steps, color=color, framebuffer=framebuffer, _cache=cache, _cache_key=key)
@@ -348,13 +339,32 @@ def _glossy_programs(ctx, params: SSRParams) -> None:
         _glossy_program(ctx, "glossy_accumulate_fragment", {"GLOSSY_RESOLVE": 1})
 
 
-def _run(ctx, prog, framebuffer, textures: dict, uniforms: dict) -> None:
-    """One full-screen pass of ``prog``: ``textures`` (sampler name -> texture) bound to units in order,
-    ``uniforms`` set (names the compiler dropped skipped)."""
-    for unit, (name, texture) in enumerate(textures.items()):
+def _bind(prog, bindings) -> None:
+    """Bind ``bindings`` ((sampler name, texture) pairs) to texture units in order; names the compiler
+    dropped are skipped."""
+    for unit, (name, texture) in enumerate(bindings):
         texture.use(location=unit)
         if name in prog:
             prog[name].value = unit
+
+
+@contextmanager
+def _depth_as_values(depth):
+    """A depth attachment read with texelFetch must not be in compare mode: off inside, restored after."""
+    compare = depth.compare_func if getattr(depth, "depth", False) else ""
+    if compare:
+        depth.compare_func = ""
+    try:
+        yield
+    finally:
+        if compare:
+            depth.compare_func = compare
+
+
+def _run(ctx, prog, framebuffer, textures: dict, uniforms: dict) -> None:
+    """One full-screen pass of ``prog``: ``textures`` (sampler name -> texture) bound to units in order,
+    ``uniforms`` set (names the compiler dropped skipped)."""
+    _bind(prog, textures.items())
     for name, value in uniforms.items():
         if name in prog:
             prog[name].value = value
@@ -786,21 +796,10 @@ def user_ssr_pass(ctx, textures: GBufferTextures, shader: UserShader, *, params:
                 ("gbuffer_depth", textures.depth), ("gbuffer_linear_depth", textures.linear_depth))
     user_outputs, user_framebuffer = _user_targets(ctx, camera.size, shader.name)
     adapter = program(ctx, VERTEX_SHADER, "user_ssr_adapter_fragment")
-    # A depth attachment read with texelFetch must not be in compare mode.
-    depth = textures.depth
-    compare = depth.compare_func if getattr(depth, "depth", False) else ""
-    if compare:
-        depth.compare_func = ""
-    try:
-        for unit, (name, texture) in enumerate(bindings):
-            texture.use(location=unit)
-            if name in prog:
-                prog[name].value = unit
+    with _depth_as_values(textures.depth):
+        _bind(prog, bindings)
         with timer.measure(timer_name or f"ssr-{shader.name}") if timer else nullcontext():
             fullscreen_pass(ctx, prog, user_framebuffer)
-    finally:
-        if compare:
-            depth.compare_func = compare
     check_errors(ctx, f"the SSR pass of shader {shader.path!r}")
     adapter_inputs = (("user_hit", user_outputs[0]), ("user_hit_position", user_outputs[1]),
                       ("user_steps", user_outputs[2]), ("user_color", user_outputs[3]),

@@ -85,6 +85,9 @@ class _Layered:
     """Mixin: conversion of the image fields to and from EXR channels."""
 
     LAYERS: ClassVar[tuple[Layer, ...]] = ()
+    #: Groups of optional layers: each written when present, read when the file has any of its
+    #: channels (older files load without), and present all or none.
+    OPTIONAL_GROUPS: ClassVar[tuple[tuple[Layer, ...], ...]] = ()
     KIND: ClassVar[str] = ""
 
     def to_channels(self, *, interleaved: bool = False) -> dict[str, np.ndarray]:
@@ -97,18 +100,37 @@ class _Layered:
         out: dict[str, np.ndarray] = {}
         for layer in self.LAYERS:
             out.update(_encode(layer, getattr(self, layer.field), interleaved=interleaved))
+        for group in self.OPTIONAL_GROUPS:
+            for layer in group:
+                value = getattr(self, layer.field)
+                if value is not None:
+                    out.update(_encode(layer, value, interleaved=interleaved))
         return out
 
     @classmethod
     def decode_channels(cls, channels: dict[str, np.ndarray], *, source: str) -> dict[str, np.ndarray]:
-        return {layer.field: _decode(layer, channels, source) for layer in cls.LAYERS}
+        fields = {layer.field: _decode(layer, channels, source) for layer in cls.LAYERS}
+        for group in cls.OPTIONAL_GROUPS:
+            if any(name in channels for layer in group for name in layer.channel_names()):
+                # Some channel of the group is there: the whole group must be (_decode names what is missing).
+                fields.update({layer.field: _decode(layer, channels, source) for layer in group})
+        return fields
 
     def _check_shapes(self, height: int, width: int) -> None:
-        for layer in self.LAYERS:
+        """Every layer's shape, and each optional group present all or none."""
+        name = type(self).__name__
+        for group in self.OPTIONAL_GROUPS:
+            present = [layer.field for layer in group if getattr(self, layer.field) is not None]
+            if present and len(present) != len(group):
+                missing = [layer.field for layer in group if layer.field not in present]
+                raise ValueError(f"{name}: {', '.join(present)} given without {', '.join(missing)} (all or none)")
+        optional = [layer for group in self.OPTIONAL_GROUPS for layer in group
+                    if getattr(self, layer.field) is not None]
+        for layer in (*self.LAYERS, *optional):
             value = getattr(self, layer.field)
             expected = (height, width) if len(layer.channels) == 1 else (height, width, len(layer.channels))
             if value.shape != expected:
-                raise ValueError(f"{type(self).__name__}.{layer.field}: shape {value.shape}, expected {expected}")
+                raise ValueError(f"{name}.{layer.field}: shape {value.shape}, expected {expected}")
 
 
 @dataclass(eq=False)
@@ -219,21 +241,12 @@ class GBuffer(_Layered):
         Layer("second_color", "layer2_color", "RGB"),
         Layer("second_valid", "layer2_valid", "A", "mask"),
     )
+    OPTIONAL_GROUPS: ClassVar[tuple[tuple[Layer, ...], ...]] = (BACK_LAYERS, SECOND_LAYERS)
 
     def __post_init__(self):
         if self.color_stderr is None:
             self.color_stderr = np.zeros_like(self.color, dtype=np.float32)
         self._check_shapes(self.camera.height, self.camera.width)
-        present = [layer.field for layer in self.SECOND_LAYERS if getattr(self, layer.field) is not None]
-        if present and len(present) != len(self.SECOND_LAYERS):
-            missing = [layer.field for layer in self.SECOND_LAYERS if layer.field not in present]
-            raise ValueError(f"GBuffer: {', '.join(present)} given without {', '.join(missing)} (all or none)")
-        for layer in self.BACK_LAYERS + self.SECOND_LAYERS:
-            value = getattr(self, layer.field)
-            expected = (self.height, self.width) if len(layer.channels) == 1 else \
-                (self.height, self.width, len(layer.channels))
-            if value is not None and value.shape != expected:
-                raise ValueError(f"GBuffer.{layer.field}: shape {value.shape}, expected {expected}")
 
     @property
     def has_back_depth(self) -> bool:
@@ -244,23 +257,6 @@ class GBuffer(_Layered):
     def has_second_layer(self) -> bool:
         """The G-buffer holds the second depth layer (:attr:`second_depth` ...)."""
         return self.second_depth is not None
-
-    def to_channels(self, *, interleaved: bool = False) -> dict[str, np.ndarray]:
-        out = super().to_channels(interleaved=interleaved)
-        for layer in self.BACK_LAYERS + self.SECOND_LAYERS:
-            value = getattr(self, layer.field)
-            if value is not None:
-                out.update(_encode(layer, value, interleaved=interleaved))
-        return out
-
-    @classmethod
-    def decode_channels(cls, channels: dict[str, np.ndarray], *, source: str) -> dict[str, np.ndarray]:
-        fields = super().decode_channels(channels, source=source)
-        for group in (cls.BACK_LAYERS, cls.SECOND_LAYERS):
-            if any(name in channels for layer in group for name in layer.channel_names()):
-                # Some channel of the group is there: the whole group must be (_decode names what is missing).
-                fields.update({layer.field: _decode(layer, channels, source) for layer in group})
-        return fields
 
     @property
     def height(self) -> int:
@@ -358,21 +354,12 @@ class Truth(_Layered):
         Layer("glossy_stderr", "glossy_stderr", "RGB"),
         Layer("lobe_shares", "lobe", LOBE_CATEGORIES),
     )
+    OPTIONAL_GROUPS: ClassVar[tuple[tuple[Layer, ...], ...]] = (OPTIONAL_LAYERS,)
 
     def __post_init__(self):
         if self.reflection_stderr is None:
             self.reflection_stderr = np.zeros_like(self.reflection, dtype=np.float32)
         self._check_shapes(*self.hit.shape)
-        present = [layer.field for layer in self.OPTIONAL_LAYERS if getattr(self, layer.field) is not None]
-        if present and len(present) != len(self.OPTIONAL_LAYERS):
-            missing = [layer.field for layer in self.OPTIONAL_LAYERS if layer.field not in present]
-            raise ValueError(f"Truth: {', '.join(present)} given without {', '.join(missing)} (all or none)")
-        height, width = self.hit.shape
-        for layer in self.OPTIONAL_LAYERS:
-            value = getattr(self, layer.field)
-            if value is not None and value.shape != (height, width, len(layer.channels)):
-                raise ValueError(f"Truth.{layer.field}: shape {value.shape}, expected "
-                                 f"{(height, width, len(layer.channels))}")
 
     @property
     def has_glossy(self) -> bool:
@@ -389,23 +376,6 @@ class Truth(_Layered):
     def reference_stderr(self) -> np.ndarray:
         """(H, W, 3) float32: the standard error of :attr:`reference`."""
         return self.reflection_stderr if self.glossy_stderr is None else self.glossy_stderr
-
-    def to_channels(self, *, interleaved: bool = False) -> dict[str, np.ndarray]:
-        out = super().to_channels(interleaved=interleaved)
-        for layer in self.OPTIONAL_LAYERS:
-            value = getattr(self, layer.field)
-            if value is not None:
-                out.update(_encode(layer, value, interleaved=interleaved))
-        return out
-
-    @classmethod
-    def decode_channels(cls, channels: dict[str, np.ndarray], *, source: str) -> dict[str, np.ndarray]:
-        fields = super().decode_channels(channels, source=source)
-        names = {layer.field: layer.channel_names() for layer in cls.OPTIONAL_LAYERS}
-        if any(name in channels for group in names.values() for name in group):
-            # Some glossy channel is there: the glossy layers must all be (_decode names what is missing).
-            fields.update({layer.field: _decode(layer, channels, source) for layer in cls.OPTIONAL_LAYERS})
-        return fields
 
     def escaped(self, gbuffer: GBuffer) -> np.ndarray:
         """(H, W) bool: reflective pixels whose mirror ray left the scene."""

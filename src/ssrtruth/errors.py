@@ -370,6 +370,16 @@ def _reflective_crop(reflective: np.ndarray, margin: int = FLIP_REACH) -> tuple[
             slice(max(cols.min() - margin, 0), min(cols.max() + margin + 1, w)))
 
 
+def flip_error_map(reference: np.ndarray, test: np.ndarray) -> np.ndarray:
+    """NVIDIA's LDR FLIP error map of two displayed images ((h, w, 3) float32 in [0, 1]), (h, w)."""
+    import flip_evaluator
+
+    # flip_evaluator calls sys.exit on bad arguments: these are HxWx3 float32 in [0, 1].
+    error_map, _, _ = flip_evaluator.evaluate(reference, test, "LDR", inputsRGB=True, applyMagma=False,
+                                              computeMeanError=False)
+    return np.asarray(error_map).reshape(reference.shape[:2])
+
+
 def _perceptual_metrics(reference: np.ndarray, test: np.ndarray, mask: np.ndarray) -> tuple[float | None, float]:
     """SSIM and FLIP of two displayed crops ((h, w, 3) float32 in [0, 1]), means over ``mask``.
 
@@ -377,18 +387,13 @@ def _perceptual_metrics(reference: np.ndarray, test: np.ndarray, mask: np.ndarra
     None where the crop is under its 7 x 7 window). FLIP: NVIDIA's LDR FLIP,
     mean over ``mask``.
     """
-    import flip_evaluator
     from skimage.metrics import structural_similarity
 
     ssim = None
     if min(mask.shape) >= 7:
         _, ssim_map = structural_similarity(reference, test, data_range=1.0, channel_axis=-1, full=True)
         ssim = float(ssim_map[mask].mean())
-    # flip_evaluator calls sys.exit on bad arguments: these are HxWx3 float32 in [0, 1].
-    error_map, _, _ = flip_evaluator.evaluate(reference, test, "LDR", inputsRGB=True, applyMagma=False,
-                                              computeMeanError=False)
-    flip = float(np.asarray(error_map).reshape(reference.shape[:2])[mask].mean())
-    return ssim, flip
+    return ssim, float(flip_error_map(reference, test)[mask].mean())
 
 
 def _psnr(reference: np.ndarray, test: np.ndarray) -> float | None:

@@ -155,11 +155,13 @@ def trace_stochastic(gbuffer, params, kernel, *, method: str, mirror: dict):
     miss_weight = np.full(n, -1.0)
     only = np.zeros(gbuffer.reflective.shape, dtype=bool)
     only.ravel()[pixels] = True
+    # One G-buffer for every sample: its normals on the traced pixels are overwritten each time (the
+    # kernel reads them on those pixels only).
+    sampled = np.array(gbuffer.normal, dtype=np.float32, copy=True)
+    lobe = dataclasses.replace(gbuffer, normal=sampled, reflective=only)
     for sample in range(count):
         normal, weight = visible_normals(gbuffer, pixels, sample=sample, count=count, seed=params.glossy_seed)
-        sampled = np.array(gbuffer.normal, dtype=np.float32, copy=True)
         sampled.reshape(-1, 3)[pixels] = normal
-        lobe = dataclasses.replace(gbuffer, normal=sampled, reflective=only)
         ray = kernel(lobe, params, method=method)
         hit = ray["hit"][pixels]
         fade = ray["confidence"][pixels].astype(np.float64)

@@ -228,8 +228,8 @@ def _glossy_section(gbuffer, truth, cubemap, trace, trace_meta: dict, layers: di
 
         seeded = [layers["reflection"][chosen]]
         for offset in range(1, NOISE_SEEDS):
-            again = trace_again(gbuffer, method=trace.method,
-                                params=dataclasses.replace(params, glossy_seed=(params.glossy_seed + offset) % 2 ** 32))
+            seed = (params.glossy_seed + offset) % 2 ** 32
+            again = trace_again(gbuffer, method=trace.method, params=dataclasses.replace(params, glossy_seed=seed))
             resolved = resolve_variants(gbuffer, again, cubemap, blend_mode=trace_meta.get("blend", "fade"),
                                         blur=float(trace_meta.get("blur", 0.0)), fallbacks=shared.get("fallbacks"))
             seeded.append(resolved.reflection[chosen])
@@ -238,23 +238,17 @@ def _glossy_section(gbuffer, truth, cubemap, trace, trace_meta: dict, layers: di
 
 
 def _flip_map(reference: np.ndarray, test: np.ndarray, mask: np.ndarray, exposure: float) -> np.ndarray:
-    """NVIDIA's LDR FLIP map of two composites as displayed, (H, W) float32, over the bounding box of
-    ``mask`` plus FLIP's filter reach (0 elsewhere, where it is not read)."""
-    import flip_evaluator
-
+    """FLIP's map of two composites as displayed, (H, W) float32, over ``mask``'s bounding box plus FLIP's
+    reach (:func:`ssrtruth.errors.flip_error_map` on the crop ``compare`` uses: whole-image values there;
+    0 elsewhere, where it is not read)."""
+    from .errors import _reflective_crop, flip_error_map
     from .images import tonemap
 
-    rows, cols = np.nonzero(mask)
-    margin = 32  # FLIP's widest filter at its default 67 pixels per degree stays within it
-    h, w = mask.shape
-    crop = (slice(max(rows.min() - margin, 0), min(rows.max() + margin + 1, h)),
-            slice(max(cols.min() - margin, 0), min(cols.max() + margin + 1, w)))
+    crop = _reflective_crop(mask)
     shown = [np.ascontiguousarray(tonemap(np.asarray(image)[crop], exposure=exposure), dtype=np.float32)
              for image in (reference, test)]
-    error, _, _ = flip_evaluator.evaluate(shown[0], shown[1], "LDR", inputsRGB=True, applyMagma=False,
-                                          computeMeanError=False)
-    out = np.zeros((h, w), dtype=np.float32)
-    out[crop] = np.asarray(error, dtype=np.float32).reshape(shown[0].shape[:2])
+    out = np.zeros(mask.shape, dtype=np.float32)
+    out[crop] = flip_error_map(*shown)
     return out
 
 
