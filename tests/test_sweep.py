@@ -51,6 +51,12 @@ def error_of(text: str) -> str:
     return str(caught.value)
 
 
+def error_of_path(folder: Path, text: str) -> str:
+    with pytest.raises(InputError) as caught:
+        sweep.parse_spec(text, path=folder / "spec.toml")
+    return str(caught.value)
+
+
 def test_spec_expands_lists_ranges_and_method_grids():
     text = spec_text(grid="thickness = [0.1, 0.4]\nmax_steps = {start = 16, stop = 64, step = 16}\n"
                           "[grid.dda]\nstride = {start = 1.0, stop = 2.0, num = 3}\n")
@@ -113,11 +119,63 @@ def test_a_grid_over_the_depth_layers_renders_them():
     ('[[scenes]]\nscene = "atrium"\n[grid]\nmax_steps = {start = 1, stop = 4}\n',
      "grid.max_steps: a range needs start, stop and one of step or num"),
     ('[sweep\n', "sweep spec: "),
+    ('[[scenes]]\nscene = "atrium"\npath = { frames = 4, orbit = 20, speed = 2 }\n',
+     "line 3: scenes[0].path.speed: unknown key (expected one of frames, orbit, dolly, pan, keys, about)"),
+    ('[[scenes]]\nscene = "atrium"\npath = { frames = 4 }\n',
+     "line 3: scenes[0].path: give exactly one of orbit, dolly, pan or keys"),
+    ('[[scenes]]\nscene = "atrium"\npath = { frames = 4, orbit = 20, pan = 5 }\n',
+     "scenes[0].path: give exactly one of orbit, dolly, pan or keys (got orbit, pan)"),
+    ('[[scenes]]\nscene = "atrium"\npath = { orbit = 20 }\n', "scenes[0].path.frames: missing"),
+    ('[[scenes]]\nscene = "atrium"\npath = { frames = 0, orbit = 20 }\n',
+     "line 3: scenes[0].path.frames: must be an integer between 1 and 3600"),
+    ('[[scenes]]\nscene = "atrium"\npath = { frames = 4, dolly = nan }\n',
+     "scenes[0].path.dolly: nan: must be a finite number"),
+    ('[[scenes]]\nscene = "atrium"\npath = { frames = 4, dolly = 1, about = [0, 0, 0] }\n',
+     "scenes[0].path.about: applies to orbit paths only"),
+    ('[[scenes]]\nscene = "atrium"\npath = { frames = 4, orbit = 10, about = [0, 0] }\n',
+     "scenes[0].path.about: [0, 0]: expected [X, Y, Z]"),
+    ('[[scenes]]\nscene = "atrium"\npath = { frames = 4, keys = "no-such-keys.json" }\n',
+     "line 3: scenes[0].path.keys: cannot read (No such file or directory)"),
+    ('[[scenes]]\nscene = "atrium"\npath = []\n', "scenes[0].path: empty list"),
 ])
 def test_spec_errors_name_the_key_and_line(text, expected):
     message = error_of(text)
     assert message.startswith("sweep spec: ") and expected in message, message
     assert "\n" not in message
+
+
+def test_camera_paths_are_views_one_per_frame(tmp_path):
+    keys = tmp_path / "keys.json"
+    keys.write_text(json.dumps({"keys": [{"time": 0, "position": [0, 1, 5], "target": [0, 0, 0]},
+                                         {"time": 1, "position": [1, 1, 5], "target": [0, 0, 0], "fov": 40}]}))
+    plain = sweep.parse_spec(spec_text())
+    text = spec_text(extra_scene='path = [{ frames = 3, orbit = 20 }, { frames = 2, keys = "keys.json" }]')
+    spec = sweep.parse_spec(text, path=tmp_path / "spec.toml")
+    # 2 views x (3 + 2 frames); each frame is a truth of its own, labelled with its path and frame.
+    assert len(spec.views) == 10 and len(spec.cases) == 40
+    labels = [v.label for v in spec.views]
+    assert labels[:5] == ["mirror-sphere/front/orbit20/frame01", "mirror-sphere/front/orbit20/frame02",
+                          "mirror-sphere/front/orbit20/frame03", "mirror-sphere/front/keys/frame01",
+                          "mirror-sphere/front/keys/frame02"]
+    assert len({v.key for v in spec.views}) == 10 and len({c.case_id for c in spec.cases}) == 40
+    assert [v.frame for v in spec.views[:5]] == [0, 1, 2, 0, 1]
+    orbit, keyed = spec.views[0].path, spec.views[3].path
+    assert orbit == {"kind": "orbit", "amount": 20.0, "frames": 3, "about": None}
+    assert keyed["keys"] == str(keys.resolve()) and len(keyed["keys_digest"]) == 64
+    # A view that is not a path frame keeps the key, case ids and spec digest it had before paths existed.
+    assert plain.views[0].path is None and plain.views[0].frame is None
+    assert [v.key for v in sweep.parse_spec(spec_text()).views] == [v.key for v in plain.views]
+    # The keyframe file's content is part of the truth's key: an edited file is a new truth.
+    keys.write_text(keys.read_text().replace('"fov": 40', '"fov": 45'))
+    edited = sweep.parse_spec(text, path=tmp_path / "spec.toml")
+    assert [v.key for v in edited.views[:3]] == [v.key for v in spec.views[:3]]
+    assert edited.views[3].key != spec.views[3].key
+
+
+def test_a_bad_keyframe_file_names_the_spec_key(tmp_path):
+    (tmp_path / "one.json").write_text(json.dumps([{"time": 0, "position": [0, 1, 5], "target": [0, 0, 0]}]))
+    message = error_of_path(tmp_path, '[[scenes]]\nscene = "atrium"\npath = { frames = 4, keys = "one.json" }\n')
+    assert message.startswith("sweep spec: line 3: scenes[0].path.keys: ") and "at least 2" in message, message
 
 
 def test_spec_metrics_keep_families_and_columns():
@@ -180,7 +238,8 @@ def count_renders(monkeypatch):
     original = jobs.render_directory
 
     def counting(*args, **kwargs):
-        calls.append(kwargs.get("view"))
+        chosen = args[1] if len(args) > 1 else kwargs.get("scene")
+        calls.append(chosen.view if isinstance(chosen, jobs.LoadedView) else kwargs.get("view"))
         return original(*args, **kwargs)
 
     monkeypatch.setattr(jobs, "render_directory", counting)
@@ -397,3 +456,36 @@ def test_mesh_file_cameras_are_views(tmp_path):
     assert [r["status"] for r in result.rows] == ["ok", "ok"] and result.summary["truths_rendered"] == 2
     # Two poses, two truths: the floor covers a different number of pixels in each.
     assert result.rows[0]["reflective_pixels"] != result.rows[1]["reflective_pixels"]
+
+
+@pytest.mark.mitsuba
+@pytest.mark.slow
+def test_path_frames_are_the_frames_ssrtruth_path_renders(tmp_path):
+    """A sweep's path frames are the same truths as `ssrtruth path`'s frames (same cameras, same G-buffers)."""
+    from ssrtruth import exr
+    from ssrtruth.temporal.job import run_path
+
+    (tmp_path / "spec.toml").write_text(textwrap.dedent(f"""\
+        [sweep]
+        sizes = ["{WIDTH}x{HEIGHT}"]
+        cubemap_size = 16
+        [[scenes]]
+        scene = "mirror-sphere"
+        views = ["front"]
+        path = {{ frames = 3, orbit = 30 }}
+        """))
+    result = sweep.run_sweep(tmp_path / "spec.toml", tmp_path / "out", quiet=True)
+    assert [r["status"] for r in result.rows] == ["ok"] * 3 and result.summary["truths_rendered"] == 3
+    assert [r["frame"] for r in result.rows] == [1, 2, 3]
+    run_path("mirror-sphere", view="front", frames=3, orbit=30, size=(WIDTH, HEIGHT), cubemap_size=16,
+             methods=["screen"], output=tmp_path / "path", video=False, progress=False)
+    for row in result.rows:
+        cached, cached_meta = exr.load_gbuffer(tmp_path / "out" / "cache" / row["truth_key"] / "gbuffer.exr")
+        framed, framed_meta = exr.load_gbuffer(tmp_path / "path" / f"frame-{row['frame']:04d}" / "gbuffer.exr")
+        assert cached_meta["camera"] == framed_meta["camera"]
+        # Bit-identical: the path renders its frames with the camera as kernel inputs, the sweep with the
+        # camera baked in, and the two give the same G-buffer (measured identical, mirror-sphere 64x48).
+        assert (cached.depth == framed.depth).all() and (cached.reflective == framed.reflective).all()
+    # The frames differ from each other: the orbit moves the camera.
+    reflective = [r["reflective_pixels"] for r in result.rows]
+    assert len(set(reflective)) > 1, reflective

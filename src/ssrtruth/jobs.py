@@ -143,10 +143,12 @@ def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None 
                      mirror_floor: bool = False, glossy_samples: int | None = None, layers: int = 1) -> RenderedView:
     """Render a view's G-buffer, mirror truth and cubemap into ``output`` (``ssrtruth render``).
 
-    Parameters are those of :func:`load_view` and :func:`ssrtruth.gt.render`;
-    ``samples`` is the Monte Carlo sample count of area lights and lighting
-    environments (1-4096; default :data:`ssrtruth.gt.render.DEFAULT_SAMPLES`). The
-    outputs' metadata records ``shading = {"samples": N, "environment_lighting":
+    Parameters are those of :func:`load_view` and :func:`ssrtruth.gt.render`
+    (``scene`` may also be a :class:`LoadedView`: then ``view``, ``size``,
+    ``camera`` and ``mirror_floor`` are its own); ``samples`` is the Monte
+    Carlo sample count of area lights and lighting environments (1-4096;
+    default :data:`ssrtruth.gt.render.DEFAULT_SAMPLES`). The outputs'
+    metadata records ``shading = {"samples": N, "environment_lighting":
     bool}`` (whether the environment lit surfaces or only escaped rays saw it).
     ``glossy_samples`` (1-4096) is the lobe sample count of the glossy truth
     on rough reflective pixels; default: 64 where the view has such pixels
@@ -170,7 +172,10 @@ def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None 
     prepare_output_dir(output, create=False)  # fail before the long work, not after
     _check_cubemap_size(cubemap_size)
     probe = _check_probe(probe)
-    chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
+    if isinstance(scene, LoadedView):  # already loaded, its view chosen (a sweep's path frames)
+        chosen, size = scene, scene.camera.size
+    else:
+        chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
     memory.check_memory("render", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size)
     log.info(f"variant {backend.variant()}, view {chosen.view!r}, {chosen.camera.width}x{chosen.camera.height}")
     gbuffer, truth, cubemap, metadata = _render_ground_truth(chosen, size=size, mirror=mirror, probe=probe,

@@ -65,8 +65,9 @@ SPEC_KEYS = {
     "": ("sweep", "scenes", "grid"),
     "sweep": ("methods", "sizes", "samples", "cubemap_size", "gbuffer", "depth_bits", "metrics", "perceptual",
               "cache"),
-    "scenes": ("scene", "views", "cameras", "mirror", "mirror_floor"),
+    "scenes": ("scene", "views", "cameras", "path", "mirror", "mirror_floor"),
     "cameras": ("look_from", "look_at", "fov"),
+    "path": ("frames", "orbit", "dolly", "pan", "keys", "about"),
     "range": ("start", "stop", "step", "num"),
 }
 
@@ -147,12 +148,15 @@ class ViewSpec:
     camera: dict | None = None
     label: str = ""
     layers: int = 1  #: 2: the G-buffer's depth layers too (a grid over thickness_mode or layers reads them)
+    path: dict | None = None  #: the camera path this view is a frame of (:func:`_paths`), or None
+    frame: int | None = None  #: the frame of ``path``, 0-based
 
     def payload(self, cache: Path, depth_bits=()) -> dict:
         return {"key": self.key, "cache": str(cache), "scene": self.scene, "view": self.view,
                 "size": list(self.size), "samples": self.samples, "cubemap_size": self.cubemap_size,
                 "mirror": list(self.mirror), "mirror_floor": self.mirror_floor, "camera": self.camera,
-                "depth_bits": sorted(set(depth_bits)), "layers": self.layers}
+                "depth_bits": sorted(set(depth_bits)), "layers": self.layers, "path": self.path,
+                "frame": self.frame}
 
 
 @dataclass(frozen=True)
@@ -423,6 +427,73 @@ def _cameras(spec: _Spec, entry: dict, index: int) -> list[dict | None]:
     return out
 
 
+def _paths(spec: _Spec, entry: dict, index: int) -> list[dict | None]:
+    """The camera paths of a ``[[scenes]]`` table (``path = {frames = N, orbit = DEG}`` or a list of them):
+    each a dict with ``kind``, ``amount`` (degrees or metres; None for keys), ``frames``, ``about`` and, for
+    keys, the file's absolute path and SHA-256 (so an edited file is a new truth). Checked here, without the
+    scene: what needs it (the orbit centre's hit, a dolly through the target) fails that view at render time."""
+    from .temporal.camera_path import check_frames, load_keyframes
+    from .temporal.gltf_camera import GLTF_SUFFIXES, gltf_camera_path
+
+    paths = entry.get("path")
+    if paths is None:
+        return [None]
+    where = f"scenes[{index}].path"
+    out = []
+    for path in spec.nonempty_list(paths, where, "scenes"):
+        if not isinstance(path, dict):
+            raise spec.error(where, "each path is a table {frames, orbit | dolly | pan | keys, about}", "scenes")
+        spec.unknown(path, "path", where)
+        kinds = [kind for kind in ("orbit", "dolly", "pan", "keys") if kind in path]
+        if len(kinds) != 1:
+            raise spec.error(where, "give exactly one of orbit, dolly, pan or keys"
+                             + (f" (got {', '.join(kinds)})" if kinds else ""), "scenes")
+        kind = kinds[0]
+        if "frames" not in path:
+            raise spec.error(f"{where}.frames", "missing: the number of frames of the path", "scenes")
+        try:
+            frames = check_frames(path["frames"])
+        except InputError as exc:
+            raise spec.error(f"{where}.frames", exc.problem or str(exc), "scenes") from None
+        checked = {"kind": kind, "amount": None, "frames": frames, "about": None}
+        if kind == "keys":
+            keys = path["keys"]
+            if not isinstance(keys, str) or not keys:
+                raise spec.error(f"{where}.keys", f"{keys!r}: must be a keyframe file (.json, .gltf or .glb)",
+                                 "scenes")
+            keys_path = (spec.base / Path(keys).expanduser()).resolve()
+            try:  # read now: a bad file fails the spec, not a worker
+                if keys_path.suffix.lower() in GLTF_SUFFIXES:
+                    gltf_camera_path(keys_path, frames=frames)
+                else:
+                    load_keyframes(keys_path)
+            except InputError as exc:
+                raise spec.error(f"{where}.keys", exc.problem or str(exc), "scenes") from None
+            checked.update(keys=str(keys_path), keys_digest=hashlib.sha256(keys_path.read_bytes()).hexdigest())
+        else:
+            amount = path[kind]
+            if isinstance(amount, bool) or not isinstance(amount, (int, float)) or not math.isfinite(amount):
+                raise spec.error(f"{where}.{kind}", f"{amount!r}: must be a finite number", "scenes")
+            checked["amount"] = float(amount)
+        if "about" in path:
+            about = path["about"]
+            if kind != "orbit":
+                raise spec.error(f"{where}.about", "applies to orbit paths only", "scenes")
+            if (not isinstance(about, list) or len(about) != 3
+                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                               for v in about)):
+                raise spec.error(f"{where}.about", f"{about!r}: expected [X, Y, Z]", "scenes")
+            checked["about"] = [float(v) for v in about]
+        out.append(checked)
+    return out
+
+
+def _path_label(path: dict, frame: int) -> str:
+    """``orbit30/frame03`` (frames counted from 1, as ``ssrtruth path``'s ``frame-0003`` folders)."""
+    motion = "keys" if path["kind"] == "keys" else f"{path['kind']}{path['amount']:g}"
+    return f"{motion}/frame{frame + 1:0{max(2, len(str(path['frames'])))}d}"
+
+
 def parse_spec(text: str, *, path: str | os.PathLike | None = None) -> SweepSpec:
     """Parse and validate a sweep spec (TOML text; see ``examples/sweep.toml``).
 
@@ -526,19 +597,25 @@ def parse_spec(text: str, *, path: str | os.PathLike | None = None) -> SweepSpec
         if not isinstance(mirror_floor, bool):
             raise spec.error(f"scenes[{index}].mirror_floor", f"{mirror_floor!r}: must be true or false", "scenes")
         digest = _scene_digest(scene_path)
-        for view, (number, camera), size in itertools.product(view_names, enumerate(_cameras(spec, entry, index)),
-                                                              sizes):
+        # A camera path's frames are views of their own (each a truth); without a path, one frame: None.
+        frames = [(camera_path, frame) for camera_path in _paths(spec, entry, index)
+                  for frame in (range(camera_path["frames"]) if camera_path else [None])]
+        for view, (number, camera), (camera_path, frame), size in itertools.product(
+                view_names, enumerate(_cameras(spec, entry, index)), frames, sizes):
             inputs = {"scene_digest": digest, "scene": entry["scene"], "view": view, "size": list(size),
                       "samples": samples, "cubemap_size": cubemap_size, "mirror": sorted(mirror),
                       "mirror_floor": mirror_floor, "camera": camera, "versions": versions}
             if layers != 1:  # keys of renders without the layers stay what they were
                 inputs["layers"] = layers
+            if camera_path is not None:  # likewise for views that are not frames of a path
+                inputs.update(path=camera_path, frame=frame)
             key = _digest(inputs)[:20]
-            label = f"{entry['scene']}/{view or 'default'}" + (f"/camera{number + 1}" if camera else "")
+            label = (f"{entry['scene']}/{view or 'default'}" + (f"/camera{number + 1}" if camera else "")
+                     + (f"/{_path_label(camera_path, frame)}" if camera_path else ""))
             views.setdefault(key, ViewSpec(key=key, scene=scene, view=view, size=size, samples=samples,
                                            cubemap_size=cubemap_size, mirror=tuple(mirror),
                                            mirror_floor=mirror_floor, camera=camera, label=label,
-                                           layers=layers))
+                                           layers=layers, path=camera_path, frame=frame))
     cases = []
     for view in views.values():
         for source in sources:
@@ -551,7 +628,10 @@ def parse_spec(text: str, *, path: str | os.PathLike | None = None) -> SweepSpec
                                               depth_bits=depth_bits, method=method, params=params))
     varying = {m: sorted(n for n in {k for c in combos for k in c} if len({json.dumps(c.get(n)) for c in combos}) > 1)
                for m, combos in per_method.items()}
-    canonical = {"views": [dataclasses.asdict(v) for v in views.values()], "cases": [c.case_id for c in cases],
+    # Views that are not path frames hash as they did before paths existed (resume stays possible).
+    canonical = {"views": [{k: v for k, v in dataclasses.asdict(view).items()
+                            if v is not None or k not in ("path", "frame")} for view in views.values()],
+                 "cases": [c.case_id for c in cases],
                  "metrics": list(metrics), "cache": None if cache_path is None else str(cache_path)}
     return SweepSpec(text=text, path=None if path is None else Path(path), digest=_digest(canonical)[:16],
                      views=tuple(views.values()), cases=tuple(cases), metrics=metrics, perceptual=perceptual,
@@ -635,8 +715,7 @@ def prepare_view(payload: dict) -> dict:
     result = {"key": payload["key"], "rendered": False, "truth_seconds": None, "error": None, "raster": {},
               "host": socket.gethostname(), "pid": os.getpid()}
     record = folder / "truth.json"
-    camera = _camera_choice(payload.get("camera"))
-    size = tuple(payload["size"])
+    chosen = None  # the loaded scene and view, once: the truth and the raster G-buffers share it
     try:
         if record.is_file():
             result["truth_seconds"] = json.loads(record.read_text()).get("truth_seconds")
@@ -649,16 +728,18 @@ def prepare_view(payload: dict) -> dict:
             staging.mkdir(parents=True)
             start = time.perf_counter()
             try:
-                jobs.render_directory(staging, payload["scene"], view=payload["view"], size=size,
-                                      mirror=payload["mirror"] or None, cubemap_size=payload["cubemap_size"],
-                                      samples=payload["samples"], camera=camera,
-                                      mirror_floor=payload["mirror_floor"], layers=payload.get("layers", 1))
+                chosen = _chosen_view(payload)
+                jobs.render_directory(staging, chosen, mirror=payload["mirror"] or None,
+                                      cubemap_size=payload["cubemap_size"], samples=payload["samples"],
+                                      layers=payload.get("layers", 1))
             except BaseException:
                 shutil.rmtree(staging, ignore_errors=True)
                 raise
             seconds = time.perf_counter() - start
             inputs = {k: payload[k] for k in ("scene", "view", "size", "samples", "cubemap_size", "mirror",
                                               "mirror_floor", "camera")}
+            if payload.get("path"):
+                inputs.update(path=payload["path"], frame=payload["frame"])
             (staging / "truth.json").write_text(json.dumps({"key": payload["key"], "inputs": inputs,
                                                             "truth_seconds": seconds,
                                                             "versions": _stack_versions()}, indent=1))
@@ -676,7 +757,8 @@ def prepare_view(payload: dict) -> dict:
             result["raster"][str(bits)] = None
             continue
         try:
-            _render_raster_gbuffer(payload, folder, target, bits, camera)
+            chosen = chosen or _chosen_view(payload)
+            _render_raster_gbuffer(payload, folder, target, bits, chosen)
             result["raster"][str(bits)] = None
         except Exception as exc:  # no GL here, a shader that fails: its cases fail and say why
             result["raster"][str(bits)] = _one_line(exc)
@@ -692,12 +774,41 @@ def _camera_choice(camera: dict | None):
                         look_at=tuple(camera["look_at"]) if "look_at" in camera else None, fov=camera.get("fov"))
 
 
-def _render_raster_gbuffer(payload: dict, folder: Path, target: Path, bits: int, camera) -> None:
+def _chosen_view(payload: dict):
+    """The payload's scene loaded and its view chosen (:class:`ssrtruth.jobs.LoadedView`); for a frame of a
+    camera path, the scene with that frame's camera as its only view, as ``ssrtruth path`` renders it."""
+    from . import jobs
+
+    chosen = jobs.load_view(payload["scene"], view=payload["view"], size=tuple(payload["size"]),
+                            camera=_camera_choice(payload.get("camera")), mirror_floor=payload["mirror_floor"])
+    path = payload.get("path")
+    if not path:
+        return chosen
+    from .gt import camera_for
+    from .temporal.job import FRAME_VIEW, _build_path, _path_base_camera, frame_scene
+
+    motion = dict.fromkeys(("orbit", "dolly", "pan", "keys"))
+    if path["kind"] == "keys":
+        from .temporal.camera_path import load_keyframes
+        from .temporal.gltf_camera import GLTF_SUFFIXES, gltf_camera_path
+
+        keys = Path(path["keys"])
+        if hashlib.sha256(keys.read_bytes()).hexdigest() != path["keys_digest"]:
+            raise InputError.for_parameter("keys", keys, "changed since the spec was read: run the sweep again")
+        motion["keys"] = (gltf_camera_path(keys, frames=path["frames"]) if keys.suffix.lower() in GLTF_SUFFIXES
+                          else load_keyframes(keys))
+    else:
+        motion[path["kind"]] = path["amount"]
+    camera_path = _build_path(path["kind"], chosen, frames=path["frames"], about=path["about"], **motion)
+    camera = camera_path.camera(payload["frame"], _path_base_camera(chosen))
+    scene = frame_scene(chosen.scene, camera, size=chosen.camera.size)
+    return jobs.LoadedView(scene=scene, view=FRAME_VIEW, camera=camera_for(scene, FRAME_VIEW, chosen.camera.size))
+
+
+def _render_raster_gbuffer(payload: dict, folder: Path, target: Path, bits: int, chosen) -> None:
     """The rasterizer's G-buffer of the cached view (``ssrtruth run --gbuffer raster``'s), saved atomically."""
     from . import exr, jobs
 
-    chosen = jobs.load_view(payload["scene"], view=payload["view"], size=tuple(payload["size"]), camera=camera,
-                            mirror_floor=payload["mirror_floor"])
     exact, meta = exr.load_gbuffer(folder / "gbuffer.exr")
     cubemap, _ = exr.load_cubemap(folder / "cubemap.exr")
     gbuffer, source = jobs._raster_gbuffer(chosen, tuple(payload["size"]), exact, cubemap,
@@ -1004,7 +1115,8 @@ def _check_directory(directory: Path, spec: SweepSpec, resume: bool) -> None:
 def _base_row(case: CaseSpec) -> dict:
     view = case.view
     return {"case_id": case.case_id, "scene": view.label.split("/")[0], "scene_file": view.scene,
-            "view": view.view, "view_label": view.label, "width": view.size[0], "height": view.size[1],
+            "view": view.view, "view_label": view.label, "frame": None if view.frame is None else view.frame + 1,
+            "width": view.size[0], "height": view.size[1],
             "samples": view.samples, "cubemap_size": view.cubemap_size, "truth_key": view.key,
             "gbuffer": case.gbuffer, "depth_bits": case.depth_bits, "method": case.method,
             "grid": json.dumps(case.params, sort_keys=True)}
@@ -1152,7 +1264,7 @@ def _json_default(value):
 
 
 #: Columns every table has, first; then param.* and the metrics kept, then timings and versions.
-_LEADING = ("case_id", "status", "error", "scene", "view", "view_label", "width", "height", "gbuffer",
+_LEADING = ("case_id", "status", "error", "scene", "view", "view_label", "frame", "width", "height", "gbuffer",
             "depth_bits", "method", "grid")
 _TRAILING = ("truth_seconds", "truth_rendered", "load_seconds", "trace_seconds", "compare_seconds", "cpu_seconds",
              "case_seconds",
