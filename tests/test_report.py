@@ -196,16 +196,20 @@ def test_class_bar_chart_png(run):
 
 
 def test_class_colours_stay_apart():
-    """Every two classes classify can produce (correct only on visible pixels), and the legend's grey of
-    non-reflective pixels, are at least 9.5 CIEDE2000 apart (measured minimum 9.8: escaped / wrong
-    against escaped / none: unknown); the old palette's offscreen / wrong and occluded / wrong were 2.6."""
+    """Every two classes classify can produce (correct on visible pixels, and occluded ones with a second
+    layer), and the legend's grey of non-reflective pixels, are at least 9.5 CIEDE2000 apart (measured
+    minimum 9.8: escaped / wrong against escaped / none: unknown); the old palette's offscreen / wrong and
+    occluded / wrong were 2.6."""
     import itertools
 
     from skimage.color import deltaE_ciede2000, rgb2lab
 
     from ssrtruth.categories import Category
 
-    codes = [0] + [c for c in CLASS_CODES if Outcome(c % 10) != Outcome.CORRECT or c // 10 == Category.VISIBLE]
+    # Correct is possible on visible pixels and, with a second depth layer, occluded ones (nearest other
+    # class to occluded / correct: visible / correct at 14.7, measured).
+    codes = [0] + [c for c in CLASS_CODES if Outcome(c % 10) != Outcome.CORRECT
+                   or c // 10 in (Category.VISIBLE, Category.OCCLUDED)]
     lab = {c: rgb2lab(np.array(class_color(c), float).reshape(1, 1, 3) / 255.0)[0, 0] for c in codes}
     distance = min(float(deltaE_ciede2000(lab[a], lab[b])) for a, b in itertools.combinations(codes, 2))
     assert distance >= 9.5

@@ -225,6 +225,33 @@ def test_second_layer_recovers_occluded_reflections(layered, method):
 
 
 @pytest.mark.mitsuba
+@pytest.mark.parametrize("method", ("screen", "dda", "hiz"))
+def test_second_layer_hits_on_occluded_points_are_correct(layered, method):
+    """With layers=2 the G-buffer holds occluded points in its second layer, so a hit there that lands on the
+    truth's point is `occluded & correct` (class 41); one-layer traces of the same G-buffer keep correct on
+    visible pixels only, and a layers=2 trace changes nothing on visible pixels' outcome rule."""
+    from ssrtruth.categories import Category
+    from ssrtruth.classes import Outcome, class_code, classify
+    from ssrtruth.ssr import trace
+
+    gbuffer, truth = layered["table-room"]
+    one = classify(gbuffer, truth, trace(gbuffer, method=method, params=SSRParams()))
+    assert not ((one.outcome == Outcome.CORRECT) & (one.category != Category.VISIBLE)).any()
+    two = classify(gbuffer, truth, trace(gbuffer, method=method, params=SSRParams(layers=2)))
+    occluded = gbuffer.reflective & (two.category == Category.OCCLUDED)
+    recovered = (two.outcome[occluded] == Outcome.CORRECT).mean()
+    # The share that lands on the truth's point (the test above) less the hits whose pixel's second layer is
+    # another surface: measured correct 0.57 / 0.67 / 0.45 of 58 occluded pixels (screen / dda / hiz, landed
+    # 0.64 / 0.72 / 0.52), table-room 96x54, 2026-12-17; the bar is the landing test's.
+    assert recovered >= LAYERS.occluded_recovered_two_layers_at_least, f"{method}: {recovered:.3f}"
+    assert (two.code[occluded & (two.outcome == Outcome.CORRECT)] == class_code(Category.OCCLUDED,
+                                                                                  Outcome.CORRECT)).all()
+    # Correct stays impossible where no layer holds the answer (escaped, offscreen, backface).
+    elsewhere = gbuffer.reflective & ~np.isin(two.category, [Category.VISIBLE, Category.OCCLUDED])
+    assert not (two.outcome[elsewhere] == Outcome.CORRECT).any()
+
+
+@pytest.mark.mitsuba
 @pytest.mark.parametrize("method", KERNEL_METHODS)
 def test_missing_layers_are_refused(render_cache, method):
     from ssrtruth.ssr import trace

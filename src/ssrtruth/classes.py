@@ -33,7 +33,7 @@ class Outcome(IntEnum):
     """
 
     NONE = 0       #: no hit, reason not recorded
-    CORRECT = 1    #: its hit is the truth's hit, on a pixel where the G-buffer shows it (category visible)
+    CORRECT = 1    #: its hit is the truth's hit, where the G-buffer holds it (visible; or occluded, in layer 2)
     WRONG = 2      #: it reports a hit that is not the truth's: thickness / false intersection
     BUDGET = 3     #: no hit: the step budget ran out on screen
     OFFSCREEN = 4  #: no hit: the ray left the screen
@@ -89,7 +89,8 @@ NOT_REFLECTIVE_COLOR = (128, 128, 128)
 #: violet, none: thickness 195 teal, none: unknown 55 brown, each with its own chroma) and the category
 #: the lightness L* (escaped 84, offscreen 70, visible 56, occluded 41, backface 28), the chroma reduced
 #: until the colour is in the sRGB gamut. Any two classes :func:`classify` can produce (correct only on
-#: visible pixels) and mid grey are at least 9.8 CIEDE2000 apart (tests/test_report.py measures it).
+#: visible pixels, and occluded ones with a second layer) and mid grey are at least 9.8 CIEDE2000 apart
+#: (tests/test_report.py measures it).
 CLASS_COLORS = {
     Category.ESCAPED: {Outcome.CORRECT: (139, 230, 134), Outcome.WRONG: (255, 195, 192),
                        Outcome.BUDGET: (255, 202, 70), Outcome.OFFSCREEN: (177, 213, 255),
@@ -167,8 +168,7 @@ def classify(gbuffer: GBuffer, truth: Truth, trace: Trace, camera=None, *,
              tolerance: ErrorTolerance | None = None, categories: np.ndarray | None = None) -> ClassMap:
     """The class of every pixel: the truth's category and SSR's outcome.
 
-    SSR is ``correct`` where the truth's category is ``visible`` (a method
-    cannot be right where the G-buffer does not hold the answer) and its hit
+    SSR is ``correct`` where the G-buffer holds the answer and its hit
     agrees with the truth's: within ``tolerance.pixels`` of the truth hit's
     projection, at a linear depth within ``tolerance.category.depth_relative``
     of the truth hit's (the tolerance the category uses), on a G-buffer
@@ -176,6 +176,15 @@ def classify(gbuffer: GBuffer, truth: Truth, trace: Trace, camera=None, *,
     their depths are compared directly; a tangent plane extrapolated over two
     pixels would misjudge curved surfaces seen at grazing angles. Any other hit is
     ``wrong``; a miss is ``none``, split by the march's end reason.
+
+    The G-buffer holds the answer where the truth's category is ``visible``
+    (a method cannot be right elsewhere) and, for a trace that tested a
+    second depth layer (``trace.params.layers == 2``) on a G-buffer that has
+    one, also where the category is ``occluded`` and the second layer at SSR's
+    hit pixel is the truth's point: valid, at the truth hit's depth within the
+    same tolerance and facing its way. That hit is ``occluded`` and
+    ``correct`` (class 41): the first layer hides the point and the second
+    shows it, as the second layer is for.
 
     Parameters
     ----------
@@ -222,7 +231,17 @@ def classify(gbuffer: GBuffer, truth: Truth, trace: Trace, camera=None, *,
     same_side = np.sum(gbuffer.normal[fetch_row, fetch_col] * take(truth.hit_normal), axis=-1) >= \
         tolerance.normal_cosine
     same_depth = np.abs(ssr_depth - truth_depth) <= tolerance.category.depth_relative * truth_depth
-    agrees = visible & same_side & (distance <= tolerance.pixels) & same_depth
+    lands = (distance <= tolerance.pixels) & same_depth
+    agrees = visible & same_side & lands
+    if getattr(trace.params, "layers", 1) == 2 and gbuffer.has_second_layer:
+        # Occluded points the second layer holds at the hit pixel: that layer's surface must be the truth's.
+        occluded = (take(category) == Category.OCCLUDED) & take(truth.hit)
+        second_depth = gbuffer.second_depth[fetch_row, fetch_col].astype(np.float64)
+        held = (gbuffer.second_valid[fetch_row, fetch_col]
+                & (np.abs(second_depth - truth_depth) <= tolerance.category.depth_relative * truth_depth)
+                & (np.sum(gbuffer.second_normal[fetch_row, fetch_col] * take(truth.hit_normal), axis=-1)
+                   >= tolerance.normal_cosine))
+        agrees |= occluded & held & lands
     end_reason = take(trace.end_reason)
     reflective_outcome = np.full(index.size, Outcome.NONE, dtype=np.uint8)
     for reason, miss in _MISS_BY_END_REASON.items():
