@@ -3,7 +3,9 @@
 Written from the specification in :mod:`ssrtruth.ssr_params` only (never from
 :mod:`ssrtruth.ssr`), one Python loop per ray, in float64, so that the tests can
 check the Dr.Jit kernels pixel for pixel. Where the specification leaves a
-choice open, the choice taken is marked ``# reading:``.
+choice open, the choice taken is marked ``# reading:``. Every reference follows
+``thickness_mode`` and ``layers`` ("Per-pixel thickness and a second depth
+layer"); with the defaults those rules change nothing.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from ssrtruth.vocabulary import EndReason
 METHODS = ("screen", "view")
 
 __all__ = ["reference_trace", "reference_pccm_direction", "ReferenceRay", "empty_result", "reference_rays",
-           "record_hit", "occluding_depth"]
+           "record_hit", "record_second", "occluding_depth", "reference_thickness", "reference_second"]
 
 #: The outputs of every reference: name -> (trailing shape, dtype, value where there is no hit).
 _OUTPUTS = {
@@ -32,6 +34,7 @@ _OUTPUTS = {
     "color": ((3,), np.float64, 0.0),
     "confidence": ((), np.float64, 0.0),
     "end_reason": ((), np.int64, int(EndReason.NOT_TRACED)),
+    "second": ((), bool, False),  # the hit is on the second depth layer (layers=2)
 }
 
 
@@ -45,6 +48,37 @@ def occluding_depth(gbuffer, depth: str) -> list:
     window depth (``"ndc"``) or linear depth, +inf on background (it never occludes)."""
     scene = np.asarray(gbuffer.depth if depth == "ndc" else gbuffer.linear_depth, dtype=np.float64)
     return np.where(np.asarray(gbuffer.valid, dtype=bool), scene, np.inf).tolist()
+
+
+def _compared(camera, linear, depth: str):
+    """Linear depths (+inf: none) as the marches compare them: linear, or window depth with ``"ndc"``."""
+    linear = np.asarray(linear, dtype=np.float64)
+    if depth == "linear":
+        return linear
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        window = np.asarray(camera.window_depth(-linear), dtype=np.float64)
+    return np.where(np.isfinite(linear), window, np.inf)
+
+
+def reference_thickness(gbuffer, params) -> list:
+    """Each pixel's thickness ``T`` [row][column] (float64 nested lists): the constant, or with
+    ``thickness_mode="backface"`` the pixel's own ``back_depth - depth`` (the constant where there is none)."""
+    if params.thickness_mode == "constant":
+        return np.full(gbuffer.valid.shape, float(params.thickness)).tolist()
+    scene = np.asarray(gbuffer.linear_depth if params.depth == "linear" else gbuffer.depth, dtype=np.float64)
+    back = _compared(gbuffer.camera, gbuffer.back_depth, params.depth)
+    usable = np.asarray(gbuffer.valid, dtype=bool) & np.isfinite(gbuffer.back_depth)
+    with np.errstate(invalid="ignore"):
+        own = np.maximum(back - scene, 0.0)
+    return np.where(usable, own, float(params.thickness)).tolist()
+
+
+def reference_second(gbuffer, params) -> list | None:
+    """The second layer's compared depth [row][column] (+inf where none), None with ``layers=1``."""
+    if params.layers == 1:
+        return None
+    second = np.where(gbuffer.second_valid, gbuffer.second_depth, np.inf)
+    return _compared(gbuffer.camera, second, params.depth).tolist()
 
 
 @dataclass(frozen=True)
@@ -114,23 +148,44 @@ def record_hit(out: dict, i, j, x: float, y: float, position, gbuffer, params, *
         out["confidence"][i, j] = min(1.0, max(0.0, e / (params.edge_fade * min(width, height))))
 
 
-def _march(sample, ds, s_end, scene, width, height, params, origin, phase=0.0):
+def record_second(out: dict, i, j, pixel, gbuffer) -> None:
+    """Mark the hit at ``(i, j)`` (recorded by :func:`record_hit`) as one on the second layer: it fetches
+    ``second_color`` at ``pixel`` (row, column)."""
+    out["second"][i, j] = True
+    out["color"][i, j] = np.asarray(gbuffer.second_color[pixel], dtype=np.float64)
+
+
+def _march(sample, ds, s_end, scene, thickness_at, second, width, height, params, origin, phase=0.0):
     """The specification's state machine for one ray.
 
-    ``sample(s)`` returns ``(x, y, ray_depth)``. Returns ``(k, b, s_hit,
-    reason)``: march and refinement samples, ``s_hit`` (None without a hit) and
-    the :class:`~ssrtruth.vocabulary.EndReason`.
+    ``sample(s)`` returns ``(x, y, ray_depth)``; ``thickness_at`` is
+    :func:`reference_thickness`, ``second`` :func:`reference_second`. Returns
+    ``(k, b, s_hit, reason, on_second)``: march and refinement samples,
+    ``s_hit`` (None without a hit), the :class:`~ssrtruth.vocabulary.EndReason`
+    and whether the hit is on the second layer.
     """
-    max_steps, binary_steps, thickness = params.max_steps, params.binary_steps, params.thickness
+    max_steps, binary_steps = params.max_steps, params.binary_steps
 
-    def probe(s):
-        # delta at s, or None where s is off-screen.
+    def pixel(s):
+        # (row, column, ray depth) at s, or None where s is off-screen.
         x, y, ray = sample(s)
         # reading: a non-finite screen point counts as off-screen (cannot occur
         # for a ray whose segment stays in front of the camera).
         if not (0.0 <= x < width and 0.0 <= y < height):
             return None
-        return ray - scene[math.floor(y)][math.floor(x)]
+        return math.floor(y), math.floor(x), ray
+
+    def probe(s):
+        # delta at s, or None where s is off-screen.
+        at = pixel(s)
+        return None if at is None else at[2] - scene[at[0]][at[1]]
+
+    def second_hit(s):
+        # behind layer 1 at s and within layer 2's slab (the constant thickness) there
+        if second is None:
+            return False
+        r, c, ray = pixel(s)
+        return 0.0 <= ray - second[r][c] <= params.thickness
 
     k = b = 0
     front = True
@@ -155,7 +210,10 @@ def _march(sample, ds, s_end, scene, width, height, params, origin, phase=0.0):
             front = True  # in front of the surface (or too near the origin to start a hit)
             continue
         if not front:
-            continue  # still behind the surface that a rejected search found
+            # still behind the surface that a rejected search found: only layer 2 can hit here
+            if second_hit(s):
+                return k, b, s, EndReason.HIT, True
+            continue
         # crossed behind the surface
         front = False
         lo, hi, delta_hi = s - ds, s, delta
@@ -172,9 +230,13 @@ def _march(sample, ds, s_end, scene, width, height, params, origin, phase=0.0):
                 hi, delta_hi = mid, delta_mid
             else:
                 lo = mid
-        if delta_hi <= thickness:
-            return k, b, hi, EndReason.HIT
-        # thicker than `thickness`: march on from s (k and b keep counting),
+        at = pixel(hi)
+        # reading: an off-screen hi (delta +inf) is rejected whatever the thickness.
+        if at is not None and delta_hi <= thickness_at[at[0]][at[1]]:
+            return k, b, hi, EndReason.HIT, False
+        if second_hit(s):  # the refinement rejected layer 1: layer 2's slab at the sample
+            return k, b, s, EndReason.HIT, True
+        # thicker than the thickness: march on from s (k and b keep counting),
         # refining again only once the ray is back in front
     if not front:
         # ended, whichever way, behind the surface a rejected search found: the
@@ -182,7 +244,7 @@ def _march(sample, ds, s_end, scene, width, height, params, origin, phase=0.0):
         reason = EndReason.THICKNESS
     # the last step only found the end (budget, s_end or the screen's edge); it
     # read no depth and is not counted
-    return k - 1, b, None, reason
+    return k - 1, b, None, reason, False
 
 
 def reference_trace(gbuffer, *, method, params) -> dict:
@@ -209,7 +271,9 @@ def reference_trace(gbuffer, *, method, params) -> dict:
         ``confidence`` float64; ``end_reason`` int64
         :class:`~ssrtruth.vocabulary.EndReason` code (``HIT`` with a hit, one
         of ``BUDGET``, ``OFFSCREEN``, ``END``, ``THICKNESS`` without; ``END``
-        where ``L <= 0``; 0 = ``NOT_TRACED`` on non-reflective pixels).
+        where ``L <= 0``; 0 = ``NOT_TRACED`` on non-reflective pixels);
+        ``second`` bool, the hit is on the second layer (``layers=2``; its
+        ``color`` is then ``second_color``).
     """
     if method not in METHODS:
         raise ValueError(f"method {method!r}: expected one of {METHODS}")
@@ -218,6 +282,8 @@ def reference_trace(gbuffer, *, method, params) -> dict:
     height, width = gbuffer.height, gbuffer.width
     ndc = p.depth == "ndc"
     scene = occluding_depth(gbuffer, p.depth)
+    thickness_at = reference_thickness(gbuffer, p)
+    second = reference_second(gbuffer, p)
     out = empty_result(height, width)
 
     for i, j, ray in reference_rays(gbuffer, p, out["end_reason"]):
@@ -256,7 +322,8 @@ def reference_trace(gbuffer, *, method, params) -> dict:
 
         origin = (ray.x0, ray.y0)
         phase = SCREEN_PHASE if method == "screen" else 0.0
-        k, b, s_hit, reason = _march(sample, ds, s_end, scene, width, height, p, origin, phase)
+        k, b, s_hit, reason, on_second = _march(sample, ds, s_end, scene, thickness_at, second, width, height, p,
+                                                origin, phase)
         out["march_steps"][i, j] = k
         out["refine_steps"][i, j] = b
         out["end_reason"][i, j] = reason
@@ -267,6 +334,8 @@ def reference_trace(gbuffer, *, method, params) -> dict:
         else:
             hx, hy, _ = camera.project(*point(s_hit))
         record_hit(out, i, j, hx, hy, point(s_hit), gbuffer, p)
+        if on_second:
+            record_second(out, i, j, (math.floor(hy), math.floor(hx)), gbuffer)
     return out
 
 

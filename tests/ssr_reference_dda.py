@@ -12,7 +12,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from ssr_reference import empty_result, occluding_depth, record_hit, reference_rays
+from ssr_reference import (empty_result, occluding_depth, record_hit, record_second, reference_rays,
+                           reference_second, reference_thickness)
 
 from ssrtruth.ssr_params import DDA_JITTER_PATTERN, SCREEN_PHASE
 from ssrtruth.vocabulary import EndReason
@@ -20,12 +21,13 @@ from ssrtruth.vocabulary import EndReason
 __all__ = ["reference_dda_trace"]
 
 
-def _march(D, stride, offset, sample, ray_depth, scene_at, params, origin):
+def _march(D, stride, offset, sample, ray_depth, at, params, origin):
     """The specification's state machine for one ray.
 
     ``sample(u)`` returns ``(x, y)``; ``ray_depth(u)`` the ray's depth;
-    ``scene_at(x, y)`` the scene depth there, or None off-screen. Returns
-    ``(k, b, u_hit, reason)`` (``u_hit`` None without a hit).
+    ``at(x, y)`` the scene depth, the thickness ``T`` and the second layer's
+    depth there (None with one layer), or None off-screen. Returns ``(k, b,
+    u_hit, reason, on_second)`` (``u_hit`` None without a hit).
     """
     k = b = 0
     front = True
@@ -40,10 +42,11 @@ def _march(D, stride, offset, sample, ray_depth, scene_at, params, origin):
             reason = EndReason.END
             break
         x, y = sample(u)
-        scene = scene_at(x, y)
-        if scene is None:
+        here = at(x, y)
+        if here is None:
             reason = EndReason.OFFSCREEN
             break
+        scene, thickness, second = here
         z_next = ray_depth(min(u + stride / 2.0, D))
         lo, hi = min(z_prev, z_next), max(z_prev, z_next)
         z_prev = z_next
@@ -51,8 +54,10 @@ def _march(D, stride, offset, sample, ray_depth, scene_at, params, origin):
         if near_origin or hi < scene:
             front = True
             continue
-        if lo > scene + params.thickness:
+        if lo > scene + thickness:
             front = False
+            if second is not None and not hi < second and not lo > second + params.thickness:
+                return k, b, u, EndReason.HIT, True  # the step's range meets layer 2's slab
             continue
         u_hit = u
         if stride > 1.0:
@@ -60,18 +65,18 @@ def _march(D, stride, offset, sample, ray_depth, scene_at, params, origin):
             for _ in range(params.binary_steps):
                 b += 1
                 mid = (lo_u + hi_u) / 2.0
-                scene_mid = scene_at(*sample(mid))
-                if scene_mid is None or ray_depth(mid) >= scene_mid:
+                mid_at = at(*sample(mid))
+                if mid_at is None or ray_depth(mid) >= mid_at[0]:
                     hi_u = mid
-                    found = found or scene_mid is not None
+                    found = found or mid_at is not None
                 else:
                     lo_u = mid
             if found:
                 u_hit = hi_u
-        return k, b, u_hit, EndReason.HIT
+        return k, b, u_hit, EndReason.HIT, False
     if not front:
         reason = EndReason.THICKNESS
-    return k - 1, b, None, reason
+    return k - 1, b, None, reason, False
 
 
 def reference_dda_trace(gbuffer, *, params) -> dict:
@@ -89,7 +94,7 @@ def reference_dda_trace(gbuffer, *, params) -> dict:
         As :func:`ssr_reference.reference_trace`: ``hit``, ``hit_pixel``
         (float64 screen x, y; NaN without a hit), ``hit_position``,
         ``march_steps``, ``refine_steps``, ``color``, ``confidence``,
-        ``end_reason``.
+        ``end_reason``, ``second``.
     """
     camera = gbuffer.camera
     p = params.resolved(camera)
@@ -101,12 +106,15 @@ def reference_dda_trace(gbuffer, *, params) -> dict:
     jitter = float(np.float32(p.jitter))
     pattern = np.asarray(DDA_JITTER_PATTERN, dtype=np.float64) / 16.0
     scene = occluding_depth(gbuffer, p.depth)
+    thickness_at = reference_thickness(gbuffer, p)
+    second = reference_second(gbuffer, p)
     out = empty_result(height, width)
 
-    def scene_at(x, y):
+    def at(x, y):
         if not (0.0 <= x < width and 0.0 <= y < height):
             return None
-        return scene[math.floor(y)][math.floor(x)]
+        r, c = math.floor(y), math.floor(x)
+        return scene[r][c], thickness_at[r][c], (None if second is None else second[r][c])
 
     for i, j, ray in reference_rays(gbuffer, p, out["end_reason"]):
         P, E, x0, y0, x1, y1, k0, k1 = ray.P, ray.E, ray.x0, ray.y0, ray.x1, ray.y1, ray.k0, ray.k1
@@ -125,10 +133,14 @@ def reference_dda_trace(gbuffer, *, params) -> dict:
             return (P * k0 + (u / D) * (E * k1 - P * k0)) / kk
 
         offset = jitter * pattern[i % 4, j % 4]
-        k, b, u_hit, reason = _march(D, stride, offset, sample, ray_depth, scene_at, p, (x0, y0))
+        k, b, u_hit, reason, on_second = _march(D, stride, offset, sample, ray_depth, at, p, (x0, y0))
         out["march_steps"][i, j] = k
         out["refine_steps"][i, j] = b
         out["end_reason"][i, j] = reason
-        if u_hit is not None:
-            record_hit(out, i, j, *sample(u_hit), point(u_hit), gbuffer, p)
+        if u_hit is None:
+            continue
+        hx, hy = sample(u_hit)
+        record_hit(out, i, j, hx, hy, point(u_hit), gbuffer, p)
+        if on_second:
+            record_second(out, i, j, (math.floor(hy), math.floor(hx)), gbuffer)
     return out

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from ssr_reference import empty_result, record_hit, reference_rays
+from ssr_reference import empty_result, record_hit, record_second, reference_rays, reference_second, reference_thickness
 
 from ssrtruth.ssr_params import HIZ_CROSS_EPSILON
 from ssrtruth.vocabulary import EndReason
@@ -37,8 +37,10 @@ def brute_force_pyramid(depth: np.ndarray, levels: int) -> list[np.ndarray]:
     return pyramid
 
 
-def _march(pyramid, window, camera, params, x0, y0, dx, dy, k0, dk, width, height):
-    """The specification's traversal for one ray. Returns ``(k, s_hit, reason)``."""
+def _march(pyramid, window, thickness_at, second, camera, params, x0, y0, dx, dy, k0, dk, width, height):
+    """The specification's traversal for one ray (``thickness_at``, ``second``: as
+    :func:`ssr_reference.reference_thickness`, :func:`~ssr_reference.reference_second`).
+    Returns ``(k, s_hit, reason, on_second)``."""
     top = params.hiz_levels - 1
     ndc = params.depth == "ndc"
     eps = HIZ_CROSS_EPSILON
@@ -63,9 +65,9 @@ def _march(pyramid, window, camera, params, x0, y0, dx, dy, k0, dk, width, heigh
     k, level, front = 0, 0, True
     s = cell_exit(0.0, 0)  # leave the origin's own pixel
     if s > 1.0:
-        return 0, None, EndReason.END
+        return 0, None, EndReason.END, False
     if off(*point(s)[:2]):
-        return 0, None, EndReason.OFFSCREEN
+        return 0, None, EndReason.OFFSCREEN, False
     reason = None
     while True:
         k += 1
@@ -84,13 +86,13 @@ def _march(pyramid, window, camera, params, x0, y0, dx, dy, k0, dk, width, heigh
                 level -= 1
                 moved = False
             else:
-                if ndc:
-                    # reading: the ray's window depth is that of view z = -1/k, as `screen`
-                    delta = camera.window_depth(-1.0 / kk) - window[row][col]
-                else:
-                    delta = ray - zmin
-                if front and delta <= params.thickness:
-                    return k, s, EndReason.HIT
+                # reading: the ray's window depth is that of view z = -1/k, as `screen`
+                compared = camera.window_depth(-1.0 / kk) if ndc else ray
+                delta = compared - (window[row][col] if ndc else zmin)
+                if front and delta <= thickness_at[row][col]:
+                    return k, s, EndReason.HIT, False
+                if second is not None and 0.0 <= compared - second[row][col] <= params.thickness:
+                    return k, s, EndReason.HIT, True  # a wall read without a layer-1 hit meets layer 2's slab
                 front = False
                 s = cell_exit(s, 0)
         else:
@@ -105,7 +107,7 @@ def _march(pyramid, window, camera, params, x0, y0, dx, dy, k0, dk, width, heigh
                         # in the overshoot band past the pixel's edge, off the screen
                         reason = EndReason.OFFSCREEN
                         break
-                    return k, s_plane, EndReason.HIT
+                    return k, s_plane, EndReason.HIT, False
                 s = s_plane
                 level -= 1
             else:
@@ -121,7 +123,7 @@ def _march(pyramid, window, camera, params, x0, y0, dx, dy, k0, dk, width, heigh
         if k >= params.max_steps:
             reason = EndReason.BUDGET
             break
-    return k, None, (reason if front else EndReason.THICKNESS)
+    return k, None, (reason if front else EndReason.THICKNESS), False
 
 
 def reference_trace_hiz(gbuffer, *, params) -> dict:
@@ -138,7 +140,7 @@ def reference_trace_hiz(gbuffer, *, params) -> dict:
     dict of numpy arrays
         As :func:`ssr_reference.reference_trace`: ``hit``, ``hit_pixel``
         (H, W, 2), ``hit_position`` (H, W, 3), ``march_steps`` (depth reads),
-        ``refine_steps`` (0), ``color``, ``confidence``, ``end_reason``.
+        ``refine_steps`` (0), ``color``, ``confidence``, ``end_reason``, ``second``.
     """
     camera = gbuffer.camera
     p = params.resolved(camera)
@@ -148,10 +150,13 @@ def reference_trace_hiz(gbuffer, *, params) -> dict:
     # reading: the pyramid holds the float32 depths the G-buffer stores (exactly representable in float64)
     pyramid = [level.tolist() for level in brute_force_pyramid(linear, p.hiz_levels)]
     window = np.where(valid, np.asarray(gbuffer.depth, dtype=np.float64), np.inf).tolist()
+    thickness_at = reference_thickness(gbuffer, p)
+    second = reference_second(gbuffer, p)
     out = empty_result(height, width)
     for i, j, ray in reference_rays(gbuffer, p, out["end_reason"]):
         P, E, x0, y0, x1, y1, k0, k1 = ray.P, ray.E, ray.x0, ray.y0, ray.x1, ray.y1, ray.k0, ray.k1
-        k, s_hit, reason = _march(pyramid, window, camera, p, x0, y0, x1 - x0, y1 - y0, k0, k1 - k0, width, height)
+        k, s_hit, reason, on_second = _march(pyramid, window, thickness_at, second, camera, p, x0, y0, x1 - x0,
+                                             y1 - y0, k0, k1 - k0, width, height)
         out["march_steps"][i, j] = k
         out["end_reason"][i, j] = reason
         if s_hit is None:
@@ -160,4 +165,6 @@ def reference_trace_hiz(gbuffer, *, params) -> dict:
         assert 0 <= x < width and 0 <= y < height, f"hit off the screen at pixel {(i, j)}: {(x, y)}"
         kk = k0 + s_hit * (k1 - k0)
         record_hit(out, i, j, x, y, (P * k0 + s_hit * (E * k1 - P * k0)) / kk, gbuffer, p)
+        if on_second:
+            record_second(out, i, j, (math.floor(y), math.floor(x)), gbuffer)
     return out

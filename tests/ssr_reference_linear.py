@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from ssr_reference import empty_result, record_hit, reference_rays
+from ssr_reference import empty_result, record_hit, record_second, reference_rays, reference_second, reference_thickness
 
 from ssrtruth.vocabulary import EndReason
 
@@ -51,7 +51,9 @@ def reference_trace_linear(gbuffer, *, params) -> dict:
     dict of numpy arrays, (H, W) or (H, W, C), as ``tests/ssr_reference.py``'s
     ``reference_trace``: ``hit``, ``hit_pixel`` (NaN without a hit),
     ``hit_position``, ``march_steps`` (linear samples), ``refine_steps``
-    (bisection and secant samples), ``color``, ``confidence``, ``end_reason``.
+    (bisection and secant samples), ``color``, ``confidence``, ``end_reason``,
+    ``second``. The final point's clamped nearest texel gives the thickness
+    ``T`` and, for a crossing rejected for thickness, the second layer's slab test.
     """
     camera = gbuffer.camera
     p = params.resolved(camera)
@@ -64,6 +66,8 @@ def reference_trace_linear(gbuffer, *, params) -> dict:
         with np.errstate(divide="ignore"):
             texture = np.where(valid, 1.0 / np.asarray(gbuffer.linear_depth, dtype=np.float64), 0.0)
     texture = texture.tolist()
+    thickness_at = reference_thickness(gbuffer, p)
+    second = reference_second(gbuffer, p)
 
     def fetch(row, col):
         return texture[min(max(row, 0), height - 1)][min(max(col, 0), width - 1)]
@@ -134,15 +138,20 @@ def reference_trace_linear(gbuffer, *, params) -> dict:
                     hit_t, best = t, d
         out["march_steps"][i, j] = k
         out["refine_steps"][i, j] = b
-        accepted = found and best[1] < p.thickness and best[0] < p.thickness
-        if not accepted:
+        hx, hy, hit_depth = point(hit_t)
+        # The colour's pixel, clamped into the image.
+        pixel = (min(max(math.floor(hy), 0), height - 1), min(max(math.floor(hx), 0), width - 1))
+        thickness = thickness_at[pixel[0]][pixel[1]]
+        accepted = found and best[1] < thickness and best[0] < thickness
+        on_second = (found and not accepted and second is not None
+                     and 0.0 <= hit_depth - second[pixel[0]][pixel[1]] <= p.thickness)
+        if not (accepted or on_second):
             out["end_reason"][i, j] = (EndReason.THICKNESS if found else
                                        EndReason.OFFSCREEN if c < 1.0 else EndReason.END)
             continue
         out["end_reason"][i, j] = EndReason.HIT
-        hx, hy, _ = point(hit_t)
         kk = k0 + hit_t * seg_k
-        # The colour's pixel, clamped into the image.
-        pixel = (min(max(math.floor(hy), 0), height - 1), min(max(math.floor(hx), 0), width - 1))
         record_hit(out, i, j, hx, hy, (P * k0 + hit_t * c * (E * k1 - P * k0)) / kk, gbuffer, p, pixel=pixel)
+        if on_second:
+            record_second(out, i, j, pixel, gbuffer)
     return out

@@ -1,8 +1,8 @@
 """Per-pixel thickness and the second depth layer (issue 13, items 4 and 5).
 
 The G-buffer layers from Mitsuba (``ssrtruth.gt.layers``), their EXR round trip,
-the kernels' ``thickness_mode`` / ``layers`` against the numpy reference
-(tests/ssr_reference_layers.py), the invariances that keep today's outputs bit
+the kernels' ``thickness_mode`` / ``layers`` against the methods' numpy
+references (tests/ssr_reference*.py), the invariances that keep today's outputs bit
 for bit, a measured recovery of occluded pixels, and the bad input.
 """
 
@@ -161,20 +161,22 @@ LAYER_CASES = [
 @pytest.mark.parametrize("scene, method, params", LAYER_CASES,
                          ids=[f"{s}-{m}-{i}" for i, (s, m, _) in enumerate(LAYER_CASES)])
 def test_kernel_matches_layers_reference(layered, scene, method, params):
-    from ssr_reference_layers import (reference_dda_layers, reference_hiz_layers, reference_linear_layers,
-                                      reference_trace_layers)
+    from ssr_reference import reference_trace
+    from ssr_reference_dda import reference_dda_trace
+    from ssr_reference_hiz import reference_trace_hiz
+    from ssr_reference_linear import reference_trace_linear
     from ssrtruth.ssr import trace
 
     gbuffer, _ = layered[scene]
     ours = trace(gbuffer, method=method, params=params)
     if method == "dda":
-        reference = reference_dda_layers(gbuffer, params=params)
+        reference = reference_dda_trace(gbuffer, params=params)
     elif method == "hiz":
-        reference = reference_hiz_layers(gbuffer, params=params)
+        reference = reference_trace_hiz(gbuffer, params=params)
     elif method == "linear":
-        reference = reference_linear_layers(gbuffer, params=params)
+        reference = reference_trace_linear(gbuffer, params=params)
     else:
-        reference = reference_trace_layers(gbuffer, method=method, params=params)
+        reference = reference_trace(gbuffer, method=method, params=params)
     reflective = gbuffer.reflective
     m = reference_agreement(ours, reference, reflective)
     assert m["hit"] >= KERNEL.agreement, f"hit masks agree on {m['hit']:.4f} of reflective pixels"
@@ -298,23 +300,22 @@ def test_cli_renders_traces_and_refuses_missing_layers(tmp_path, capsys, gt):
 
 
 @pytest.mark.mitsuba
-def test_layers_reference_is_the_plain_reference_with_the_defaults(layered):
-    """With constant thickness and one layer the layers' references are the methods' own, value for value."""
+def test_references_with_empty_layers_are_the_one_layer_references(layered):
+    """Backface thickness without any back face and a second layer that is nowhere give each method's reference
+    with the defaults, value for value (the layers' rules reduce to the methods' own)."""
     from ssr_reference import reference_trace
     from ssr_reference_dda import reference_dda_trace
     from ssr_reference_hiz import reference_trace_hiz
-    from ssr_reference_layers import (reference_dda_layers, reference_hiz_layers, reference_linear_layers,
-                                      reference_trace_layers)
     from ssr_reference_linear import reference_trace_linear
 
     gbuffer, _ = layered["atrium"]
-    params = SSRParams()
-    pairs = [(reference_trace_layers(gbuffer, method="screen", params=params),
-              reference_trace(gbuffer, method="screen", params=params)),
-             (reference_dda_layers(gbuffer, params=params), reference_dda_trace(gbuffer, params=params)),
-             (reference_hiz_layers(gbuffer, params=params), reference_trace_hiz(gbuffer, params=params)),
-             (reference_linear_layers(gbuffer, params=params), reference_trace_linear(gbuffer, params=params))]
-    for ours, theirs in pairs:
-        assert not ours.pop("second").any()
+    empty = replace(gbuffer, back_depth=np.full_like(gbuffer.back_depth, np.inf),
+                    second_valid=np.zeros_like(gbuffer.second_valid))
+    layers = SSRParams(thickness_mode="backface", layers=2)
+    for reference in (lambda g, p: reference_trace(g, method="screen", params=p),
+                      lambda g, p: reference_dda_trace(g, params=p), lambda g, p: reference_trace_hiz(g, params=p),
+                      lambda g, p: reference_trace_linear(g, params=p)):
+        ours, theirs = reference(empty, layers), reference(gbuffer, SSRParams())
+        assert not ours["second"].any() and not theirs["second"].any()
         for name, value in theirs.items():
             np.testing.assert_array_equal(ours[name], value, err_msg=name)

@@ -179,7 +179,8 @@ def screen_result(scene):
 def test_result_layout(scene, screen_result):
     r = screen_result
     assert set(r) == {"hit", "hit_pixel", "hit_position", "march_steps", "refine_steps", "color",
-                      "confidence", "end_reason"}
+                      "confidence", "end_reason", "second"}
+    assert r["second"].shape == (H, W) and not r["second"].any()  # one layer: no second-layer hit
     assert r["hit"].shape == (H, W) and r["hit"].dtype == bool
     assert r["hit_pixel"].shape == (H, W, 2) and r["hit_pixel"].dtype == np.float64
     assert r["hit_position"].shape == (H, W, 3) and r["color"].shape == (H, W, 3)
