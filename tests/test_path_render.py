@@ -14,6 +14,7 @@ from ssrtruth.cli import main
 from ssrtruth.exr import read_exr
 from ssrtruth.ssr_params import SSRParams
 from ssrtruth.temporal.job import run_path
+from ssrtruth.vocabulary import VARIANT_NAMES
 from tolerances import PATH
 
 pytestmark = [pytest.mark.mitsuba, pytest.mark.slow]
@@ -48,22 +49,28 @@ def test_static_path_gives_zero_flips_and_zero_temporal_error_and_publishes_ever
     assert len(later) == 4 and all(row.compared > 0 for row in later)
     for row in later:
         assert row.flips == 0 and row.class_flips == 0 and row.jumps == 0
-        assert set(row.temporal_error) == {"ssr", "ssr+cm", "ssr+pccm", "cm", "pccm"}
+        assert set(row.temporal_error) == set(VARIANT_NAMES)
         assert all(value == 0.0 for value in row.temporal_error.values())
         assert row.error_pixels > 0 and row.jump_pixels_compared > 0
     for method in ("screen", "view"):
         assert result.summary[method]["flip_rate"] == 0.0
         assert result.summary[method]["steady_flip_rate"] == 0.0
         assert result.summary[method]["hit_jump_rate"] == 0.0
-    channels, header = read_exr(out / "frame-0002" / "motion.exr")
-    assert header["kind"] == "motion"
+    channels, header = read_exr(out / "frame-0002" / "gbuffer.exr")
+    assert header["kind"] == "gbuffer" and header["motion_sign"] == "current minus previous"
     np.testing.assert_array_equal(channels["motion.X"], 0.0)
     np.testing.assert_array_equal(channels["motion.Y"], 0.0)
+    np.testing.assert_array_equal(channels["disoccluded.A"], 0.0)
+    # A frame's G-buffer loads as any other, its motion layers with it.
+    from ssrtruth.exr import load_gbuffer
+
+    frame, _ = load_gbuffer(out / "frame-0002" / "gbuffer.exr")
+    assert frame.motion.shape == (*frame.depth.shape, 2) and not frame.disoccluded.any()
     for name in ("path.json", "metrics.csv", "metrics.png", "path.html", "cubemap.exr", "manifest.json"):
         assert (out / name).is_file(), name
     assert (out / "path.gif").is_file() or (out / "path.mp4").is_file()
     for frame in ("frame-0001", "frame-0002", "frame-0003"):
-        for name in ("gbuffer.exr", "truth.exr", "motion.exr", "ssr-screen.exr", "ssr-view.exr", "frame.json"):
+        for name in ("gbuffer.exr", "truth.exr", "ssr-screen.exr", "ssr-view.exr", "frame.json"):
             assert (out / frame / name).is_file(), (frame, name)
     lines = (out / "metrics.csv").read_text().splitlines()
     assert len(lines) == 1 + 3 * 2  # a header, then a row per frame and method
@@ -82,7 +89,7 @@ def test_pure_pan_over_a_mirror_plane_gives_the_analytic_motion_vectors(tmp_path
     step = 3.0  # degrees a frame, to the left (counter-clockwise about +Y)
     run_path(str(_level_scene(tmp_path)), frames=3, pan=2 * step, size=SIZE, methods=("screen",), cubemap_size=8,
              output=out, progress=False, video=False)
-    channels, _ = read_exr(out / "frame-0002" / "motion.exr")
+    channels, _ = read_exr(out / "frame-0002" / "gbuffer.exr")
     motion = np.stack([channels["motion.X"], channels["motion.Y"]], axis=-1).astype(np.float64)
     # Closed form: the previous frame's view direction of a pixel is its own turned by the pan step about the
     # view's vertical axis, whatever the depth: its azimuth tangent a becomes (a cos d - sin d) / (a sin d + cos d).

@@ -194,6 +194,15 @@ class GBuffer(_Layered):
         (base part on reflective surfaces; 0 where none). EXR ``layer2_color.R/G/B``.
     second_valid : (H, W) bool, optional
         The pixel has a second layer. EXR ``layer2_valid.A``.
+    motion : (H, W, 2) float32, optional
+        Screen-space motion to the previous frame of a camera path, as engines
+        write it for TAA: current minus previous position of each pixel's
+        point, pixels (x right, y down); exact, from the truth's positions
+        (:func:`ssrtruth.temporal.motion_vectors`). EXR ``motion.X/Y``. With
+        ``disoccluded`` (both or none). None: not a frame of a path.
+    disoccluded : (H, W) bool, optional
+        The previous frame did not see the pixel's point (its history is not
+        valid). EXR ``disoccluded.A``.
     """
 
     camera: Camera
@@ -216,6 +225,9 @@ class GBuffer(_Layered):
     second_normal: np.ndarray | None = None
     second_color: np.ndarray | None = None
     second_valid: np.ndarray | None = None
+    # --- camera paths (issue 16: motion vectors) ---
+    motion: np.ndarray | None = None
+    disoccluded: np.ndarray | None = None
 
     KIND: ClassVar[str] = "gbuffer"
     LAYERS: ClassVar[tuple[Layer, ...]] = (
@@ -241,7 +253,12 @@ class GBuffer(_Layered):
         Layer("second_color", "layer2_color", "RGB"),
         Layer("second_valid", "layer2_valid", "A", "mask"),
     )
-    OPTIONAL_GROUPS: ClassVar[tuple[tuple[Layer, ...], ...]] = (BACK_LAYERS, SECOND_LAYERS)
+    #: Motion to the previous frame (camera paths' frames only).
+    MOTION_LAYERS: ClassVar[tuple[Layer, ...]] = (
+        Layer("motion", "motion", "XY"),
+        Layer("disoccluded", "disoccluded", "A", "mask"),
+    )
+    OPTIONAL_GROUPS: ClassVar[tuple[tuple[Layer, ...], ...]] = (BACK_LAYERS, SECOND_LAYERS, MOTION_LAYERS)
 
     def __post_init__(self):
         if self.color_stderr is None:

@@ -74,7 +74,7 @@ def _release_cached_blocks() -> None:
 
 
 def trace(gbuffer: GBuffer, camera: Camera | None = None, *, method: str = "screen",
-          params: SSRParams | None = None) -> Trace:
+          params: SSRParams | None = None, checked: bool = False) -> Trace:
     """Trace the reflective pixels of a G-buffer with an SSR method.
 
     Parameters
@@ -85,6 +85,10 @@ def trace(gbuffer: GBuffer, camera: Camera | None = None, *, method: str = "scre
     method : str
         A name of :data:`ssrtruth.vocabulary.METHODS`.
     params : SSRParams, optional
+    checked : bool
+        The G-buffer is known to be traceable (the renderer's own, made in
+        this process): skip :func:`check_gbuffer` (about 30 ms at 1280x720,
+        paid per method and frame on camera paths otherwise).
 
     Returns
     -------
@@ -97,7 +101,8 @@ def trace(gbuffer: GBuffer, camera: Camera | None = None, *, method: str = "scre
     camera = camera or gbuffer.camera
     if camera != gbuffer.camera:
         raise InputError("camera: differs from the G-buffer's camera")
-    check_gbuffer(gbuffer, camera)
+    if not checked:
+        check_gbuffer(gbuffer, camera)
     params = (params or SSRParams()).resolved(camera)
     start = time.perf_counter()
     if params.glossy == "stochastic":

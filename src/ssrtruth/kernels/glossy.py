@@ -116,7 +116,8 @@ def visible_normals(gbuffer, pixels: np.ndarray, *, sample: int, count: int, see
     wo = Array3f(dr.dot(wo_world, t), dr.dot(wo_world, s), dr.dot(wo_world, n))
     # The sample's two uniforms: lattice point `sample` shifted by the pixel's hash.
     g = lattice_generator(count)
-    key = pcg_hash(index ^ pcg_hash_int(int(seed) & 0xFFFFFFFF))
+    # Opaque: a literal would compile this kernel again for every seed (with `path --accumulate`, every frame).
+    key = pcg_hash(index ^ dr.opaque(UInt32, pcg_hash_int(int(seed) & 0xFFFFFFFF)))
     shift1 = unit_float(key, Float)
     shift2 = unit_float(pcg_hash(key), Float)
     u1 = shift1 + (sample + 0.5) / count

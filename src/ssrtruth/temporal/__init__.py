@@ -11,6 +11,9 @@ Modules, by layer (docs/ARCHITECTURE.md):
 - :mod:`~ssrtruth.temporal.metrics` (layer 2): the temporal metrics of one
   frame against the previous one (outcome flips, motion-compensated temporal
   error, hit jumps) and their summary over a path.
+- :mod:`~ssrtruth.temporal.accumulate` (layer 2): the temporally accumulated
+  variant of the stochastic glossy trace (reprojected history, rejection,
+  clamp, blend) and the pixels' age.
 - :mod:`~ssrtruth.temporal.job` and :mod:`~ssrtruth.temporal.files` (layer 4):
   the path job (one scene load, every frame rendered, traced and scored), its
   files (per-frame EXRs, ``path.json``, ``metrics.csv``, plots, the video,

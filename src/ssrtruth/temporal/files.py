@@ -1,17 +1,19 @@
 """The files of ``ssrtruth path``: per-frame EXRs and previews, ``path.json``, the metrics table, plots,
 the video and ``path.html``.
 
-Per frame (``frame-NNNN/``, numbered from 1): ``gbuffer.exr``, ``truth.exr``
-(the layers of a render), ``motion.exr`` (``motion.X``/``motion.Y``: current
-minus previous screen position, pixels; ``disoccluded.A``), each method's
+Per frame (``frame-NNNN/``, numbered from 1): ``gbuffer.exr`` (the layers of
+a render's, plus the motion vectors as engines store them for TAA: ``motion.X``
+/ ``motion.Y``, current minus previous screen position in pixels, and
+``disoccluded.A``), ``truth.exr`` (the layers of a render), each method's
 ``ssr-<method>.exr`` with its previews (as ``ssrtruth trace`` writes them),
-``composite.png`` (the truth's) and ``frame.json``. Previews of every frame
-share frame 1's exposure, so the pictures do not flicker by themselves.
+``composite.png`` (the truth's) and ``frame.json``; with accumulation, one
+``accumulated-<method>.exr`` per method (:data:`ACCUMULATED_FILE`). Previews of
+every frame share frame 1's exposure, so the pictures do not flicker by
+themselves.
 
-The motion vectors are a file of their own rather than a ``motion.XY``
-layer of ``gbuffer.exr``: :class:`ssrtruth.buffers.GBuffer` reads every
-layer it lists as required, so a new layer there would make the G-buffers
-of ``render`` and ``raster`` unreadable without it (README, the path section).
+The motion layers are an optional group of :class:`ssrtruth.buffers.GBuffer`
+(``MOTION_LAYERS``): G-buffers without them (``render``, ``raster``) load as
+before, and ``trace``/``compare`` read a frame folder as a render directory.
 """
 
 from __future__ import annotations
@@ -24,18 +26,24 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FRAME_FILES", "write_frame", "video_panel", "write_path_files", "metrics_table", "encode_video",
-           "VideoWriter"]
+__all__ = ["FRAME_FILES", "ACCUMULATED_FILE", "write_frame", "video_panel", "write_path_files", "metrics_table",
+           "encode_video", "VideoWriter"]
 
 #: What every frame folder holds besides the traces' files (``ssrtruth.outputs.trace_files``).
 FRAME_FILES = {
-    "gbuffer.exr": "the frame's G-buffer (the layers of a render's gbuffer.exr)",
+    "gbuffer.exr": "the frame's G-buffer (the layers of a render's gbuffer.exr) and its motion vectors: "
+                   "motion.X, motion.Y: current minus previous screen position, pixels (x right, y down); "
+                   "disoccluded.A: the previous frame did not see the point (frame 1: zero motion, none)",
     "truth.exr": "the frame's mirror truth (the layers of a render's truth.exr)",
-    "motion.exr": "motion.X, motion.Y: current minus previous screen position, pixels (x right, y down); "
-                  "disoccluded.A: the previous frame did not see the point (frame 1: zero motion, none)",
     "composite.png": "the truth's composite, at frame 1's exposure",
     "frame.json": "the frame's number, time and camera",
 }
+
+#: With accumulation, per method: the file name pattern and what it holds.
+ACCUMULATED_FILE = ("accumulated-{method}.exr",
+                    "accumulated.RGB: the accumulated SSR colour; confidence.A: its confidence; history.I: frames "
+                    "in each pixel's history; reset.A: the history started over this frame (depth_rejected.A: by "
+                    "the depth test); reflection.RGB and composite.RGB: the fallback's variant built from it")
 
 #: Largest width of one video panel in pixels (three panels side by side, one row per method).
 VIDEO_PANEL_WIDTH = 320
@@ -44,9 +52,16 @@ VIDEO_FPS = 12
 
 
 def write_frame(folder: Path, gbuffer, truth, motion, traces: dict, resolved: dict, *, metadata: dict,
-                exposure: float, fallback: str) -> list[Path]:
-    """Write one frame's files into ``folder`` (created), all or nothing."""
+                exposure: float, fallback: str, accumulated: dict | None = None) -> list[Path]:
+    """Write one frame's files into ``folder`` (created), all or nothing.
+
+    ``accumulated`` maps an accumulated variant's name (``screen-accumulated``) to its
+    :class:`~ssrtruth.temporal.accumulate.Accumulated` and :class:`~ssrtruth.fallback.Resolved`
+    (:data:`ACCUMULATED_FILE`).
+    """
     from ..atomic import OutputSet
+    import dataclasses
+
     from ..exr import common_attributes, save_gbuffer, save_truth, write_exr
     from ..images import save_png, tonemap
     from ..outputs import render_metadata, write_trace
@@ -55,16 +70,32 @@ def write_frame(folder: Path, gbuffer, truth, motion, traces: dict, resolved: di
     meta = render_metadata(gbuffer, truth, metadata)
     meta["preview_exposure"] = exposure  # one exposure for the whole path
     with OutputSet(folder, command="path", manifest=False) as out:
-        save_gbuffer(out.path("gbuffer.exr"), gbuffer, metadata=meta)
+        moving = dataclasses.replace(gbuffer, motion=motion.vector, disoccluded=motion.disoccluded)
+        save_gbuffer(out.path("gbuffer.exr"), moving, metadata=dict(meta, motion_sign="current minus previous",
+                                                                     motion_units="pixels"))
         save_truth(out.path("truth.exr"), truth, gbuffer.camera, metadata=meta, shape_names=gbuffer.shape_names)
-        write_exr(out.path("motion.exr"), motion.to_channels(),
-                  common_attributes(gbuffer.camera, motion.KIND, dict(meta, motion_sign="current minus previous",
-                                                                      motion_units="pixels")))
         save_png(out.path("composite.png"), tonemap(truth.composite, exposure=exposure))
         for method, result in traces.items():
             write_trace(folder, gbuffer, result, resolved[method], fallback=fallback, metadata=meta, out=out)
+        names = []
+        for name, (done, mixed) in (accumulated or {}).items():
+            from ..vocabulary import variant_with_fallback
+            from .accumulate import ACCUMULATED_SUFFIX
+
+            variant = variant_with_fallback(fallback).name
+            method = name[:-len(ACCUMULATED_SUFFIX)] if name.endswith(ACCUMULATED_SUFFIX) else name
+            names.append(ACCUMULATED_FILE[0].format(method=method))
+            channels = {"accumulated": np.ascontiguousarray(done.trace.color, dtype=np.float32),
+                        "confidence.A": np.ascontiguousarray(done.trace.confidence, dtype=np.float32),
+                        "history.I": done.history.length.astype(np.uint32),
+                        "reset.A": done.reset.astype(np.float32),
+                        "depth_rejected.A": done.depth_rejected.astype(np.float32),
+                        "reflection": np.ascontiguousarray(mixed.reflection[variant], dtype=np.float32),
+                        "composite": np.ascontiguousarray(mixed.composite[variant], dtype=np.float32)}
+            write_exr(out.path(names[-1]), channels,
+                      common_attributes(gbuffer.camera, "accumulated", dict(meta, method=method, variant=variant)))
         frame = {"frame": meta["path"]["frame"], "time": meta["path"]["time"], "kind": meta["path"]["kind"],
-                 "camera": gbuffer.camera.to_dict(), "files": sorted(FRAME_FILES)}
+                 "camera": gbuffer.camera.to_dict(), "files": sorted(FRAME_FILES) + names}
         out.path("frame.json").write_text(json.dumps(frame, indent=1) + "\n")
     return out.written
 
@@ -208,18 +239,23 @@ def _plot_metrics(rows: list, summary: dict, *, variant: str) -> bytes:
     from .metrics import FrameMetrics  # noqa: F401  (the rows' type)
 
     shown = [("flip_rate", "outcome flip rate"), (f"temporal_error:{variant}", f"temporal error ({variant})"),
-             ("hit_jump_rate", "hit jump rate"), ("correct_share_of_visible", "correct share of visible")]
-    figure, axes = plt.subplots(2, 2, figsize=(9, 6), constrained_layout=True)
+             ("hit_jump_rate", "hit jump rate"), ("correct_share_of_visible", "correct share of visible"),
+             (f"error:{variant}", f"reflection error ({variant})"),
+             (f"fresh_error:{variant}", f"error on fresh pixels ({variant})")]
+    figure, axes = plt.subplots(2, 3, figsize=(13, 6), constrained_layout=True)
     for axis, (key, label) in zip(axes.ravel(), shown):
         for method in summary:
             mine = [r for r in rows if r.method == method]
-            if key.startswith("temporal_error:"):
-                values = [r.temporal_error.get(key.split(":", 1)[1]) for r in mine]
+            if ":" in key:  # a dict of variants
+                name, chosen = key.split(":", 1)
+                values = [getattr(r, name).get(chosen) for r in mine]
             else:
                 values = [getattr(r, key) for r in mine]
             x = [r.frame for r, v in zip(mine, values) if v is not None]
             y = [v for v in values if v is not None]
-            axis.plot(x, y, marker="o", markersize=3, label=method)
+            # An accumulated variant dashed beside its per-frame method.
+            axis.plot(x, y, marker="o", markersize=3, label=method,
+                      linestyle="--" if summary[method].get("accumulated_of") else "-")
         axis.set_title(label)
         axis.set_xlabel("frame")
         axis.grid(alpha=0.3)
@@ -269,10 +305,12 @@ def _html(camera_path, rows, summary, settings, *, pictures: dict, video: str | 
         return "\u2013" if value is None else f"{100 * value:.2f} %"
 
     environment.filters.update(number=number, percent=percent)
+    from ..vocabulary import VARIANTS
+
     columns, flat = metrics_table(rows)
     return environment.get_template("path.html.j2").render(
         path=camera_path.to_dict(), summary=summary, settings=settings, pictures=pictures, video=video,
-        columns=columns, rows=flat)
+        columns=columns, rows=flat, ssr_variants=[name for name, v in VARIANTS.items() if v.uses_ssr])
 
 
 def _json_default(value):
@@ -303,7 +341,8 @@ def write_path_files(out, camera_path, rows: list, summary: dict, settings: dict
     first = len(out.planned)
     frames = [f"frame-{i + 1:04d}" for i in range(len(camera_path))] if frames_written else []
     document = {"path": camera_path.to_dict(), "settings": settings, "summary": summary,
-                "motion_vectors": {"file": "frame-NNNN/motion.exr", "layers": ["motion.X", "motion.Y", "disoccluded.A"],
+                "motion_vectors": {"file": "frame-NNNN/gbuffer.exr", "layers": ["motion.X", "motion.Y",
+                                                                                  "disoccluded.A"],
                                    "sign": "current minus previous screen position", "units": "pixels, x right, "
                                    "y down"},
                 "frames": frames, "versions": versions()}

@@ -8,6 +8,10 @@ probe, not on the camera). Each frame is then a sensor of its own
 (:func:`ssrtruth.classes.classify`) and compared with the previous frame
 through exact motion vectors (:mod:`ssrtruth.temporal.motion`,
 :mod:`ssrtruth.temporal.metrics`). Only the previous frame is kept in memory.
+With ``accumulate`` (``--glossy stochastic`` only), frame ``t`` traces with
+the seed ``glossy_seed + t - 1`` and each method gets an accumulated variant,
+``<method>-accumulated`` (:mod:`ssrtruth.temporal.accumulate`), scored like
+the methods against every frame's truth.
 
 Publishing: every frame is written into a hidden staging folder inside the
 output directory as it is done; the path's own files (``path.json``,
@@ -214,7 +218,8 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
              fallback: str = "pccm", blend: str = "fade", blur: float = 0.0, cubemap_size: int = 256, probe=None,
              samples: int | None = None, output: str | os.PathLike = "ssrtruth-path",
              jump_pixels: float | None = None, video: bool = True, write_frames: bool = True, camera=None,
-             mirror_floor: bool = False, glossy_samples: int | None = None, progress: bool = True) -> PathResult:
+             mirror_floor: bool = False, glossy_samples: int | None = None, progress: bool = True,
+             accumulate=None) -> PathResult:
     """Render, trace and score every frame of a camera path; write the frames and the path's files
     (``ssrtruth path``).
 
@@ -247,6 +252,12 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
         Write each frame's EXRs (``bench path`` times without them).
     progress : bool
         A progress bar over the frames on stderr (tqdm, on terminals only).
+    accumulate : AccumulationParams, optional
+        Accumulate each method's stochastic trace over the frames
+        (:mod:`ssrtruth.temporal.accumulate`; needs ``params.glossy ==
+        "stochastic"``): frame ``t`` traces with the seed ``glossy_seed + t - 1``
+        and the rows, summary, files and page get a ``<method>-accumulated``
+        variant of every method. Default None: none.
 
     Returns
     -------
@@ -288,6 +299,14 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
     params = params or SSRParams()
     if not isinstance(params, SSRParams):
         raise InputError.for_parameter("params", params, "must be an SSRParams")
+    if accumulate is not None:
+        from .accumulate import AccumulationParams
+
+        if not isinstance(accumulate, AccumulationParams):
+            raise InputError.for_parameter("accumulate", accumulate, "must be an AccumulationParams")
+        if params.glossy != "stochastic":
+            raise InputError.for_parameter("accumulate", None, f"accumulates the stochastic glossy trace: give "
+                                                               f"glossy stochastic (not {params.glossy!r})")
     prepare_output_dir(output, create=False)
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
     memory.check_memory("run", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size,
@@ -315,8 +334,9 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
                 chosen, camera_path, base, staging, methods=methods, params=params, mirror=mirror, fallback=fallback,
                 blend=blend, blur=blur, cubemap_size=cubemap_size, probe=probe, options=options,
                 glossy_samples=glossy_samples, jump_pixels=jump_pixels, video=video, write_frames=write_frames,
-                progress=progress)
+                progress=progress, accumulate=accumulate)
             from . import files
+            from .accumulate import FRESH_FRAMES
             from .metrics import path_summary
 
             summary = path_summary(rows, distances_matter=camera_path.kind == "dolly")
@@ -324,7 +344,12 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
                         "methods": methods, "params": params.to_dict(),
                         "params_note": "max_distance and view_step: frame 1's (its far plane), for every frame",
                         "fallback": fallback, "blend": blend, "blur": blur, "cubemap_size": cubemap_size,
-                        "jump_pixels": jump_pixels, "glossy_samples": glossy_samples, "preview_exposure": exposure}
+                        "jump_pixels": jump_pixels, "glossy_samples": glossy_samples, "preview_exposure": exposure,
+                        "fresh_frames": FRESH_FRAMES,
+                        "accumulate": None if accumulate is None else accumulate.to_dict()}
+            if accumulate is not None:
+                settings["accumulate"]["seeds"] = "glossy_seed + frame - 1"
+
             frames_in = _FrameMove(staging, directory, count)
             try:
                 with OutputSet(directory, command="path", stale=list(PATH_FILES)) as out:
@@ -413,7 +438,8 @@ class _FrameMove:
 
 
 def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, params, mirror, fallback, blend, blur,
-            cubemap_size, probe, options, glossy_samples, jump_pixels, video, write_frames, progress):
+            cubemap_size, probe, options, glossy_samples, jump_pixels, video, write_frames, progress,
+            accumulate=None):
     """Render, trace, score and stage every frame (cameras: ``base``'s size, near and far with the path's
     poses); returns (rows, timer, exposure, the staged video file or None)."""
     from ..categories import truth_categories
@@ -424,6 +450,8 @@ def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, pa
     from ..outputs import ground_truth_metadata
     from ..ssr import trace
     from . import files
+    from .accumulate import accumulate as accumulate_frame
+    from .accumulate import accumulated_name, advance_age
     from .metrics import FrameState, MethodFrame, first_frame_metrics, frame_metrics
     from .motion import Motion, motion_vectors
 
@@ -435,6 +463,7 @@ def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, pa
     rows = []
     writer = files.VideoWriter(staging) if video else None
     previous, exposure = None, None
+    histories, age = {}, None  # accumulate: each method's History; every pixel's age
     frame_iter = range(len(camera_path))
     bar = None
     if progress:
@@ -460,12 +489,19 @@ def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, pa
                 gbuffer = add_layers(scene, gbuffer, back_depth=params.thickness_mode == "backface",
                                      second_layer=params.layers == 2, mirror=mirror, shading=options)
             start = timer.add("truth + G-buffer", start)
-            traces = {method: trace(gbuffer, method=method, params=params) for method in methods}
+            # Accumulation needs a new seed every frame (a fixed one repeats the same noise).
+            frame_params = params if accumulate is None else dataclasses.replace(
+                params, glossy_seed=(params.glossy_seed + index) & 0xFFFFFFFF)
+            # The renderer's own G-buffers, made just now: nothing for check_gbuffer to find.
+            traces = {method: trace(gbuffer, method=method, params=frame_params, checked=True) for method in methods}
             start = timer.add("trace", start)
+            motion = (Motion.none(*gbuffer.reflective.shape) if previous is None
+                      else motion_vectors(gbuffer, previous.gbuffer))
+            age = advance_age(age, None if previous is None else motion, gbuffer.valid)
             category = truth_categories(gbuffer, truth)
-            state = FrameState.of(gbuffer, truth, category)
+            state = FrameState.of(gbuffer, truth, category, age=age)
             layers = fallback_layers(gbuffer, cubemap)
-            resolved_all, alone = {}, None
+            resolved_all, alone, accumulated_traces = {}, None, {}
             for method, result in traces.items():
                 resolved = resolve_variants(gbuffer, result, cubemap, blend_mode=blend, blur=blur, fallbacks=layers,
                                             alone=alone)
@@ -475,14 +511,31 @@ def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, pa
                 hit_world = gbuffer.camera.view_to_world(result.hit_position.astype(np.float64))
                 hit_world[~result.hit] = 0.0
                 state.methods[method] = MethodFrame(outcome=classes.outcome, code=classes.code, hit=result.hit,
-                                                    hit_world=hit_world, composites=resolved.composite)
+                                                    hit_world=hit_world, composites=resolved.composite,
+                                                    reflections=resolved.reflection)
+                if accumulate is not None:
+                    # The same trace's colours over the frames; its hits and classes are the frame's own.
+                    began = time.perf_counter()
+                    name = accumulated_name(method)
+                    done = accumulate_frame(gbuffer, result, None if previous is None else motion,
+                                            histories.get(method), params=accumulate)
+                    histories[method] = done.history
+                    accumulated_traces[name] = done.trace
+                    mixed = resolve_variants(gbuffer, done.trace, cubemap, blend_mode=blend, blur=blur,
+                                             fallbacks=layers, alone=alone)
+                    resolved_all[name] = mixed
+                    state.methods[name] = MethodFrame(outcome=classes.outcome, code=classes.code, hit=result.hit,
+                                                      hit_world=hit_world, composites=mixed.composite,
+                                                      reflections=mixed.reflection, accumulated_of=method,
+                                                      accumulation=done)
+                    spent = time.perf_counter() - began
+                    timer.seconds["accumulate"] = timer.seconds.get("accumulate", 0.0) + spent
+                    start += spent  # its own stage, not the scoring's
             distance = None if not np.isfinite(distances[index]) else float(distances[index])
             frame_time = float(camera_path.times[index])
             if previous is None:
-                motion = Motion.none(*gbuffer.reflective.shape)
                 metrics = first_frame_metrics(state, frame=index + 1, time=frame_time, distance=distance)
             else:
-                motion = motion_vectors(gbuffer, previous.gbuffer)
                 metrics = frame_metrics(state, previous, motion, frame=index + 1, time=frame_time,
                                         distance=distance, jump_pixels=jump_pixels)
             rows.extend(metrics.values())
@@ -502,7 +555,9 @@ def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, pa
                 metadata["path"] = {"kind": camera_path.kind, "frame": index + 1, "frames": len(camera_path),
                                     "time": frame_time}
                 files.write_frame(staging / _frame_name(index), gbuffer, truth, motion, traces, resolved_all,
-                                  metadata=metadata, exposure=exposure, fallback=fallback)
+                                  metadata=metadata, exposure=exposure, fallback=fallback,
+                                  accumulated={name: (state.methods[name].accumulation, resolved_all[name])
+                                               for name in accumulated_traces})
                 if index == 0:
                     save_cubemap(staging / "cubemap.exr", cubemap, metadata=metadata, camera=gbuffer.camera,
                                  shape_names=gbuffer.shape_names)

@@ -26,7 +26,19 @@ worked example):
   more than ``jump_pixels`` while the truth's moved by at most that;
 - **correct share of visible**, per frame: correct pixels over pixels whose
   truth category is ``visible``; against the camera distance on a dolly path
-  it is the distance dependence (:func:`distance_dependence`).
+  it is the distance dependence (:func:`distance_dependence`);
+- **error** of each variant, per frame: the mean over the reflective pixels
+  and RGB of ``|R - T|``, ``R`` the variant's reflection layer and ``T`` the
+  truth's reference (:attr:`ssrtruth.buffers.Truth.reference`: the glossy
+  truth on rough pixels), linear radiance, as the report's reflection error;
+  the **fresh error** the same over the *fresh* reflective pixels, those whose
+  point came into view fewer than
+  :data:`~ssrtruth.temporal.accumulate.FRESH_FRAMES` frames ago
+  (:func:`~ssrtruth.temporal.accumulate.advance_age`): where an accumulated
+  variant lags (its history just started over) or ghosts;
+- for an **accumulated** variant (:mod:`ssrtruth.temporal.accumulate`): the
+  pixels whose history was reset (and of those, rejected by the depth test),
+  clamped, and the mean history length.
 
 Totals over a path weigh every frame by its compared pixels.
 Layer 2: arrays in, numbers out.
@@ -69,6 +81,12 @@ class MethodFrame:
     hit: np.ndarray
     hit_world: np.ndarray
     composites: dict
+    #: variant -> (H, W, 3) float32 reflection layer (the per-frame error; None: not measured)
+    reflections: dict | None = None
+    #: the per-frame method an accumulated variant accumulates (None: not accumulated)
+    accumulated_of: str | None = None
+    #: its :class:`ssrtruth.temporal.accumulate.Accumulated` (reset, depth_rejected, clamped, history)
+    accumulation: object | None = None
 
 
 @dataclass(eq=False)
@@ -80,12 +98,14 @@ class FrameState:
     category: np.ndarray  #: (H, W) uint8 truth categories
     truth_hit_world: np.ndarray  #: (H, W, 3) float64
     methods: dict = field(default_factory=dict)  #: method -> MethodFrame
+    #: (H, W) int32 frames since each pixel's point came into view (None: no fresh error)
+    age: np.ndarray | None = None
 
     @classmethod
-    def of(cls, gbuffer, truth, category) -> "FrameState":
+    def of(cls, gbuffer, truth, category, *, age=None) -> "FrameState":
         camera = gbuffer.camera
         return cls(gbuffer=gbuffer, truth=truth, category=category,
-                   truth_hit_world=camera.view_to_world(truth.hit_position.astype(np.float64)))
+                   truth_hit_world=camera.view_to_world(truth.hit_position.astype(np.float64)), age=age)
 
 
 @dataclass
@@ -96,7 +116,11 @@ class FrameMetrics:
     rates are shares of ``compared`` (None on frame 1, or
     with nothing to compare); ``temporal_error`` maps a variant to its
     motion-compensated temporal error (linear radiance, mean over channels),
-    ``truth_change`` is the truth composite's own mean absolute change.
+    ``truth_change`` is the truth composite's own mean absolute change;
+    ``error`` and ``fresh_error`` map a variant to its reflection error over
+    the reflective and the ``fresh`` pixels; the ``history_*`` counts,
+    ``clamped`` and ``mean_history`` describe an accumulated variant (None
+    for the others).
     """
 
     frame: int
@@ -126,13 +150,22 @@ class FrameMetrics:
     hit_jump_rate: float | None = None
     mean_ssr_jump: float | None = None
     mean_truth_jump: float | None = None
+    error: dict = field(default_factory=dict)
+    fresh: int = 0
+    fresh_error: dict = field(default_factory=dict)
+    accumulated_of: str | None = None
+    history_reset: int | None = None
+    history_depth_rejected: int | None = None
+    clamped: int | None = None
+    mean_history: float | None = None
 
     def to_row(self) -> dict:
-        """A flat dict: ``temporal_error`` spread into ``temporal_error_<variant>`` columns."""
+        """A flat dict: ``temporal_error``, ``error`` and ``fresh_error`` spread into ``<name>_<variant>``
+        columns."""
         row = asdict(self)
-        errors = row.pop("temporal_error")
-        for variant, value in errors.items():
-            row[f"temporal_error_{variant.replace('+', '_')}"] = value
+        for name in ("temporal_error", "error", "fresh_error"):
+            for variant, value in row.pop(name).items():
+                row[f"{name}_{variant.replace('+', '_')}"] = value
         return row
 
 
@@ -140,16 +173,50 @@ def _share(count: int, total: int) -> float | None:
     return count / total if total else None
 
 
+def _mean_error(reflection: np.ndarray, reference: np.ndarray, index: np.ndarray) -> float | None:
+    """Mean over the flat pixels ``index`` and RGB of ``|reflection - reference|`` (None without pixels)."""
+    if index.size == 0:
+        return None
+    mine = np.take(reflection.reshape(-1, 3), index, axis=0).astype(np.float64)
+    return float(np.abs(mine - reference).mean())
+
+
 def first_frame_metrics(state: FrameState, *, frame: int, time: float, distance: float | None) -> dict:
     """Per method: the single-frame figures (no previous frame)."""
+    from .accumulate import FRESH_FRAMES
+
     out = {}
     reflective = state.gbuffer.reflective
     visible = reflective & (state.category == Category.VISIBLE)
+    reflective_index = np.flatnonzero(reflective)
+    fresh_index = (np.flatnonzero(reflective & (state.age < FRESH_FRAMES)) if state.age is not None
+                   else np.zeros(0, np.int64))
+    reference = None
     for method, current in state.methods.items():
         correct = int(np.count_nonzero(reflective & (current.outcome == Outcome.CORRECT)))
-        out[method] = FrameMetrics(frame=frame, time=time, method=method, camera_distance=distance,
-                                   reflective=int(reflective.sum()), visible=int(visible.sum()), correct=correct,
-                                   correct_share_of_visible=_share(correct, int(visible.sum())))
+        metrics = FrameMetrics(frame=frame, time=time, method=method, camera_distance=distance,
+                               reflective=int(reflective.sum()), visible=int(visible.sum()), correct=correct,
+                               correct_share_of_visible=_share(correct, int(visible.sum())))
+        if current.reflections is not None:
+            if reference is None:  # the truth at the reflective pixels, once for every method
+                truth = np.asarray(state.truth.reference).reshape(-1, 3)
+                reference = np.take(truth, reflective_index, axis=0).astype(np.float64)
+                fresh_reference = np.take(truth, fresh_index, axis=0).astype(np.float64)
+            metrics.error = {variant: _mean_error(layer, reference, reflective_index)
+                             for variant, layer in current.reflections.items()}
+            if state.age is not None:
+                metrics.fresh = int(fresh_index.size)
+                metrics.fresh_error = {variant: _mean_error(layer, fresh_reference, fresh_index)
+                                       for variant, layer in current.reflections.items()}
+        metrics.accumulated_of = current.accumulated_of
+        accumulation = current.accumulation
+        if accumulation is not None:
+            metrics.history_reset = int(np.count_nonzero(accumulation.reset & reflective))
+            metrics.history_depth_rejected = int(np.count_nonzero(accumulation.depth_rejected & reflective))
+            metrics.clamped = int(np.count_nonzero(accumulation.clamped & reflective))
+            lengths = accumulation.history.length[reflective]
+            metrics.mean_history = float(lengths.mean()) if lengths.size else None
+        out[method] = metrics
     return out
 
 
@@ -308,5 +375,48 @@ def path_summary(rows: list, *, distances_matter: bool) -> dict:
         if distances_matter:
             entry["distance_dependence"] = distance_dependence([r.camera_distance for r in mine],
                                                                [r.correct_share_of_visible for r in mine])
+        entry["error"] = _weighted(mine, "error", "reflective")
+        entry["fresh"] = sum(r.fresh for r in mine)
+        entry["fresh_error"] = _weighted(mine, "fresh_error", "fresh")
+        of = next((r.accumulated_of for r in mine if r.accumulated_of is not None), None)
+        if of is not None:
+            reflective = sum(r.reflective for r in later)
+            entry["accumulated_of"] = of
+            entry["history_reset_rate"] = _share(sum(r.history_reset or 0 for r in later), reflective)
+            entry["depth_rejected_rate"] = _share(sum(r.history_depth_rejected or 0 for r in later), reflective)
+            entry["clamped_rate"] = _share(sum(r.clamped or 0 for r in later), reflective)
+            weighted = [(r.mean_history, r.reflective) for r in mine if r.mean_history is not None]
+            total = sum(w for _, w in weighted)
+            entry["mean_history"] = sum(v * w for v, w in weighted) / total if total else None
         summary[method] = entry
+    # An accumulated variant against the per-frame trace it accumulates: error ratio and the lag (fresh pixels).
+    for entry in summary.values():
+        base = summary.get(entry.get("accumulated_of"))
+        if base is None:
+            continue
+        entry["error_ratio"] = {variant: _ratio(value, base["error"].get(variant))
+                                for variant, value in entry["error"].items()}
+        entry["fresh_error_excess"] = {variant: _difference(value, base["fresh_error"].get(variant))
+                                       for variant, value in entry["fresh_error"].items()}
+        entry["temporal_error_ratio"] = {variant: _ratio(value, base["temporal_error"].get(variant))
+                                         for variant, value in entry["temporal_error"].items()}
     return summary
+
+
+def _weighted(rows: list, name: str, pixels: str) -> dict:
+    """Variant -> the frames' ``name`` dicts averaged with the weights ``pixels`` (a count field)."""
+    out = {}
+    for variant in dict.fromkeys(v for r in rows for v in getattr(r, name)):
+        weighted = [(getattr(r, name)[variant], getattr(r, pixels)) for r in rows
+                    if getattr(r, name).get(variant) is not None]
+        total = sum(w for _, w in weighted)
+        out[variant] = sum(v * w for v, w in weighted) / total if total else None
+    return out
+
+
+def _ratio(value, base):
+    return None if value is None or not base else value / base
+
+
+def _difference(value, base):
+    return None if value is None or base is None else value - base
