@@ -13,7 +13,7 @@ themselves.
 
 The motion layers are an optional group of :class:`ssrtruth.buffers.GBuffer`
 (``MOTION_LAYERS``): G-buffers without them (``render``, ``raster``) load as
-before, and ``trace``/``compare`` read a frame folder as a render directory.
+before.
 """
 
 from __future__ import annotations
