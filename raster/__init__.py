@@ -4,7 +4,10 @@ A headless OpenGL 4.3+ context (EGL: Mesa's llvmpipe on the CPU, the GPU where
 there is one) renders a rasterized G-buffer of a loaded scene, runs the
 ``screen`` and ``view`` SSR marches of :mod:`ssrtruth.ssr_params` as fragment
 passes, and composites them with the ground truth's cubemap as a
-``samplerCube`` fallback. GLSL sources are package data
+``samplerCube`` fallback. With ``SSRParams.thickness_mode="backface"`` or
+``layers=2`` the G-buffer pass also renders the back-face depth (a pass with
+front faces culled) and the second layer (a depth peel), which the marches
+read as the Dr.Jit kernels read ``GBuffer``'s layers. GLSL sources are package data
 (``raster/shaders/*.glsl``), loaded by name and cached per context.
 
 Conventions: GL's bottom-up rows are flipped when data enters or leaves a

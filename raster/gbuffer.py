@@ -16,11 +16,20 @@ from ssrtruth.gt.drawables import RasterScene, environment_faces
 from .shadows import TILE_SIZE, ShadowAtlas
 from .textures import DEPTH_BITS, GBufferTextures, depth_texture, read_image
 
-__all__ = ["GBufferPass", "read_gbuffer"]
+__all__ = ["GBufferPass", "read_gbuffer", "read_layers", "peel_epsilon", "PEEL_EPSILON_QUANTA"]
 
 #: Resolution of the environment cubemap the background is drawn from.
 ENVIRONMENT_SIZE = 128
 MAX_LIGHTS = 32
+#: The depth layers' peel drops fragments within this many quanta of the depth buffer (2^-bits window depth;
+#: 2^-24 for 32-bit float, its spacing near 1) behind layer 1: the same triangle drawn again lands within one
+#: quantum of the stored value (rounding), and the passes' vertex stages are separate programs.
+PEEL_EPSILON_QUANTA = 4
+
+
+def peel_epsilon(depth_bits: int) -> float:
+    """The window-depth margin of the depth peel (:data:`PEEL_EPSILON_QUANTA` quanta of ``depth_bits``)."""
+    return PEEL_EPSILON_QUANTA * 2.0 ** -min(int(depth_bits), 24)
 
 
 @dataclass(eq=False)
@@ -30,6 +39,8 @@ class _Geometry:
     texture: object | None
     item: object
     depth_only: object
+    peel: object | None = None        # the second layer's pass (made on first use)
+    back_face: object | None = None   # the back-face depth pass (made on first use)
 
 
 @dataclass(eq=False)
@@ -105,11 +116,21 @@ class GBufferPass:
             self._targets[size] = targets
         return targets
 
-    def render(self, camera: Camera, *, timer=None) -> GBufferTextures:
+    def render(self, camera: Camera, *, timer=None, back_depth: bool = False,
+               second_layer: bool = False) -> GBufferTextures:
         """Render the G-buffer of ``camera``; the textures are reused by the next call of the same size.
 
         ``timer`` (a :class:`~ssrtruth.raster.context.PassTimer`) records
-        ``gbuffer`` (background and geometry) and ``resolve``.
+        ``gbuffer`` (background and geometry) and ``resolve``; with the depth
+        layers also ``back-depth``, ``layer2`` and ``resolve-layers``.
+
+        ``back_depth``: a back-face depth pass (front faces culled, depth test
+        LESS) keeping the nearest back face behind layer 1 (a depth peel,
+        :func:`peel_epsilon`), linearised into ``GBufferTextures.back_depth``
+        (+inf where none), as ``ssrtruth.gt.layers`` finds it along the pixel
+        ray. ``second_layer``: a second geometry pass (back faces culled) peeled
+        the same way, shaded as layer 1: the nearest front face behind it
+        (``second_depth``, +inf where none; ``second_color``, ``second_normal``).
         """
         import moderngl
 
@@ -144,6 +165,7 @@ class GBufferPass:
                     geometry.texture.use(1)
                 geometry.vao.render(moderngl.TRIANGLES)
             ctx.disable(moderngl.DEPTH_TEST)
+        layers = self._render_layers(camera, targets, timer, back_depth, second_layer)
         with timer.measure("resolve") if timer else nullcontext():
             set_uniforms(self.resolve, depth_buffer=0, albedo=1, size=camera.size,
                       tan_half_fov_y=camera.tan_half_fov_y, aspect=camera.aspect, near=camera.near, far=camera.far)
@@ -156,11 +178,139 @@ class GBufferPass:
                                    material=material, linear_depth=targets["linear_depth"], depth=targets["depth"])
         textures.albedo = albedo
         textures.shape_id = shape
+        if layers:
+            with timer.measure("resolve-layers") if timer else nullcontext():
+                self._resolve_layers(camera, layers, textures)
+            check_errors(ctx, "the depth layers' passes")
         return textures
 
-    def _set_shadows(self, camera: Camera) -> None:
+    # ------------------------------------------------------------ depth layers
+    def _layer_targets(self, size, back_depth: bool, second_layer: bool) -> dict:
+        """The layers' depth buffers, the peel's colour targets and the linear depths (per size, on first use)."""
+        ctx = self.ctx
+        targets = self._targets[size]
+        if back_depth and "back" not in targets:
+            depth = depth_texture(ctx, size, bits=self.depth_bits)
+            linear = ctx.texture(size, 1, dtype="f4")
+            targets["back"] = {"depth": depth, "linear": linear, "framebuffer": ctx.framebuffer(depth_attachment=depth),
+                               "resolve": ctx.framebuffer(color_attachments=[linear])}
+        if second_layer and "second" not in targets:
+            color = [ctx.texture(size, 4, dtype="f4") for _ in range(4)] + [ctx.texture(size, 1, dtype="i4")]
+            depth = depth_texture(ctx, size, bits=self.depth_bits)
+            linear = ctx.texture(size, 1, dtype="f4")
+            targets["second"] = {"color": color, "depth": depth, "linear": linear,
+                                 "framebuffer": ctx.framebuffer(color_attachments=color, depth_attachment=depth),
+                                 "resolve": ctx.framebuffer(color_attachments=[linear])}
+        if back_depth and second_layer and "both" not in targets:  # one resolve pass writes both
+            targets["both"] = ctx.framebuffer(color_attachments=[targets["back"]["linear"],
+                                                                 targets["second"]["linear"]])
+        return targets
+
+    def _layer_program(self, kind: str):
+        """``"peel"``: the G-buffer shading with the peel's discard; ``"back"``: depth only with it. Their
+        vertex arrays are made with them (the compiler may drop attributes the depth-only pass does not read)."""
+        ctx = self.ctx
+        if kind == "peel":
+            prog = program(ctx, "gbuffer_vertex", "gbuffer_fragment", defines={"GBUFFER_PEEL": 1})
+        else:
+            prog = program(ctx, "gbuffer_vertex", "layer_depth_fragment")
+        attribute = "peel" if kind == "peel" else "back_face"
+        for geometry in self._geometry:
+            if getattr(geometry, attribute) is None:
+                setattr(geometry, attribute, ctx.vertex_array(
+                    prog, [(geometry.vbo, "3f 3f 2f", "in_position", "in_normal", "in_uv")], skip_errors=True))
+        return prog
+
+    def _render_layers(self, camera: Camera, targets, timer, back_depth: bool, second_layer: bool) -> dict:
+        """The back-face depth pass and the second layer's pass, after layer 1 (they read its depth)."""
+        import moderngl
+
+        if not (back_depth or second_layer):
+            return {}
+        ctx = self.ctx
+        layers = self._layer_targets(camera.size, back_depth, second_layer)
+        first_depth, epsilon = targets["depth"], peel_epsilon(self.depth_bits)
+        view, projection = camera.view_matrix, camera.projection_matrix
+        out = {}
+        if back_depth:
+            with timer.measure("back-depth") if timer else nullcontext():
+                prog = self._layer_program("back")
+                back = layers["back"]
+                back["framebuffer"].use()
+                ctx.viewport = (0, 0, *camera.size)
+                back["framebuffer"].clear(depth=1.0)
+                ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+                ctx.depth_func = "<"
+                ctx.cull_face = "front"
+                set_uniforms(prog, view_matrix=view, projection_matrix=projection, peel_epsilon=epsilon)
+                prog["first_depth"].value = 3
+                first_depth.use(3)
+                for geometry in self._geometry:
+                    geometry.back_face.render(moderngl.TRIANGLES)
+                ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+                ctx.cull_face = "back"  # GL's default, for whatever enables culling next
+            out["back"] = back
+        if second_layer:
+            with timer.measure("layer2") if timer else nullcontext():
+                prog = self._layer_program("peel")
+                second = layers["second"]
+                second["framebuffer"].use()
+                ctx.viewport = (0, 0, *camera.size)
+                second["framebuffer"].clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+                ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+                ctx.depth_func = "<"
+                ctx.cull_face = "back"
+                self._set_lights(camera, prog)
+                self._set_shadows(camera, prog)
+                set_uniforms(prog, view_matrix=view, projection_matrix=projection, peel_epsilon=epsilon)
+                prog["first_depth"].value = 3
+                first_depth.use(3)
+                for geometry in self._geometry:
+                    item = geometry.item
+                    set_uniforms(prog, base_color=item.base_color, has_texture=geometry.texture is not None,
+                                 emission=item.emission, twosided=item.twosided, reflective=item.reflective,
+                                 roughness=item.roughness, r0=item.r0, shape_id=item.shape_index, base_texture=1)
+                    if geometry.texture is not None:
+                        geometry.texture.use(1)
+                    geometry.peel.render(moderngl.TRIANGLES)
+                ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+            out["second"] = second
+        check_errors(ctx, "the depth layers' geometry passes")
+        return out
+
+    def _resolve_layers(self, camera: Camera, layers: dict, textures: GBufferTextures) -> None:
+        """Linear depth of each layer (+inf where none) into ``textures``."""
+        back, second = layers.get("back"), layers.get("second")
+        defines = {}
+        if back is not None:
+            defines["LAYERS_BACK"] = 1
+        if second is not None:
+            defines.update(LAYERS_SECOND=1, SECOND_LOCATION=1 if back is not None else 0)
+        prog = program(self.ctx, "fullscreen_vertex", "layers_resolve_fragment", defines=defines)
+        set_uniforms(prog, near=camera.near, far=camera.far)
+        bindings = []
+        if back is not None:
+            bindings.append(("back_buffer", back["depth"]))
+        if second is not None:
+            bindings += [("second_buffer", second["depth"]), ("second_albedo", second["color"][3])]
+        for unit, (name, texture) in enumerate(bindings):
+            texture.use(unit)
+            prog[name].value = unit
+        if back is not None and second is not None:
+            framebuffer = self._targets[camera.size]["both"]
+        else:
+            framebuffer = (back or second)["resolve"]
+        fullscreen_pass(self.ctx, prog, framebuffer)
+        if back is not None:
+            textures.back_depth = back["linear"]
+        if second is not None:
+            color, normal = second["color"][0], second["color"][1]
+            textures.second_depth, textures.second_color, textures.second_normal = second["linear"], color, normal
+
+    def _set_shadows(self, camera: Camera, prog=None) -> None:
+        prog = self.program if prog is None else prog
         atlas = self.shadow_atlas
-        set_uniforms(self.program, shadows=atlas is not None, view_to_world=camera.camera_to_world[:3, :3],
+        set_uniforms(prog, shadows=atlas is not None, view_to_world=camera.camera_to_world[:3, :3],
                      shadow_atlas=2)
         if atlas is None:
             return
@@ -171,14 +321,15 @@ class GBufferPass:
         texel[:count] = atlas.texel
         world = np.zeros((MAX_LIGHTS, 3))
         world[:count] = [light.position for light in self.scene.lights]
-        set_uniforms(self.program, shadow_columns=atlas.columns, shadow_tile_size=float(TILE_SIZE),
+        set_uniforms(prog, shadow_columns=atlas.columns, shadow_tile_size=float(TILE_SIZE),
                      light_texel=texel, light_world_position=world)
-        if "light_first_tile" in self.program:
-            self.program["light_first_tile"].write(first.tobytes())
+        if "light_first_tile" in prog:
+            prog["light_first_tile"].write(first.tobytes())
         atlas.texture.use(2)
         atlas.tiles.bind_to_storage_buffer(0)
 
-    def _set_lights(self, camera: Camera) -> None:
+    def _set_lights(self, camera: Camera, prog=None) -> None:
+        prog = self.program if prog is None else prog
         kinds = {"point": 0.0, "spot": 1.0, "directional": 2.0}
         count = len(self.scene.lights)
         position = np.zeros((MAX_LIGHTS, 4))
@@ -193,19 +344,30 @@ class GBufferPass:
             intensity[i, :3] = light.intensity
             intensity[i, 3] = light.cutoff
             beam[i] = light.beam
-        set_uniforms(self.program, light_count=count, light_position=position, light_direction=direction,
+        set_uniforms(prog, light_count=count, light_position=position, light_direction=direction,
                   light_intensity=intensity, light_beam=beam)
 
     def release(self) -> None:
         if self.shadow_atlas is not None:
             self.shadow_atlas.release()
         for geometry in self._geometry:
+            for layer_vao in (geometry.peel, geometry.back_face):
+                if layer_vao is not None:
+                    layer_vao.release()
             geometry.depth_only.release()
             geometry.vao.release()
             geometry.vbo.release()
             if geometry.texture is not None:
                 geometry.texture.release()
         for targets in self._targets.values():
+            if "both" in targets:
+                release_framebuffers(self.ctx, targets["both"])
+            for key in ("back", "second"):
+                if key in targets:
+                    layer = targets[key]
+                    release_framebuffers(self.ctx, layer["framebuffer"], layer["resolve"])
+                    for texture in (layer["depth"], layer["linear"], *layer.get("color", ())):
+                        texture.release()
             release_framebuffers(self.ctx, targets["geometry"], targets["resolve"])
             for key in ("depth", "position", "linear_depth"):
                 targets[key].release()
@@ -229,4 +391,25 @@ def read_gbuffer(textures: GBufferTextures, shape_names) -> GBuffer:
                    linear_depth=read_image(textures.linear_depth), albedo=albedo[..., :3],
                    reflective=(normal[..., 3] > 0.5) & valid, roughness=material[..., 3], r0=material[..., :3],
                    shape_id=read_image(textures.shape_id, dtype=np.int32), valid=valid,
-                   shape_names=tuple(shape_names))
+                   shape_names=tuple(shape_names), **read_layers(textures, valid))
+
+
+def read_layers(textures: GBufferTextures, valid: np.ndarray) -> dict:
+    """The depth layers ``textures`` hold as :class:`GBuffer` fields (``back_depth``; ``second_depth``,
+    ``second_normal``, ``second_color``, ``second_valid``), none on pixels that are not ``valid``; ``{}``
+    without layers."""
+    fields = {}
+    inf = np.float32(np.inf)
+    if textures.back_depth is not None:
+        fields["back_depth"] = np.where(valid, read_image(textures.back_depth), inf).astype(np.float32)
+    if textures.second_depth is not None:
+        second = read_image(textures.second_depth)
+        found = valid & np.isfinite(second)
+        mask = found[..., None]
+        fields.update(second_depth=np.where(found, second, inf).astype(np.float32),
+                      second_normal=np.where(mask, read_image(textures.second_normal, components=3), 0.0)
+                      .astype(np.float32),
+                      second_color=np.where(mask, read_image(textures.second_color, components=3), 0.0)
+                      .astype(np.float32),
+                      second_valid=found)
+    return fields

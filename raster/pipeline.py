@@ -31,7 +31,10 @@ class RasterResult:
         ``hiz``), ``ssr-<method>`` (the march; with a glossy mode all its passes:
         the normal mask, for ``mip`` the colour pyramid and the fetch, for
         ``stochastic`` the K sample, march and accumulation passes and the
-        resolve; a user shader's own pass alone), ``composite-<method>``.
+        resolve; a user shader's own pass alone), ``composite-<method>``; with
+        the depth layers (``params.thickness_mode="backface"`` or
+        ``layers=2``) ``back-depth`` (the back-face depth pass), ``layer2``
+        (the second layer's depth peel) and ``resolve-layers``.
     renderer : str
         The GL renderer string (``llvmpipe ...`` or the GPU).
     clock : str
@@ -66,8 +69,10 @@ def summarize_timings(timings: dict, methods: Sequence[str]) -> dict:
                      "frames": len(values)} for name, values in timings.items()}
     frame = {}
     for method in methods:
-        # pyramid-<method>: the min-depth pyramid pass of methods that read one (hiz), timed apart
-        parts = ["gbuffer", "resolve", f"pyramid-{method}", f"ssr-{method}", f"composite-{method}"]
+        # pyramid-<method>: the min-depth pyramid pass of methods that read one (hiz), timed apart;
+        # back-depth, layer2, resolve-layers: the depth layers' passes (thickness_mode, layers), once a frame
+        parts = ["gbuffer", "back-depth", "layer2", "resolve", "resolve-layers", f"pyramid-{method}",
+                 f"ssr-{method}", f"composite-{method}"]
         total = sum(passes[p]["median_ms"] for p in parts if p in passes)
         frame[method] = {"frame_ms": total, "fps": 1000.0 / total if total > 0 else float("inf")}
     return {"passes": passes, "frames": frame}
@@ -93,6 +98,9 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
         Shared by every method and shader (defaults as the Dr.Jit kernels); its
         glossy mode (``glossy``) applies to the methods
         (:func:`ssrtruth.raster.ssr.glossy_pass`), not to user shaders.
+        ``thickness_mode="backface"`` or ``layers=2`` render the G-buffer's
+        back-face depth, ``layers=2`` also its second layer (as ``run`` renders
+        them from Mitsuba), read back into ``RasterResult.gbuffer``.
     depth_bits : {16, 24, 32}
     frames : int
         Frames rendered and timed (the last one is read back).
@@ -147,6 +155,9 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
         camera = gt.camera_for(loaded, view, size)
         params = params or SSRParams()
         levels = params.resolved(camera).hiz_levels  # once, not per frame and method
+        # The depth layers the options read (the rule of `run`: back-face depth for either, the peel for 2).
+        back_depth = params.thickness_mode == "backface" or params.layers == 2
+        second_layer = params.layers == 2
         drawn = raster_scene(loaded, mirror=mirror)
         if cubemap is None:
             cubemap = gt.render_cubemap(loaded, resolution=cubemap_size, mirror=mirror)
@@ -158,7 +169,8 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
             # One untimed frame compiles every program and allocates every target.
             for frame in range(frames + 1):
                 record = timer if frame > 0 else None
-                textures = gbuffer_pass.render(camera, timer=record)
+                textures = gbuffer_pass.render(camera, timer=record, back_depth=back_depth,
+                                               second_layer=second_layer)
                 outputs = {}
                 for method in methods:
                     pyramid = None

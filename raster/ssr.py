@@ -7,6 +7,11 @@ positions, state machine and outputs, in float32 as Dr.Jit computes them. The
 method and the depth mode are compile-time variants; every numeric parameter
 is a uniform, so new parameter values reuse the compiled program.
 
+``thickness_mode="backface"`` and ``layers=2`` are compile-time variants too
+(``SSR_THICKNESS_BACKFACE``, ``SSR_LAYERS_2``; the "depth layers" part of
+``ssr_common.glsl``), reading ``GBufferTextures.back_depth`` and the second
+layer; without them the programs are today's.
+
 The glossy modes (``SSRParams.glossy``: ``blur``, ``mip``, ``stochastic``, and
 the roughness cut-off) are passes around the same marches (:func:`glossy_pass`,
 which :func:`ssr_pass` runs for them), the twins of :mod:`ssrtruth.glossy_ssr`.
@@ -38,6 +43,7 @@ from .programs import fullscreen_pass, program
 from .textures import GBufferTextures, read_image
 
 __all__ = ["SSRTextures", "fused_fma", "read_trace", "ssr_pass", "glossy_pass", "read_lobe_sample", "trace",
+           "check_layer_textures",
            "USER_OUTPUTS", "USER_UNIFORMS",
            "UserShader", "load_user_shader", "compile_user_shader", "user_ssr_pass", "check_user_trace"]
 
@@ -138,6 +144,11 @@ def _defines(ctx, method: Method, params: SSRParams) -> dict:
     defines.update({f"END_REASON_{reason.name}": int(reason) for reason in EndReason})
     if params.depth == "ndc":
         defines["SSR_DEPTH_NDC"] = 1
+    # thickness_mode and layers (ssr_common.glsl, "depth layers"); the defaults compile today's passes
+    if params.thickness_mode == "backface":
+        defines["SSR_THICKNESS_BACKFACE"] = 1
+    if params.layers == 2:
+        defines["SSR_LAYERS_2"] = 1
     if not fused_fma(ctx):
         defines["SSR_EXACT_FMA"] = 1
     return defines
@@ -250,6 +261,7 @@ def ssr_pass(ctx, textures: GBufferTextures, *, method: str = "screen", params: 
     entry = _glsl_method(method)
     camera = textures.camera
     params = (params or SSRParams()).resolved(camera)
+    check_layer_textures(textures, params)  # before any pass
     if params.glossy != "none":
         return glossy_pass(ctx, textures, method=method, params=params, reuse=reuse, pyramid=pyramid)
     return _march(ctx, textures, entry, params, reuse=reuse, pyramid=pyramid)
@@ -269,7 +281,7 @@ def _march(ctx, textures: GBufferTextures, entry: Method, params: SSRParams, *, 
     depth = textures.linear_depth if params.depth == "linear" else textures.depth
     normal = textures.normal if normal is None else normal
     bindings = (("position_texture", textures.position), ("normal_texture", normal),
-                ("depth_texture", depth), ("color_texture", textures.color))
+                ("depth_texture", depth), ("color_texture", textures.color)) + _layer_bindings(textures, params)
     # hiz (FidelityFX SSSR, Uludag 2014): the min-depth pyramid pass, then the march
     from .pyramid import pyramid_pass, uses_pyramid
 
@@ -290,6 +302,30 @@ def _march(ctx, textures: GBufferTextures, entry: Method, params: SSRParams, *, 
     check_errors(ctx, f"the SSR pass ({method})")
     return SSRTextures(camera=camera, method=method, params=params, result=result, hit_position=hit_position,
                        steps=steps, color=color, framebuffer=framebuffer, _cache=cache, _cache_key=key)
+
+
+def check_layer_textures(textures: GBufferTextures, params: SSRParams) -> None:
+    """:class:`InputError` naming the parameter where ``params`` asks for a depth layer ``textures`` lack
+    (``thickness_mode="backface"``: ``back_depth``; ``layers=2``: the second layer), as
+    :func:`ssrtruth.kernels.check_layers` for the Dr.Jit kernels."""
+    if params.thickness_mode == "backface" and textures.back_depth is None:
+        raise InputError.for_parameter("thickness_mode", "backface", "needs a G-buffer with a back-face depth "
+                                       "layer (back_depth; the raster pipeline renders it for this option)")
+    if params.layers == 2 and textures.second_depth is None:
+        raise InputError.for_parameter("layers", 2, "needs a G-buffer with a second depth layer (layer2_*; "
+                                       "the raster pipeline renders it for this option)")
+
+
+def _layer_bindings(textures: GBufferTextures, params: SSRParams) -> tuple:
+    """The samplers of ``thickness_mode`` and ``layers`` (none with the defaults)."""
+    check_layer_textures(textures, params)
+    bindings = ()
+    if params.thickness_mode == "backface":
+        bindings += (("back_depth_texture", textures.back_depth),)
+    if params.layers == 2:
+        bindings += (("second_depth_texture", textures.second_depth), ("second_color_texture",
+                                                                        textures.second_color))
+    return bindings
 
 
 # ------------------------------------------------------------ glossy modes

@@ -143,6 +143,18 @@ class GBufferTextures:
     depth : texture
         Window depth in [0, 1]: an R32F copy, or the depth attachment itself
         (16, 24 or 32-bit float) for rasterized G-buffers.
+    back_depth : R32F, optional
+        Linear depth of the nearest back face behind the visible surface
+        (``GBuffer.back_depth``), +inf where there is none. None: not rendered.
+    second_depth : R32F, optional
+        Linear depth of the second layer (``GBuffer.second_depth``), +inf where
+        the pixel has none; with ``second_color`` and ``second_normal``.
+    second_color : RGBA32F, optional
+        rgb: the second layer's colour (the same shading as ``color``).
+    second_normal : RGBA32F, optional
+        xyz: its view-space unit normal, towards the camera (w: not read). A
+        pixel has a second layer (``GBuffer.second_valid``) where
+        ``second_depth`` is finite.
     """
 
     camera: Camera
@@ -152,16 +164,33 @@ class GBufferTextures:
     material: object
     linear_depth: object
     depth: object
+    # depth layers (thickness_mode="backface", layers=2)
+    back_depth: object | None = None
+    second_depth: object | None = None
+    second_color: object | None = None
+    second_normal: object | None = None
 
     def release(self) -> None:
-        for texture in (self.color, self.position, self.normal, self.material, self.linear_depth, self.depth):
-            texture.release()
+        for texture in (self.color, self.position, self.normal, self.material, self.linear_depth, self.depth,
+                        self.back_depth, self.second_depth, self.second_color, self.second_normal):
+            if texture is not None:
+                texture.release()
 
 
 def upload_gbuffer(ctx, gbuffer: GBuffer) -> GBufferTextures:
-    """Upload a (Mitsuba or any other) :class:`GBuffer` in the raster layout."""
+    """Upload a (Mitsuba or any other) :class:`GBuffer` in the raster layout, its depth layers included
+    where it has them (``back_depth``; the second layer, +inf depth where ``second_valid`` is False)."""
     valid = gbuffer.valid.astype(np.float32)[..., None]
     reflective = gbuffer.reflective.astype(np.float32)[..., None]
+    layers = {}
+    if gbuffer.back_depth is not None:
+        layers["back_depth"] = upload_image(ctx, gbuffer.back_depth.astype(np.float32))
+    if gbuffer.second_depth is not None:
+        second = gbuffer.second_valid
+        layers.update(
+            second_depth=upload_image(ctx, np.where(second, gbuffer.second_depth, np.inf).astype(np.float32)),
+            second_color=upload_image(ctx, gbuffer.second_color),
+            second_normal=upload_image(ctx, gbuffer.second_normal))
     return GBufferTextures(
         camera=gbuffer.camera,
         color=upload_image(ctx, gbuffer.color),
@@ -170,4 +199,5 @@ def upload_gbuffer(ctx, gbuffer: GBuffer) -> GBufferTextures:
         material=upload_image(ctx, np.concatenate([gbuffer.r0, gbuffer.roughness[..., None]], axis=-1)),
         linear_depth=upload_image(ctx, gbuffer.linear_depth),
         depth=upload_image(ctx, gbuffer.depth),
+        **layers,
     )

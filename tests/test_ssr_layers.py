@@ -266,9 +266,10 @@ def test_missing_layers_are_refused(render_cache, method):
 
 
 @pytest.mark.mitsuba
+@pytest.mark.gl
 def test_cli_renders_traces_and_refuses_missing_layers(tmp_path, capsys, gt):
     """render --layers 2 writes the layers; trace uses them; a render without them is refused (exit 2, one line,
-    nothing written), as is run --gbuffer raster with them."""
+    nothing written); run --gbuffer raster renders the rasterizer's own layers."""
     from ssrtruth.cli import main
     from ssrtruth.exr import read_exr
 
@@ -294,9 +295,11 @@ def test_cli_renders_traces_and_refuses_missing_layers(tmp_path, capsys, gt):
     assert sorted(p.name for p in plain_dir.iterdir()) == before
     run_dir = tmp_path / "run"
     run_dir.mkdir()
-    assert main(["run", "table-room", "--size", size, "--gbuffer", "raster", "--layers", "2", "-o", str(run_dir)]) == 2
-    assert "--layers 2: needs the Mitsuba G-buffer's depth layers" in capsys.readouterr().err
-    assert not any(run_dir.iterdir())
+    # The rasterizer renders its own layers (back-face pass, depth peel) for run --gbuffer raster.
+    assert main(["run", "table-room", "--size", size, "--gbuffer", "raster", "--layers", "2", "--fast", "-q",
+                 "-o", str(run_dir)]) == 0
+    channels, _ = read_exr(run_dir / "gbuffer.exr")
+    assert {"back_depth.Z", "layer2_depth.Z"} <= set(channels)
 
 
 @pytest.mark.mitsuba

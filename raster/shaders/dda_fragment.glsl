@@ -7,6 +7,8 @@
 // Compile-time variants (program(..., defines=...)):
 //   SSR_METHOD_DDA      the march (the registry's define; required)
 //   SSR_DEPTH_NDC       compare window depth (default: linear)
+//   SSR_THICKNESS_BACKFACE, SSR_LAYERS_2
+//                       thickness_mode "backface", layers 2 (ssr_common.glsl)
 //   SSR_EXACT_FMA       the driver's fma() is not fused (llvmpipe): emulate it
 //                       in double precision (ssr_common.glsl)
 // Every numeric parameter is a uniform, so new values do not recompile.
@@ -107,6 +109,7 @@ void main() {
     bool hit = false;
     float u_hit = 0.0;
     int reason = END_REASON_HIT;
+    bool on_second = false;  // the hit is on layer 2 (SSR_LAYERS_2)
     precise float first_u = fused(1.0 + offset, stride, phase);
     precise float first_low = first_u - half_stride;
     float z_prev = ray_depth(first_low);
@@ -133,9 +136,20 @@ void main() {
             front = true;
             continue;  // in front
         }
-        precise float far_side = scene + thickness;
+        precise float far_side = scene + thickness_given(texel_at(p), scene);  // the sample's own pixel
         if (lo > far_side) {
             front = false;
+#ifdef SSR_LAYERS_2
+            // Behind layer 1: does the step's depth range meet layer 2's slab? (no refinement)
+            float second = compared_depth(texelFetch(second_depth_texture, texel_at(p), 0).r);
+            precise float second_far = second + thickness;
+            if (!(hi < second) && !(lo > second_far)) {
+                u_hit = u;
+                on_second = true;
+                hit = true;
+                break;
+            }
+#endif
             continue;  // behind the surface
         }
         // The ray's depth range meets the pixel's slab: a hit.
@@ -169,4 +183,9 @@ void main() {
     }
     vec2 point = point_at(u_hit);
     write_hit(k, b, point, position_at(u_hit), pixel_of(point));
+#ifdef SSR_LAYERS_2
+    if (on_second) {
+        write_second_color(pixel_of(point));
+    }
+#endif
 }

@@ -61,6 +61,13 @@ float visibility(int i, vec3 n_world) {
     return texture(shadow_atlas, vec3(atlas, ndc.z * 0.5 + 0.5));
 }
 
+#ifdef GBUFFER_PEEL
+// The second layer's pass (ssrtruth.raster.gbuffer, back faces culled): a depth peel keeping only what lies
+// behind layer 1's depth by more than peel_epsilon (window depth: a few quanta of the depth buffer).
+uniform sampler2D first_depth;
+uniform float peel_epsilon;
+#endif
+
 layout(location = 0) out vec4 out_color;
 layout(location = 1) out vec4 out_normal;    // xyz: view normal towards the camera; w: reflective
 layout(location = 2) out vec4 out_material;  // rgb: R0; a: roughness
@@ -68,6 +75,11 @@ layout(location = 3) out vec4 out_albedo;    // rgb: diffuse reflectance; a: val
 layout(location = 4) out int out_shape;
 
 void main() {
+#ifdef GBUFFER_PEEL
+    if (gl_FragCoord.z <= texelFetch(first_depth, ivec2(gl_FragCoord.xy), 0).r + peel_epsilon) {
+        discard;  // layer 1 itself, or in front of it
+    }
+#endif
     // gl_FrontFacing: Mitsuba's geometric normal (corner winding) faces the camera.
     vec3 n = normalize(view_normal) * (gl_FrontFacing ? 1.0 : -1.0);
     vec3 albedo = has_texture ? texture(base_texture, uv).rgb : base_color;

@@ -8,6 +8,8 @@
 // Compile-time variants (program(..., defines=...)):
 //   SSR_METHOD_HIZ     this march (the registry's define)
 //   SSR_DEPTH_NDC      the thickness test at mip 0 compares window depth
+//   SSR_THICKNESS_BACKFACE, SSR_LAYERS_2
+//                      thickness_mode "backface", layers 2 (ssr_common.glsl)
 //   SSR_EXACT_FMA      the driver's fma() is not fused: emulate it in double
 // Every numeric parameter is a uniform, so new values do not recompile.
 //
@@ -113,6 +115,7 @@ void main() {
     bool front = true;
     bool hit = false;
     int reason = END_REASON_BUDGET;
+    bool on_second = false;  // the hit is on layer 2 (SSR_LAYERS_2)
     while (true) {
         k += 1;
         precise vec3 here = point_at(s);
@@ -132,17 +135,28 @@ void main() {
                 level -= 1;  // descend; s unchanged
                 moved = false;
             } else {
+                ivec2 pixel = ivec2(cell.x, size.y - 1 - int(cell.y));  // mip 0: the pixel's GL texel
 #ifdef SSR_DEPTH_NDC
-                ivec2 pixel = ivec2(cell.x, size.y - 1 - int(cell.y));
                 precise float z = -1.0 / here.z;
-                precise float delta = window_depth(z) - texelFetch(depth_texture, pixel, 0).r;
+                precise float compared = window_depth(z);
+                float scene = texelFetch(depth_texture, pixel, 0).r;
+                precise float delta = compared - scene;
 #else
+                precise float compared = ray_depth;
+                float scene = zmin;  // mip 0: the pixel's linear depth
                 precise float delta = ray_depth - zmin;
 #endif
-                if (front && delta <= thickness) {
+                if (front && delta <= thickness_given(pixel, scene)) {
                     hit = true;  // entered the pixel behind its surface, within the thickness
                     break;
                 }
+#ifdef SSR_LAYERS_2
+                if (second_hit(compared, pixel)) {
+                    hit = true;  // a wall read without a layer-1 hit, inside layer 2's slab: s stays
+                    on_second = true;
+                    break;
+                }
+#endif
                 front = false;
                 s = cell_exit(cell, 1.0);
             }
@@ -197,4 +211,9 @@ void main() {
     }
     vec2 point = point_at(s).xy;
     write_hit(k, 0, point, position_at(s), pixel_of(point));
+#ifdef SSR_LAYERS_2
+    if (on_second) {
+        write_second_color(pixel_of(point));
+    }
+#endif
 }

@@ -8,6 +8,8 @@
 // Compile-time variants (program(..., defines=...)):
 //   SSR_METHOD_LINEAR   this pass (required)
 //   SSR_DEPTH_NDC       sample window depth (default: inverse linear depth)
+//   SSR_THICKNESS_BACKFACE, SSR_LAYERS_2
+//                       thickness_mode "backface", layers 2 (ssr_common.glsl)
 //   SSR_EXACT_FMA       the driver's fma() is not fused: emulate it in double
 // Every numeric parameter is a uniform, so new values do not recompile.
 //
@@ -189,7 +191,15 @@ void main() {
             }
         }
     }
-    bool hit = found && best.y < thickness && best.x < thickness;
+    // The final point's nearest texel, clamped into the image: its thickness and its colour.
+    ivec2 final_pixel = clamp(pixel_of(point_at(hit_t).xy), ivec2(0), ivec2(size.y - 1, size.x - 1));
+    float limit = thickness_at(texel_of_pixel(final_pixel));
+    bool hit = found && best.y < limit && best.x < limit;
+#ifdef SSR_LAYERS_2
+    // A crossing rejected for thickness: layer 2's slab at the final point, once.
+    bool on_second = found && !hit && second_hit(point_at(hit_t).z, texel_of_pixel(final_pixel));
+    hit = hit || on_second;
+#endif
     if (!hit) {
         int reason = found ? END_REASON_THICKNESS : (clipped ? END_REASON_OFFSCREEN : END_REASON_END);
         steps = ivec4(k, b, reason, 0);
@@ -206,4 +216,9 @@ void main() {
     // The colour of the hit pixel, clamped into the image.
     ivec2 pixel = clamp(pixel_of(point), ivec2(0), ivec2(size.y - 1, size.x - 1));
     write_hit(k, b, point, numerator * inverse, pixel);
+#ifdef SSR_LAYERS_2
+    if (on_second) {
+        write_second_color(pixel);
+    }
+#endif
 }

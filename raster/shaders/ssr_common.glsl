@@ -166,3 +166,89 @@ void write_hit(int march, int refine, vec2 point, vec3 position, ivec2 pixel) {
 ivec2 pixel_of(vec2 point) {
     return ivec2(int(floor(point.y)), int(floor(point.x)));
 }
+
+// ------------------------------------------------------------ depth layers
+// SSRParams.thickness_mode and .layers ("Per-pixel thickness and a second depth
+// layer" in ssrtruth.ssr_params; ssrtruth.kernels.DepthLayers), compile-time variants:
+//   SSR_THICKNESS_BACKFACE  each thickness test uses its pixel's own thickness
+//                           back - scene (compared units, clamped at 0), `thickness`
+//                           where there is no back face or the pixel is background
+//   SSR_LAYERS_2            a sample behind layer 1 without a layer-1 hit also tests
+//                           layer 2's slab [second, second + thickness]
+// Without them every helper below is the constant `thickness` or absent: today's passes.
+#ifdef SSR_THICKNESS_BACKFACE
+uniform sampler2D back_depth_texture;    // r: linear depth of the nearest back face behind layer 1; +inf: none
+#endif
+#ifdef SSR_LAYERS_2
+uniform sampler2D second_depth_texture;  // r: linear depth of the second layer; +inf: none
+uniform sampler2D second_color_texture;  // rgb: its colour (the same shading as color_texture)
+#endif
+
+// The GL texel of project pixel (row, column) = `pixel`.
+ivec2 texel_of_pixel(ivec2 pixel) {
+    return ivec2(pixel.y, size.y - 1 - pixel.x);
+}
+
+// The GL texel of an on-screen point (truncation is floor for non-negative coordinates).
+ivec2 texel_at(vec2 point) {
+    return ivec2(int(point.x), size.y - 1 - int(point.y));
+}
+
+// A linear depth (+inf: none) in the units the march compares (ssrtruth.kernels._compared).
+float compared_depth(float linear) {
+#ifdef SSR_DEPTH_NDC
+    if (isinf(linear) || isnan(linear)) {
+        return INFINITY;
+    }
+    precise float z = -linear;
+    precise float depth = window_depth(z);
+    return depth;
+#else
+    return linear;
+#endif
+}
+
+// The thickness a test at GL texel `texel` uses (ssrtruth.kernels.pixel_thickness).
+float thickness_at(ivec2 texel) {
+#ifdef SSR_THICKNESS_BACKFACE
+    float back = texelFetch(back_depth_texture, texel, 0).r;
+    bool valid = texelFetch(position_texture, texel, 0).w != 0.0;
+    if (!valid || isinf(back) || isnan(back)) {
+        return thickness;  // background or an open surface: the constant
+    }
+    precise float own = compared_depth(back) - texelFetch(depth_texture, texel, 0).r;
+    return max(own, 0.0);
+#else
+    return thickness;
+#endif
+}
+
+// thickness_at where the march has just read the scene depth there (`scene`, compared units, +inf on
+// background: the same test as the valid flag): one fetch instead of three, for tests taken every step.
+float thickness_given(ivec2 texel, float scene) {
+#ifdef SSR_THICKNESS_BACKFACE
+    float back = texelFetch(back_depth_texture, texel, 0).r;
+    if (isinf(scene) || isinf(back) || isnan(back)) {
+        return thickness;
+    }
+    precise float own = compared_depth(back) - scene;
+    return max(own, 0.0);
+#else
+    return thickness;
+#endif
+}
+
+#ifdef SSR_LAYERS_2
+// Layer 2 at GL texel `texel` holds a ray at compared depth `ray_depth`: 0 <= ray - second <= thickness
+// (the constant; never where the pixel has no second layer).
+bool second_hit(float ray_depth, ivec2 texel) {
+    float second = compared_depth(texelFetch(second_depth_texture, texel, 0).r);
+    precise float delta2 = ray_depth - second;
+    return delta2 >= 0.0 && delta2 <= thickness;
+}
+
+// A hit on layer 2 shows layer 2's colour at project pixel `pixel` (after write_hit).
+void write_second_color(ivec2 pixel) {
+    hit_color = vec4(texelFetch(second_color_texture, texel_of_pixel(pixel), 0).rgb, 1.0);
+}
+#endif

@@ -6,6 +6,8 @@
 // Compile-time variants (program(..., defines=...)):
 //   SSR_METHOD_SCREEN or SSR_METHOD_VIEW   exactly one: the march
 //   SSR_DEPTH_NDC                          compare window depth (default: linear)
+//   SSR_THICKNESS_BACKFACE, SSR_LAYERS_2   thickness_mode "backface", layers 2
+//                                          (ssr_common.glsl, "depth layers")
 //   SSR_EXACT_FMA                          the driver's fma() is not fused
 //                                          (llvmpipe lowers it to mul + add):
 //                                          emulate it in double precision
@@ -156,6 +158,7 @@ void main() {
     bool hit = false;
     float s_hit = 0.0;
     int reason = END_REASON_HIT;
+    bool on_second = false;  // the hit is on layer 2 (SSR_LAYERS_2)
     while (true) {
         k += 1;
         precise float s = (float(k) + march_phase) * ds;
@@ -172,12 +175,23 @@ void main() {
         bool enter = crossing && front;
         front = !crossing;
         if (!enter) {
+#ifdef SSR_LAYERS_2
+            if (crossing && second_hit(point_at(s).z, texel_at(current.point))) {
+                hit = true;  // behind layer 1, inside layer 2's slab: the sample itself
+                on_second = true;
+                s_hit = s;
+                break;
+            }
+#endif
             continue;  // in front, or still behind the surface a rejected search found
         }
         // Bisection between the last sample in front and the first behind.
         precise float lo = s - ds;
         float hi = s;
         float delta_hi = current.delta;
+#ifdef SSR_THICKNESS_BACKFACE
+        Sample hi_sample = current;  // the pixel whose thickness the test uses
+#endif
         for (int round_index = 0; round_index < binary_steps; ++round_index) {
             b += 1;
             precise float mid = (lo + hi) * 0.5;
@@ -185,15 +199,32 @@ void main() {
             if (middle.off || middle.delta >= 0.0) {  // off-screen counts as behind (delta +inf)
                 hi = mid;
                 delta_hi = middle.delta;
+#ifdef SSR_THICKNESS_BACKFACE
+                hi_sample = middle;
+#endif
             } else {
                 lo = mid;
             }
         }
-        if (delta_hi <= thickness) {
+#ifdef SSR_THICKNESS_BACKFACE
+        // The refined sample's own pixel; an off-screen one (delta +inf) is rejected.
+        float limit = hi_sample.off ? 0.0 : thickness_at(texel_at(hi_sample.point));
+#else
+        float limit = thickness;
+#endif
+        if (delta_hi <= limit) {
             hit = true;
             s_hit = hi;
             break;
         }
+#ifdef SSR_LAYERS_2
+        if (second_hit(point_at(s).z, texel_at(current.point))) {
+            hit = true;  // the refinement was rejected: layer 2's slab at the sample itself
+            on_second = true;
+            s_hit = s;
+            break;
+        }
+#endif
         // Thicker than `thickness`: march on, refining again once back in front.
     }
     if (!hit) {
@@ -203,6 +234,11 @@ void main() {
     }
     vec2 point = point_at(s_hit).xy;
     write_hit(k, b, point, position_at(s_hit), pixel_of(point));
+#ifdef SSR_LAYERS_2
+    if (on_second) {
+        write_second_color(pixel_of(point));
+    }
+#endif
 }
 
 #endif
