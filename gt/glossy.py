@@ -53,7 +53,7 @@ from ssrtruth.buffers import LOBE_CATEGORIES
 from ssrtruth.categories import CategoryTolerance
 from ssrtruth.exceptions import InputError
 
-from .render import _ray_flags, _Shader
+from .render import _KernelCamera, _ray_flags, _Shader
 
 __all__ = ["DEFAULT_GLOSSY_SAMPLES", "MAX_GLOSSY_SAMPLES", "LOBE_CATEGORIES", "check_glossy_samples",
            "LobeIntegral", "lobe_integral", "lattice_generator"]
@@ -118,6 +118,8 @@ class LobeIntegral:
         ``A = ∫ f_spec cos dω``, the lobe's directional albedo (the mean of ``w``).
     shares : (H, W, 5) float32
         Share of the pixel's valid lobe samples in each of :data:`LOBE_CATEGORIES`.
+    valid_samples : (H, W) uint32
+        The pixel's valid lobe samples (weight > 0); 0 off the mask and where all fell below the horizon.
     samples : int
         Lobe samples per pixel.
     lobe_rays, hits : int
@@ -134,6 +136,7 @@ class LobeIntegral:
     albedo: np.ndarray
     shares: np.ndarray
     samples: int
+    valid_samples: np.ndarray | None = None
     lobe_rays: int = 0
     hits: int = 0
     shadow_rays_per_hit: int = 0
@@ -147,7 +150,7 @@ def _specular_context(mi):
 
 
 def lobe_integral(scene, camera, materials, gbuffer, *, glossy_samples: int, shading,
-                  tolerance: CategoryTolerance | None = None) -> LobeIntegral:
+                  tolerance: CategoryTolerance | None = None, camera_as_input: bool = False) -> LobeIntegral:
     """Estimate the lobe integral on every reflective pixel with roughness > 0.
 
     Parameters
@@ -168,6 +171,10 @@ def lobe_integral(scene, camera, materials, gbuffer, *, glossy_samples: int, sha
         seeds the lattice shifts too.
     tolerance : CategoryTolerance, optional
         The categories' depth rule and facing cosine.
+    camera_as_input : bool
+        The camera's numbers as kernel inputs (``dr.opaque``), as
+        :func:`ssrtruth.gt.render_views` takes them for camera paths: one
+        compiled kernel serves every pose. The outputs are the same bit for bit.
 
     Returns
     -------
@@ -176,13 +183,15 @@ def lobe_integral(scene, camera, materials, gbuffer, *, glossy_samples: int, sha
     import drjit as dr
 
     result = _integrate(scene, camera, materials, gbuffer, glossy_samples=glossy_samples, shading=shading,
-                        tolerance=tolerance)
-    # The images are numpy copies: hand the kernel's Dr.Jit buffers back to the system.
+                        tolerance=tolerance, camera_as_input=camera_as_input)
+    # The images are numpy views of the gather kernel's outputs; the lobe kernel's buffers are free: hand
+    # them back to the system.
     dr.flush_malloc_cache()
     return result
 
 
-def _integrate(scene, camera, materials, gbuffer, *, glossy_samples, shading, tolerance) -> LobeIntegral:
+def _integrate(scene, camera, materials, gbuffer, *, glossy_samples, shading, tolerance,
+               camera_as_input) -> LobeIntegral:
     """:func:`lobe_integral` up to the numpy images (its Dr.Jit state is freed when this returns)."""
     import drjit as dr
     import mitsuba as mi
@@ -196,19 +205,23 @@ def _integrate(scene, camera, materials, gbuffer, *, glossy_samples, shading, to
     empty3 = np.zeros((h, w, 3), dtype=np.float32)
     if lanes == 0:
         return LobeIntegral(mask, empty3, empty3.copy(), empty3.copy(), empty3.copy(), empty3.copy(),
-                            np.zeros((h, w, 5), dtype=np.float32), count)
+                            np.zeros((h, w, 5), dtype=np.float32), count, np.zeros((h, w), dtype=np.uint32))
     per_hit = max(1, math.ceil(shading.samples / count))
     shader = _Shader(scene, materials, replace(shading, samples=per_hit), lanes)
     zero3 = mi.Color3f(0.0)
 
-    # The primary hits again, exactly as render_views traces them (same float operations).
+    # A camera path's poses as kernel inputs (one compiled kernel), a single view's as literals.
+    kernel = _KernelCamera(dr, mi.Float, camera) if camera_as_input else camera
+    # The primary hits again, exactly as render_views traces them (same float operations). Tracing them
+    # again costs under 1 % of the kernel (one coherent ray per lane against N lobe rays and their shading);
+    # keeping the G-buffer kernel's hits would hold a SurfaceInteraction per pixel in memory instead.
     pixel = mi.UInt32(index)
     px = mi.Float(pixel % w) + 0.5
     py = mi.Float(pixel // w) + 0.5
-    dir_view = mi.Vector3f(*camera.ray_direction(px, py))
-    world_dir = mi.Vector3f(*camera.rotate_to_world(dir_view.x, dir_view.y, dir_view.z))
-    near_distance = camera.near / -dir_view.z
-    eye = mi.Point3f(*(float(v) for v in camera.eye))
+    dir_view = mi.Vector3f(*kernel.ray_direction(px, py))
+    world_dir = mi.Vector3f(*kernel.rotate_to_world(dir_view.x, dir_view.y, dir_view.z))
+    near_distance = kernel.near / -dir_view.z
+    eye = mi.Point3f(*(kernel.eye if camera_as_input else (float(v) for v in camera.eye)))
     si = scene.mitsuba.ray_intersect(mi.Ray3f(eye + world_dir * near_distance, world_dir),
                                      ray_flags=_ray_flags(mi), coherent=True)
     active = si.is_valid()
@@ -252,16 +265,16 @@ def _integrate(scene, camera, materials, gbuffer, *, glossy_samples, shading, to
         m_ab = m_ab + da * (b - mean_b)
 
         # The categories of truth_categories, per lobe sample.
-        p = mi.Vector3f(*camera.point_to_view(si2.p.x, si2.p.y, si2.p.z))
+        p = mi.Vector3f(*kernel.point_to_view(si2.p.x, si2.p.y, si2.p.z))
         gn_world = si2.n * dr.select(dr.dot(si2.n, -ray.d) >= 0, 1.0, -1.0)
-        n = mi.Vector3f(*camera.rotate_to_view(gn_world.x, gn_world.y, gn_world.z))
-        hx, hy, _ = camera.project(p.x, p.y, p.z)
-        inside = hit & (p.z < -camera.near) & (hx >= 0) & (hx < w) & (hy >= 0) & (hy < h) & (-p.z <= camera.far)
+        n = mi.Vector3f(*kernel.rotate_to_view(gn_world.x, gn_world.y, gn_world.z))
+        hx, hy, _ = kernel.project(p.x, p.y, p.z)
+        inside = hit & (p.z < -kernel.near) & (hx >= 0) & (hx < w) & (hy >= 0) & (hy < h) & (-p.z <= kernel.far)
         facing_away = dr.dot(n, p) > tolerance.facing_cosine * dr.norm(p)
         col = mi.UInt32(dr.clip(dr.floor(hx), 0, w - 1))
         row = mi.UInt32(dr.clip(dr.floor(hy), 0, h - 1))
         stored = dr.gather(mi.Float, stored_depth, row * w + col, inside)
-        centre = mi.Vector3f(*camera.ray_direction(mi.Float(col) + 0.5, mi.Float(row) + 0.5))
+        centre = mi.Vector3f(*kernel.ray_direction(mi.Float(col) + 0.5, mi.Float(row) + 0.5))
         t = dr.dot(n, p) / dr.dot(n, centre)
         plane = -t * centre.z
         # Edge-on planes never meet the pixel's ray: compare with the hit's own depth there.
@@ -294,22 +307,37 @@ def _integrate(scene, camera, materials, gbuffer, *, glossy_samples, shading, to
         ratio_stderr = radiance_stderr = dr.full(mi.Color3f, dr.nan, lanes)  # one sample: no spread
     valid_f = mi.Float(valid_n)
     share_values = [dr.select(valid_n > 0, s / valid_f, 0.0) for s in shares]
-    outputs = [dr.ravel(x, order="F") for x in (ratio, ratio_stderr, mean_a, radiance_stderr, mean_b)]
-    dr.eval(*outputs, *share_values, valid_n, hit_n)
+    stacked_shares = dr.ravel(mi.ArrayXf(share_values), order="F")
+    compact = [dr.ravel(x, order="F") for x in (ratio, ratio_stderr, mean_a, radiance_stderr, mean_b)]
+    dr.eval(*compact, stacked_shares, valid_n, hit_n)
+    # A second, cheap kernel over the full image gathers the lanes into (H, W, C) images (0 off the mask),
+    # whose numpy arrays are views of its memory: scattering the lanes into numpy images instead cost
+    # 0.1-0.2 s at 1280x720. (Scatters into full-size targets split into one kernel per target, each
+    # running the whole lobe loop again.)
+    lane_of_pixel = np.full(h * w, lanes, dtype=np.uint32)
+    lane_of_pixel[index] = np.arange(lanes, dtype=np.uint32)
+    lane = mi.UInt32(lane_of_pixel)
+    none = dr.opaque(mi.UInt32, lanes)  # a literal would compile these gathers again for every lane count
+
+    def full(values, channels, kind=mi.Float):
+        # Pixel-major channels: the image's element e is channel e % C of pixel e // C.
+        element = dr.arange(mi.UInt32, h * w * channels)
+        source = dr.gather(mi.UInt32, lane, element // channels)
+        inside = source < none
+        if channels == 1:
+            return dr.gather(kind, values, source, inside)
+        return dr.gather(kind, values, source * channels + element % channels, inside)
+
+    outputs = [full(flat, 3) for flat in compact] + [full(stacked_shares, 5), full(valid_n, 1, mi.UInt32)]
+    dr.eval(*outputs)
     dr.sync_thread()
-
-    def image3(flat) -> np.ndarray:
-        full = np.zeros((h * w, 3), dtype=np.float32)
-        full[index] = flat.numpy().reshape(lanes, 3)
-        return full.reshape(h, w, 3)
-
-    images = [image3(flat) for flat in outputs]
-    shares_full = np.zeros((h * w, 5), dtype=np.float32)
-    shares_full[index] = np.stack([s.numpy() for s in share_values], axis=-1)
-    lobe_rays, hits = int(np.sum(valid_n.numpy(), dtype=np.int64)), int(np.sum(hit_n.numpy(), dtype=np.int64))
+    images = [flat.numpy().reshape(h, w, 3) for flat in outputs[:5]]
+    valid_samples = outputs[6].numpy().reshape(h, w)
+    lobe_rays = int(np.sum(valid_samples, dtype=np.int64))
+    hits = int(np.sum(hit_n.numpy(), dtype=np.int64))
     return LobeIntegral(mask=mask, reflection=images[0], reflection_stderr=images[1], radiance=images[2],
-                        radiance_stderr=images[3], albedo=images[4], shares=shares_full.reshape(h, w, 5),
-                        samples=count, lobe_rays=lobe_rays, hits=hits,
+                        radiance_stderr=images[3], albedo=images[4], shares=outputs[5].numpy().reshape(h, w, 5),
+                        samples=count, valid_samples=valid_samples, lobe_rays=lobe_rays, hits=hits,
                         shadow_rays_per_hit=shader.shadow_rays_per_hit())
 
 

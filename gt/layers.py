@@ -30,7 +30,7 @@ import numpy as np
 from ssrtruth.buffers import GBuffer
 
 from .materials import shape_materials
-from .render import ShadingOptions, _as_scene, _facing, _ray_flags, _Shader
+from .render import ShadingOptions, _as_scene, _facing, _KernelCamera, _ray_flags, _Shader
 
 _log = logging.getLogger("ssrtruth")
 
@@ -43,7 +43,8 @@ LAYER_CHOICES = (1, 2)
 
 
 def add_layers(scene, gbuffer: GBuffer, *, back_depth: bool = True, second_layer: bool = True,
-               mirror: Sequence[str] | None = None, shading: ShadingOptions | None = None) -> GBuffer:
+               mirror: Sequence[str] | None = None, shading: ShadingOptions | None = None,
+               camera_as_input: bool = False) -> GBuffer:
     """``gbuffer`` with its back-face depth and/or second layer rendered (Mitsuba).
 
     Parameters
@@ -58,6 +59,10 @@ def add_layers(scene, gbuffer: GBuffer, *, back_depth: bool = True, second_layer
         Fill ``second_depth`` (+inf where none), ``second_normal``, ``second_color`` and ``second_valid``.
     mirror, shading
         As given to :func:`ssrtruth.gt.render` (the second layer's colour uses the same shading).
+    camera_as_input : bool
+        The camera's numbers as kernel inputs (``dr.opaque``), as
+        :func:`ssrtruth.gt.render_views` takes them for camera paths: the peel's
+        kernels compile once for every pose. The outputs are the same bit for bit.
 
     Returns
     -------
@@ -76,12 +81,14 @@ def add_layers(scene, gbuffer: GBuffer, *, back_depth: bool = True, second_layer
     n = w * h
     t0 = time.perf_counter()
 
+    # A camera path's poses as kernel inputs (one compiled kernel per peel step), a single view's as literals.
+    kernel = _KernelCamera(dr, mi.Float, camera) if camera_as_input else camera
     # The G-buffer's pixel rays (gt/render.py render_views), from the near plane.
     pixel = dr.arange(mi.UInt32, n)
-    dir_view = mi.Vector3f(*camera.ray_direction(mi.Float(pixel % w) + 0.5, mi.Float(pixel // w) + 0.5))
-    world_dir = mi.Vector3f(*camera.rotate_to_world(dir_view.x, dir_view.y, dir_view.z))
-    eye = mi.Point3f(*(float(v) for v in camera.eye))
-    ray = mi.Ray3f(eye + world_dir * (camera.near / -dir_view.z), world_dir)
+    dir_view = mi.Vector3f(*kernel.ray_direction(mi.Float(pixel % w) + 0.5, mi.Float(pixel // w) + 0.5))
+    world_dir = mi.Vector3f(*kernel.rotate_to_world(dir_view.x, dir_view.y, dir_view.z))
+    eye = mi.Point3f(*(kernel.eye if camera_as_input else (float(v) for v in camera.eye)))
+    ray = mi.Ray3f(eye + world_dir * (kernel.near / -dir_view.z), world_dir)
     valid = mi.Bool(np.ascontiguousarray(gbuffer.valid.ravel()))
     first = scene.mitsuba.ray_intersect(ray, ray_flags=mi.RayFlags.Minimal, coherent=True, active=valid)
     active = valid & first.is_valid()
@@ -101,8 +108,8 @@ def add_layers(scene, gbuffer: GBuffer, *, back_depth: bool = True, second_layer
         step = mi.Ray3f(origin, world_dir)
         si = scene.mitsuba.ray_intersect(step, ray_flags=mi.RayFlags.Minimal, coherent=True, active=need)
         hit = need & si.is_valid()
-        z = camera.point_to_view(si.p.x, si.p.y, si.p.z)[2]
-        hit &= -z <= camera.far  # beyond the far plane: not in a depth buffer
+        z = kernel.point_to_view(si.p.x, si.p.y, si.p.z)[2]
+        hit &= -z <= kernel.far  # beyond the far plane: not in a depth buffer
         faces_away = dr.dot(si.n, world_dir) > 0
         new_back = hit & faces_away & ~back_done
         back = dr.select(new_back, -z, back)
@@ -119,7 +126,7 @@ def add_layers(scene, gbuffer: GBuffer, *, back_depth: bool = True, second_layer
     if back_depth:
         fields["back_depth"] = back.numpy().astype(np.float32).reshape(h, w)
     if second_layer:
-        fields.update(_second_layer(scene, camera, gbuffer, second_origin, world_dir, second_found, mirror,
+        fields.update(_second_layer(scene, kernel, gbuffer, second_origin, world_dir, second_found, mirror,
                                     shading))
     _log.info(f"depth layers ({', '.join(fields)}) in {time.perf_counter() - t0:.2f} s")
     del ray, first, origin, second_origin, world_dir, valid
@@ -129,7 +136,8 @@ def add_layers(scene, gbuffer: GBuffer, *, back_depth: bool = True, second_layer
 
 def _second_layer(scene, camera, gbuffer, origin, direction, found, mirror, shading) -> dict:
     """Depth, normal, colour and mask of the second layer: the hit of the ray from ``origin`` (the segment
-    that found it) along ``direction``, shaded by the one shading function."""
+    that found it) along ``direction``, shaded by the one shading function. ``camera``: a
+    :class:`~ssrtruth.camera.Camera` or its kernel-input form (``_KernelCamera``)."""
     import drjit as dr
     import mitsuba as mi
 

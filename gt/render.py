@@ -36,8 +36,8 @@ from .sensor import camera_from_sensor
 
 _log = logging.getLogger("ssrtruth")
 
-__all__ = ["ShadingOptions", "DEFAULT_SAMPLES", "check_samples", "RenderStats", "render", "render_views",
-           "render_cubemap", "default_probe", "camera_for"]
+__all__ = ["ShadingOptions", "DEFAULT_SAMPLES", "check_samples", "SHADING_MODES", "DEFAULT_PATH_DEPTH",
+           "MAX_PATH_DEPTH", "RenderStats", "render", "render_views", "render_cubemap", "default_probe", "camera_for"]
 
 #: Default Monte Carlo sample count (``ShadingOptions.samples``, ``--samples``), measured on the
 #: bundled scenes with their point lights made spherical area lights (r = 0.15 m, same power;
@@ -63,6 +63,35 @@ def check_samples(samples) -> int:
     return int(samples)
 
 
+#: The one shading function's modes (``ShadingOptions.shading``, ``--shading``): ``direct`` (emission and
+#: direct light through the non-specular part) and ``path`` (emission and everything Mitsuba's path tracer
+#: brings through the non-specular part: direct and indirect light).
+SHADING_MODES = ("direct", "path")
+#: Default longest light path of ``path`` shading, in segments from the viewer of the shaded point
+#: (Mitsuba's ``max_depth`` convention: 2 is direct light only, 3 adds one indirect bounce). 4 (two
+#: indirect bounces) lit 99 % of the pixels that direct light leaves black in tests/test_gt_shading.py's
+#: room lit through a window (depth 3: 73 %), at most 5 more rays per path sample (``2 D - 3``).
+DEFAULT_PATH_DEPTH = 4
+#: Longest accepted (each segment beyond the second traces two more rays per sample).
+MAX_PATH_DEPTH = 64
+
+
+def check_path_depth(path_depth) -> int:
+    """``path_depth`` as an int (2-64), or :class:`InputError` naming the parameter."""
+    if isinstance(path_depth, bool) or not isinstance(path_depth, (int, np.integer)) \
+            or not 2 <= path_depth <= MAX_PATH_DEPTH:
+        raise InputError.for_parameter("path_depth", path_depth, f"must be an integer between 2 (direct light "
+                                       f"only) and {MAX_PATH_DEPTH}")
+    return int(path_depth)
+
+
+def check_shading(shading) -> str:
+    """``shading`` if one of :data:`SHADING_MODES`, else :class:`InputError` naming the parameter."""
+    if shading not in SHADING_MODES:
+        raise InputError.for_parameter("shading", shading, f"must be one of {', '.join(SHADING_MODES)}")
+    return shading
+
+
 @dataclass(frozen=True)
 class ShadingOptions:
     """Options of the one shading function.
@@ -85,15 +114,37 @@ class ShadingOptions:
         Combine emitter and BSDF sampling with the power heuristic (default).
         False samples the emitters only (the estimator before MIS; kept to
         measure what MIS gains).
+    shading : {"direct", "path"}
+        ``direct`` (default): emission plus direct light through the BSDF's
+        non-specular part. ``path``: plus the indirect light through that
+        part: each of the ``samples`` also draws a direction from the
+        non-specular lobe and adds what Mitsuba's ``path`` integrator returns
+        along it (``max_depth = path_depth - 1``, emission at its first hit
+        hidden: that light is the direct term's; Russian roulette off), so
+        the estimate stays Monte Carlo with its standard error even where
+        only delta lights shine. Every emitter lights, as in the path tracer:
+        the environment too (``environment_lighting`` False is refused).
+    path_depth : int
+        ``path`` shading's longest light path in segments from the viewer of
+        the shaded point (Mitsuba's ``max_depth`` convention), 2-64: 2 is
+        direct light only, 3 adds one indirect bounce. Default
+        :data:`DEFAULT_PATH_DEPTH`.
     """
 
     environment_lighting: bool | None = None
     samples: int = DEFAULT_SAMPLES
     seed: int = 0
     mis: bool = True
+    shading: str = "direct"
+    path_depth: int = DEFAULT_PATH_DEPTH
 
     def __post_init__(self):
         check_samples(self.samples)
+        check_shading(self.shading)
+        check_path_depth(self.path_depth)
+        if self.shading == "path" and self.environment_lighting is False:
+            raise InputError.for_parameter("environment_lighting", False, "path shading lights with every "
+                                           "emitter, the environment included")
 
 
 @dataclass
@@ -141,6 +192,9 @@ class _Shader:
         self.scene = scene.mitsuba
         env_lighting = scene.environment_lighting if options.environment_lighting is None \
             else options.environment_lighting
+        # Path shading lights with every emitter, as Mitsuba's path tracer (which it calls) does.
+        self.indirect = options.shading == "path" and options.path_depth > 2
+        env_lighting = env_lighting or options.shading == "path"
         self.delta_emitters, self.stochastic_emitters = [], []
         for emitter in self.scene.emitters():
             delta = _is_delta(mi, emitter)
@@ -157,12 +211,21 @@ class _Shader:
         self.stochastic = bool(self.stochastic_emitters)
         self.options = options
         self.sampler = None
-        if self.stochastic:
+        if self.stochastic or self.indirect:
             self.sampler = mi.load_dict({"type": "independent"})
             self.sampler.seed(options.seed, wavefront)
+        self.path_integrator = None
+        if self.indirect:
+            # Segments after the first (x -> y): max_depth counts from y's ray; y's own emission is the
+            # direct term's (hidden); Russian roulette would start at rr_depth, never reached.
+            self.path_integrator = mi.load_dict({"type": "path", "max_depth": options.path_depth - 1,
+                                                 "rr_depth": options.path_depth, "hide_emitters": True})
 
         # Registry id of a shape pointer -> index into scene.shapes().
         shapes = self.scene.shapes()
+        # Without area lights no hit emits: the emission lookup (a call on every hit's emitter pointer, all
+        # null) is left out of the kernels, its zero added exactly as before.
+        self.shape_emitters = any(shape.is_emitter() for shape in shapes)
         registry = [int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(s))[0]) for s in shapes]
         table = np.full(max(registry, default=0) + 1, 0xFFFFFFFF, dtype=np.uint32)
         table[registry] = np.arange(len(shapes), dtype=np.uint32)
@@ -173,8 +236,12 @@ class _Shader:
         self.r0_tables = [mi.Float(np.ascontiguousarray(r0[:, c])) for c in range(3)]
 
     def shadow_rays_per_hit(self) -> int:
-        """Shading rays per shaded hit: delta lights' shadow rays, and per sample the emitters' plus a BSDF ray."""
+        """Shading rays per shaded hit: delta lights' shadow rays, and per sample the emitters' plus a BSDF ray
+        (and with path shading at most ``2 path_depth - 3`` more: the indirect ray, then a light sample and a
+        continuation at each later vertex)."""
         per_sample = len(self.stochastic_emitters) + (1 if self.options.mis and self.stochastic else 0)
+        if self.indirect:
+            per_sample += 2 * self.options.path_depth - 3
         return len(self.delta_emitters) + self.options.samples * per_sample
 
     def shape_index(self, si, active):
@@ -198,7 +265,8 @@ class _Shader:
         return dr.select(active, env.eval(si, active), mi.Color3f(0.0))
 
     def radiance(self, si, active):
-        """Emission + direct light through the BSDF's diffuse part at ``si``, seen from ``si.wi``.
+        """Emission + direct (with path shading, and indirect) light through the BSDF's diffuse part at ``si``,
+        seen from ``si.wi``.
 
         Returns
         -------
@@ -212,7 +280,9 @@ class _Shader:
         """
         dr, mi = self.dr, self.mi
         zero = mi.Color3f(0.0)
-        result = dr.select(active, si.emitter(self.scene, active).eval(si, active), zero)
+        # A new array, not ``zero``: the += below updates it in place.
+        result = dr.select(active, si.emitter(self.scene, active).eval(si, active), zero) if self.shape_emitters \
+            else mi.Color3f(0.0)
         bsdf = si.bsdf()
         ctx = _diffuse_context(mi)
         for emitter in self.delta_emitters:
@@ -222,7 +292,7 @@ class _Shader:
             lit = active & (ds.pdf > 0) & (dr.max(contribution) > 0)
             lit &= ~self.scene.ray_test(si.spawn_ray_to(ds.p), coherent=True, active=lit)
             result += dr.select(lit, contribution, zero)
-        if not self.stochastic:
+        if not (self.stochastic or self.indirect):
             return result, dr.zeros(mi.Color3f, dr.width(active))  # exact: no standard error
 
         # The N samples run in one symbolic loop (one kernel whatever N), and
@@ -232,7 +302,9 @@ class _Shader:
         count = self.options.samples
 
         def body(sampler, k, mean, m2):
-            z = self._one_sample(si, bsdf, ctx, sampler, active)
+            z = self._one_sample(si, bsdf, ctx, sampler, active) if self.stochastic else mi.Color3f(0.0)
+            if self.indirect:
+                z = z + self._indirect_sample(si, bsdf, ctx, sampler, active)
             k = k + 1
             d = z - mean
             mean = mean + d / mi.Float(k)
@@ -283,6 +355,17 @@ class _Shader:
             pdf_emitter = emitter.pdf_direction(si, mi.DirectionSample3f(self.scene, hit, si), seen)
             z += dr.select(seen, weight * radiance * _power_heuristic(dr, sample.pdf, pdf_emitter), zero)
         return z
+
+    def _indirect_sample(self, si, bsdf, ctx, sampler, active):
+        """One sample of the indirect light through the diffuse lobe: a BSDF-sampled direction and the
+        radiance Mitsuba's path integrator brings back along it, less the emission it meets first (the
+        direct term's: the integrator hides emitters at its first vertex)."""
+        dr, mi = self.dr, self.mi
+        sample, weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
+        ok = active & (sample.pdf > 0) & (dr.max(weight) > 0)
+        ray = si.spawn_ray(si.to_world(sample.wo))
+        incoming, _, _ = self.path_integrator.sample(self.scene, sampler, ray, None, ok)
+        return dr.select(ok, weight * mi.Color3f(incoming), mi.Color3f(0.0))
 
 
 def _is_delta(mi, emitter) -> bool:
@@ -339,6 +422,8 @@ class _KernelCamera:
         self._tan_x, self._tan_y = opaque(tan_half * (camera.width / camera.height)), opaque(tan_half)
         n, f = camera.near, camera.far
         self._depth_a, self._depth_b = opaque((f + n) / (f - n)), opaque(2.0 * f * n / (f - n))
+        focal = 1.0 / camera.tan_half_fov_y
+        self._focal_x, self._focal_y = opaque(focal / camera.aspect), opaque(focal)
         self._sqrt = dr.sqrt
 
     def ray_direction(self, px, py):
@@ -359,6 +444,13 @@ class _KernelCamera:
     def point_to_view(self, x, y, z):
         e = self.eye
         return self.rotate_to_view(x - e[0], y - e[1], z - e[2])
+
+    def project(self, x, y, z):
+        """As :meth:`ssrtruth.camera.Camera.project`."""
+        inverse_w = 1.0 / -z
+        px = (x * self._focal_x * inverse_w * 0.5 + 0.5) * self.width
+        py = (0.5 - y * self._focal_y * inverse_w * 0.5) * self.height
+        return px, py, self.window_depth(z)
 
     def window_depth(self, z_view):
         return (self._depth_a + self._depth_b / z_view) * 0.5 + 0.5
@@ -523,11 +615,13 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
         stats.shadow_rays += hits * rays_per_hit
         stats.seconds_views = time.perf_counter() - t0
     if glossy:
-        truth = _glossy_truth(scene, camera, materials, gbuffer, truth, glossy_samples, shading, stats)
+        truth = _glossy_truth(scene, camera, materials, gbuffer, truth, glossy_samples, shading, stats,
+                              camera_as_input=camera_as_input)
     return gbuffer, truth
 
 
-def _glossy_truth(scene, camera, materials, gbuffer: GBuffer, truth: Truth, glossy_samples, shading, stats):
+def _glossy_truth(scene, camera, materials, gbuffer: GBuffer, truth: Truth, glossy_samples, shading, stats, *,
+                  camera_as_input: bool = False):
     """``truth`` with its glossy layers where rough reflective pixels are in view, else ``truth`` itself.
 
     On mirror pixels the glossy layers repeat the mirror ray's reflection and standard error, and the
@@ -549,17 +643,26 @@ def _glossy_truth(scene, camera, materials, gbuffer: GBuffer, truth: Truth, glos
     _log.info(f"glossy truth: {int(rough.sum())} rough reflective pixels (alpha {alphas.min():.3g}-"
               f"{alphas.max():.3g}), {count} lobe samples each")
     t0 = time.perf_counter()
-    lobe = lobe_integral(scene, camera, materials, gbuffer, glossy_samples=count, shading=shading)
+    lobe = lobe_integral(scene, camera, materials, gbuffer, glossy_samples=count, shading=shading,
+                         camera_as_input=camera_as_input)
     # A lobe without one valid sample (all below the horizon: grazing views) keeps the mirror ray.
-    rough &= lobe.shares.sum(axis=-1) > 0
-    glossy = np.where(rough[..., None], lobe.reflection, truth.reflection)
-    glossy_stderr = np.where(rough[..., None], lobe.reflection_stderr, truth.reflection_stderr)
-    categories = truth_categories(gbuffer, truth)
-    mirror_shares = (categories[..., None] == np.arange(1, 6, dtype=np.uint8)).astype(np.float32)
-    shares = np.where(rough[..., None], lobe.shares, mirror_shares)
+    rough &= lobe.valid_samples > 0
+    # Flat pixel indices: gathers and scatters of the rough pixels only, not selects over the whole image.
+    where = np.flatnonzero(rough)
+    glossy, glossy_stderr = truth.reflection.copy(), truth.reflection_stderr.copy()
+    glossy.reshape(-1, 3)[where] = lobe.reflection.reshape(-1, 3)[where]
+    glossy_stderr.reshape(-1, 3)[where] = lobe.reflection_stderr.reshape(-1, 3)[where]
+    # The mirror ray's category (share 1) where the lobe is not used; 0 off the reflective pixels.
+    shares = np.zeros(lobe.shares.shape, dtype=np.float32)
+    if (gbuffer.reflective & ~rough).any():
+        categories = truth_categories(gbuffer, truth)
+        shares[...] = categories[..., None] == np.arange(1, 6, dtype=np.uint8)
+    shares.reshape(-1, 5)[where] = lobe.shares.reshape(-1, 5)[where]
     composite_image = truth.composite.copy()
     # Only the rough pixels change: the mirror pixels keep the kernel's values bit for bit.
-    composite_image[rough] = composite(gbuffer.color[rough], glossy[rough], truth.fresnel[rough], True)
+    composite_image.reshape(-1, 3)[where] = composite(gbuffer.color.reshape(-1, 3)[where],
+                                                      glossy.reshape(-1, 3)[where],
+                                                      truth.fresnel.reshape(-1, 3)[where], True)
     if stats is not None:
         stats.glossy_pixels = int(lobe.mask.sum())
         stats.glossy_samples = count

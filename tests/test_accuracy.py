@@ -108,6 +108,21 @@ def _render(render_cache, gt, case):
                      shading=case.shading(seed=0))
 
 
+#: compare's per-view work (fallback layers, billboards) of the session's renders, shared by a view's methods
+#: as the tool shares it.
+_SHARED: dict = {}
+
+
+def _shared(render_cache, case, gbuffer, cubemap) -> dict:
+    key = (case.scene, case.view, tuple(case.size), case.cubemap)
+    if case.full_size or case.lighting != "scene":  # renders of their own: nothing to share
+        return tool.view_shared(render_cache.scene(case.scene), gbuffer, cubemap, case, seed=0)
+    if key not in _SHARED:
+        _SHARED.clear()  # the cases of one view follow each other: keep one view's
+        _SHARED[key] = tool.view_shared(render_cache.scene(case.scene), gbuffer, cubemap, case, seed=0)
+    return _SHARED[key]
+
+
 def test_references_are_current():
     """The references file is the tool's current format (with kinds and provenance)."""
     assert CURRENT, (f"{REFERENCES} is format {MEASURED['format']}, the tool writes format {tool.FORMAT}: "
@@ -121,7 +136,8 @@ def test_references_are_current():
 def test_accuracy_within_measured_bounds(render_cache, gt, key):
     case = tool.Case.from_dict(MEASURED["cases"][key])
     gbuffer, truth, cubemap = _render(render_cache, gt, case)
-    metrics, classes, layers = tool.compare(gbuffer, truth, cubemap, case.method)
+    shared = _shared(render_cache, case, gbuffer, cubemap)
+    metrics, classes, layers = tool.compare(gbuffer, truth, cubemap, case.method, shared=shared)
     failures = check_bounds(metrics, bounds_for(key))
     if case.full_size:
         # The default budget is max(W, H): it never ends a `screen` ray on screen.

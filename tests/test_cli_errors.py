@@ -132,12 +132,13 @@ def test_failure_while_writing_leaves_no_partial_output(tmp_path, monkeypatch, g
 @pytest.mark.mitsuba  # the CLI loads the scene with Mitsuba
 def test_successful_render_writes_every_file_and_no_temporaries(capsys, tmp_path, out_dir):
     from ssrtruth.atomic import MANIFEST
-    from ssrtruth.outputs import GROUND_TRUTH_FILES
+    from ssrtruth.outputs import BILLBOARD_FILES, GROUND_TRUTH_FILES
 
     code, out, err = run_cli(capsys, "render", write_scene(tmp_path), "--size", "48x27", "--cubemap-size", 8,
                              "-o", out_dir)
     assert code == 0, err
-    assert sorted(p.name for p in out_dir.iterdir()) == sorted([*GROUND_TRUTH_FILES, MANIFEST])
+    # The scene's objects near its floor are captured as billboards by default (the BBR variants).
+    assert sorted(p.name for p in out_dir.iterdir()) == sorted([*GROUND_TRUTH_FILES, *BILLBOARD_FILES, MANIFEST])
     assert "tracing G-buffer" in err  # progress lines
 
 

@@ -188,7 +188,8 @@ def test_every_exr_header_holds_what_the_readme_says(twice):
 
     first = twice[0]
     exrs = sorted(p.name for p in first.glob("*.exr"))
-    assert exrs == ["cubemap.exr", "gbuffer.exr", "ssr-screen.exr", "ssr-view.exr", "truth.exr"]
+    # billboards.exr: the scene's ball above its mirror floor, captured by default (the BBR variants).
+    assert exrs == ["billboards.exr", "cubemap.exr", "gbuffer.exr", "ssr-screen.exr", "ssr-view.exr", "truth.exr"]
     reference = None
     for name in exrs:
         _, header = read_exr(first / name)

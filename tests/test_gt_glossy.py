@@ -315,3 +315,45 @@ def test_one_lobe_sample_cannot_estimate_a_standard_error(gt, tmp_path):
     assert np.isnan(truth.glossy_stderr[sampled]).all() and np.isfinite(truth.glossy[sampled]).all()
     exr.save_truth(tmp_path / "truth.exr", truth, gbuffer.camera)  # NaN means "not estimated": it loads
     np.testing.assert_array_equal(exr.load_truth(tmp_path / "truth.exr")[0].glossy_stderr, truth.glossy_stderr)
+
+
+# ------------------------------------------------------------------ memory (numpy only)
+@pytest.mark.parametrize("command, size, measured_mib, mirror_mib", [
+    # tools/measure_memory.py --glossy and the same cases by hand, 2026-12-17 15:00-15:40 (2-core machine):
+    # peak RSS of `render`/`run glossy-strips --samples 16` with and without its rough strips.
+    ("render", (320, 180), 237, 215), ("render", (640, 360), 309, 266), ("render", (1280, 720), 477, 433),
+    ("render", (1920, 1080), 847, 716), ("run", (640, 360), 498, 471), ("run", (1280, 720), 1180, 1110),
+    ("run", (1920, 1080), 2172, 2059),
+])
+def test_memory_estimate_counts_the_glossy_truth(command, size, measured_mib, mirror_mib):
+    from ssrtruth import memory
+
+    plain = memory.estimate_peak(command, *size)
+    glossy = memory.estimate_peak(command, *size, glossy=True)
+    term = (memory.GLOSSY_BASE + memory.COEFFICIENTS[command].glossy_pixel * size[0] * size[1])
+    assert glossy - plain == pytest.approx(term * memory.SAFETY_MARGIN, abs=2)
+    # The term alone bounds what the glossy truth added, and the estimate the glossy run's peak.
+    assert term >= (measured_mib - mirror_mib) * 2**20
+    assert glossy >= measured_mib * 2**20
+
+
+# ------------------------------------------------------------------ camera paths
+@pytest.mark.mitsuba
+def test_camera_as_input_gives_the_same_glossy_truth_and_depth_layers_bit_for_bit(gt):
+    # Camera paths pass the camera's numbers as kernel inputs (one compiled kernel for every pose): the
+    # glossy truth's kernel and the depth peel take them too, with the literals' results.
+    from ssrtruth.buffers import GBuffer, Truth
+    from ssrtruth.gt.layers import add_layers
+
+    scene = gt.load_scene("glossy-strips")
+    for view in ("strips", "low"):
+        baked = gt.render_views(scene, view=view, size=(80, 45), glossy_samples=4)
+        opaque = gt.render_views(scene, view=view, size=(80, 45), glossy_samples=4, camera_as_input=True)
+        assert baked[1].has_glossy
+        for kind, a, b in ((GBuffer, baked[0], opaque[0]), (Truth, baked[1], opaque[1])):
+            for layer in kind.LAYERS + tuple(layer for group in kind.OPTIONAL_GROUPS for layer in group):
+                np.testing.assert_array_equal(getattr(a, layer.field), getattr(b, layer.field), layer.field)
+        layered, layered_opaque = add_layers(scene, baked[0]), add_layers(scene, baked[0], camera_as_input=True)
+        for field in ("back_depth", "second_depth", "second_normal", "second_color", "second_valid"):
+            np.testing.assert_array_equal(getattr(layered, field), getattr(layered_opaque, field), field)
+        assert np.isfinite(layered.second_depth).any()

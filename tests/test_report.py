@@ -174,13 +174,14 @@ def test_save_panels_at_the_render_s_resolution(run, tmp_path):
     image = np.asarray(open_png(path).convert("RGB"))
     width, height = SIZE
     gap = figures.PANEL_GAP
-    assert image.shape == (height, 5 * width + 4 * gap, 3)
+    # truth, one panel per SSR variant, the error heatmap
+    assert image.shape == (height, (len(variants) + 2) * width + (len(variants) + 1) * gap, 3)
     pictures = [run["truth"].composite, *variants.values()]
     for k, picture in enumerate(pictures):
         assert np.array_equal(image[:, k * (width + gap):k * (width + gap) + width],
                               figures.display_image(picture, exposure=1.0))
         assert np.all(image[:, k * (width + gap) + width:(k + 1) * (width + gap)] == 255)  # the white gaps
-    assert np.array_equal(image[:, 4 * (width + gap):],
+    assert np.array_equal(image[:, len(pictures) * (width + gap):],
                           figures.error_image(layers["error"]["ssr"], reflective, vmax=vmax))
 
 
@@ -322,8 +323,8 @@ def test_report_json_is_the_reports_to_dict_and_reads_back(run, written):
     text = (written / "report.json").read_text()
     data = json.loads(text)
     assert list(data) == ["scene", "view", "scene_file", "size", "camera", "mirror", "versions", "created", "warnings",
-                          "shading", "cubemap", "display_transform", "methods", "roughness", "defaults", "error_scale",
-                          "files"]
+                          "shading", "cubemap", "billboards", "display_transform", "methods", "roughness", "defaults",
+                          "error_scale", "files"]
     assert list(data["methods"]["screen"]) == [
         "method", "params", "tolerance", "blend", "blur", "display_transform", "counts", "shares", "confusion",
         "correct_share_of_visible", "wrong_share", "reflection_error", "noise_floor", "recovered", "composite",
@@ -615,8 +616,8 @@ def test_the_full_page_is_self_contained_and_escaped(run, tmp_path):
     assert text.count("<script") == 3
     assert not re.search(r"""(src|href)\s*=\s*["'](?!data:)""", text)
     assert "http://" not in text and "https://" not in text
-    # Every picture is embedded once: 7 per method.
-    assert text.count("data:image/png;base64,") == 7 * len(run["methods"])
+    # Every picture is embedded once: the class map, the panels and one error heatmap per variant, per method.
+    assert text.count("data:image/png;base64,") == (2 + len(VARIANTS)) * len(run["methods"])
 
 
 @pytest.mark.slow

@@ -122,7 +122,8 @@ def resolve_reference(gbuffer, trace, cubemap, *, blend_mode, blur):
     reflective = gbuffer.reflective
     cm, pccm = fallback.fallback_layers(gbuffer, cubemap)
     ssr_color = fallback.blur_along_screen_y(gbuffer, trace, pixels_per_metre=blur) if blur else trace.color
-    fallback_color = {"none": np.zeros_like(gbuffer.color), "cm": cm, "pccm": pccm}
+    # Without billboards, BBR falls back to the cubemap everywhere: its layer is CM's.
+    fallback_color = {"none": np.zeros_like(gbuffer.color), "cm": cm, "pccm": pccm, "bbr": cm}
     layers = {}
     for name, variant in VARIANTS.items():
         behind = fallback_color[variant.fallback]

@@ -137,6 +137,12 @@ def test_a_grid_over_the_depth_layers_renders_them():
     ('[[scenes]]\nscene = "atrium"\npath = { frames = 4, keys = "no-such-keys.json" }\n',
      "line 3: scenes[0].path.keys: cannot read (No such file or directory)"),
     ('[[scenes]]\nscene = "atrium"\npath = []\n', "scenes[0].path: empty list"),
+    ('[sweep]\nshading = "global"\n[[scenes]]\nscene = "atrium"\n',
+     "line 2: sweep.shading: must be one of direct, path"),
+    ('[sweep]\npath_depth = 3\n[[scenes]]\nscene = "atrium"\n',
+     'line 2: sweep.path_depth: applies with shading = "path" only'),
+    ('[sweep]\nshading = "path"\npath_depth = 1\n[[scenes]]\nscene = "atrium"\n',
+     "line 3: sweep.path_depth: must be an integer between 2"),
 ])
 def test_spec_errors_name_the_key_and_line(text, expected):
     message = error_of(text)
@@ -165,6 +171,10 @@ def test_camera_paths_are_views_one_per_frame(tmp_path):
     # A view that is not a path frame keeps the key, case ids and spec digest it had before paths existed.
     assert plain.views[0].path is None and plain.views[0].frame is None
     assert [v.key for v in sweep.parse_spec(spec_text()).views] == [v.key for v in plain.views]
+    # Path shading is a truth of its own; direct shading keeps the keys it had.
+    shaded = sweep.parse_spec(spec_text().replace("cubemap_size = 16", 'cubemap_size = 16\nshading = "path"'))
+    assert shaded.views[0].shading == {"mode": "path", "path_depth": 4}
+    assert not {v.key for v in shaded.views} & {v.key for v in plain.views}
     # The keyframe file's content is part of the truth's key: an edited file is a new truth.
     keys.write_text(keys.read_text().replace('"fov": 40', '"fov": 45'))
     edited = sweep.parse_spec(text, path=tmp_path / "spec.toml")

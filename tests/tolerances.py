@@ -15,6 +15,7 @@ instance           area                                 used by
 ``DDA``            the dda kernel vs its numpy ref      test_ssr_dda
 ``RASTER_SSR``     GLSL SSR pass vs Dr.Jit kernels      test_raster_ssr
 ``RASTER_GBUFFER`` raster G-buffer vs Mitsuba's         test_raster_gbuffer
+``RASTER_LAYERS``  raster depth layers, GLSL options    test_raster_layers
 ``MESHES``         users' mesh files                    test_mesh_files, test_mesh_textures
 =================  ===================================  ==============================
 """
@@ -811,3 +812,157 @@ class LayersTolerances:
 
 LAYERS = LayersTolerances()
 # --- end layers ---
+
+
+# --- ACCUMULATE: temporal accumulation of the stochastic glossy trace (issue 16, item 4) ------------------
+@dataclass(frozen=True)
+class AccumulateTolerances:
+    """Bounds of tests/test_accumulate.py (synthetic 96x64 floor G-buffers) and test_accumulate_render.py."""
+
+    #: The first 1/alpha frames' accumulation against the float64 mean of the frames (float32 lerps of
+    #: values about 0.6 +- 0.6): measured max 1.8e-7 over 5376 pixels x 3 channels, 10 frames.
+    running_mean: float = 1e-6
+    #: Pixel variance of the accumulated colour against its closed form (sigma^2 / t, then the EMA's): the
+    #: sample variance of N = 3 x 5376 independent values has a relative standard error sqrt(2 / N) = 1.1 %;
+    #: 6 of them, 6.7 %. Measured -1.1, -1.4, -0.6, -1.7, +0.6 % at frames 1, 5, 10, 20, 60 (seed 7).
+    variance_relative: float = 0.067
+    #: Mean of the accumulated colour after 60 frames against the estimates' mean 0.6 (per pixel the EMA's
+    #: standard deviation 0.2 sqrt(alpha / (2 - alpha)) = 0.046, over 3 x 5376 values: standard error
+    #: 3.6e-4): 5.5 standard errors; measured 6.6e-4 (seed 7).
+    mean_absolute: float = 2e-3
+    #: A constant history reprojected bilinearly under a 2-degree pan, relative: the float32 weights sum
+    #: to 1 within an ulp or two; measured max 1.7e-7 (5815 pixels).
+    constant_reprojection: float = 5e-7
+    #: A ramp of slope <= 0.02 per px reprojected bilinearly under a 2-degree pan: bilinear interpolation is
+    #: exact on affine functions, so only float32 rounding of the footprint weights and values remains;
+    #: measured max 4.0e-7 over 5815 pixels (values 0.1 .. 2.4).
+    ramp_reprojection: float = 5e-6
+    #: Static camera, 1 lobe ray: the accumulated composite's temporal error over the per-frame trace's at
+    #: frames 2-4. Frame 2 is 0.5 exactly (w = 1/2 of a resolve linear in the premultiplied signal); i.i.d.
+    #: frames give sqrt(1/12) = 0.29 and sqrt(1/24) = 0.20 at frames 3 and 4; measured 0.50, 0.35, 0.25
+    #: (tests/glossy_scene.py's rough-gold floor, alpha 0.2, 96x64).
+    static_temporal_ratio: float = 0.6
+
+
+ACCUMULATE = AccumulateTolerances()
+# --- end ACCUMULATE ---
+
+
+# --- billboards (issue 13 item 6: billboard reflections, BBR) ----------------------------------------------
+@dataclass(frozen=True)
+class BillboardTolerances:
+    """tests/test_billboards.py and tests/test_billboards_mitsuba.py."""
+
+    # Hand-made floor view (48x32, numpy): a nearest-texel lookup of a uniform texture returns the texel's
+    # float32 value itself; composites differ from it by float32 rounding only.
+    exact_lookup: float = 1e-6
+    # ... floor pixels whose mirror ray crosses the 2 m quad at least 1 cm inside its edges. Counted: 84.
+    hand_made_pixels_at_least: int = 60
+    # mirror-sphere front at 320x180 (TEST_SIZE), the blue sphere's billboard alone at 128 texels:
+    # reflective pixels whose truth hit is the blue sphere and whose category is occluded (hidden by the
+    # red sphere). Measured: 298 pixels (74 at 160x90); SSR hits none of them. Per pixel, the max-channel
+    # |composite - truth| over the truth's max channel: median 0.23 for SSR + BBR (the billboard shows
+    # the side facing the probe, shaded for that direction, not the side the mirror sees), 1.94 for
+    # SSR + CM and 0.64 for SSR + PCCM (they show what lies behind the sphere from the probe).
+    occluded_pixels_at_least: int = 150
+    occluded_bbr_median_relative_at_most: float = 0.35
+    occluded_cm_median_relative_at_least: float = 1.0
+    # Share of those pixels whose mirror ray hits the blue billboard (measured 100 % at 320x180 and at 160x90).
+    occluded_billboard_hit_share_at_least: float = 0.95
+    # Capture geometry: the sphere's coverage of its quad (one ray per texel centre, 128 x 128 texels)
+    # against the disc's area pi r^2 over the quad's 4 half_u half_v. Measured: 0.6797 against 0.6787.
+    sphere_coverage_relative: float = 0.01
+
+
+BILLBOARDS = BillboardTolerances()
+# --- end billboards ---
+
+
+# --- raster layers (issue 13 items 4-5, GLSL side: back-face depth pass, depth peel, the marches' options) --
+@dataclass(frozen=True)
+class RasterLayersTolerances:
+    """tests/test_raster_layers.py. Measured at 160x90 on the 2-core machine (Mesa llvmpipe vs Dr.Jit LLVM),
+    /work/helpers/h-raster-layers: every method x {backface, layers 2, both with ndc depth} on table-room and
+    atrium, on Mitsuba's G-buffer with gt.layers and on the rasterizer's own read back."""
+
+    #: GLSL vs Dr.Jit on the same G-buffer, the issue's bars. Measured: hit flags, step counts, end reasons
+    #: and colours equal on 100 % of reflective pixels in every case; common hits at most 0.0087 px apart
+    #: (table-room, view, both options with ndc depth).
+    hit_mask_share: float = 0.995
+    hit_pixel: float = 0.5
+    step_share: float = 0.99
+    end_reason_share: float = 0.99
+    color_share: float = 0.999
+    #: Raster layers vs gt.layers, on the pixels whose first layer is the same surface in both (same shape,
+    #: both valid, linear depth within this relative difference: 87-98 % of the pixels).
+    same_surface_relative: float = 1e-3
+    #: A layer's depth "agrees" within this relative difference of Mitsuba's.
+    depth_relative: float = 1e-2
+    #: Share of those pixels with a back face in both or neither. Measured 0.99936 (table-room), 1.0
+    #: (atrium), 0.99971 (nave), 1.0 (mirror-sphere); cornell-mirror 0.985, not tested: its boxes stand on
+    #: the floor, and gt.layers' spawned ray skips the box's bottom face coplanar with it.
+    back_presence: float = 0.995
+    #: Share of back faces in both whose depths agree. Measured 0.99806 (table-room), 0.98365 (atrium:
+    #: tessellated columns' silhouettes), 0.99494 (nave), 1.0 (mirror-sphere, cornell-mirror).
+    back_depth: float = 0.97
+    #: Share with a second layer in both or neither. Measured 0.99824, 0.99802, 0.99720 (table-room,
+    #: atrium, nave; cornell-mirror 0.989, the coplanar floor again).
+    second_presence: float = 0.995
+    #: Share of second layers in both whose depths agree. Measured 0.99804, 0.98698, 0.99624.
+    second_depth: float = 0.98
+    #: Share of agreeing second layers whose normals are within this cosine ... measured 0.99969 (table-room),
+    #: 1.0 (atrium), 0.99962 (nave) at cos 0.9999.
+    normal_cos: float = 0.9999
+    second_normal: float = 0.995
+    #: Second-layer colour (max channel difference over Mitsuba's, floored at second_color_floor) within
+    #: second_color_relative on this share of agreeing second layers, on scenes lit by point lights.
+    #: Measured 0.9995 (mirror-sphere) and 0.9812 (cornell-mirror: shadow-map edges; its first layer: 0.9991).
+    second_color_relative: float = 1e-2
+    second_color_floor: float = 1e-3
+    second_color_share: float = 0.97
+    #: The peel never returns layer 1 itself: every layer lies more than this behind it (metres). Measured on
+    #: mirror-sphere: smallest gap 0.0066 m (back faces near the spheres' silhouettes, 24/32 bits; 0.034 m at
+    #: 16) and 0.30 m (second layer); with no peel margin, half the 16-bit pixels peeled themselves (gap < 1 mm).
+    peel_gap: float = 1e-3
+
+
+RASTER_LAYERS = RasterLayersTolerances()
+# --- end raster layers ---
+
+
+# --- SHADING: `--shading path` (issue 14, item 5): tests/test_gt_shading.py ---------------------------------
+@dataclass(frozen=True)
+class ShadingTolerances:
+    """Bounds of the path shading's tests: the closed room lit by a sun through its window.
+
+    Measured 2026-12-17 on the project's 2-core CPU machine (llvm_ad_rgb), 48x36, with /tmp scripts
+    running the test's own scene and seeds.
+    """
+
+    #: Lit where direct light is zero: shading samples and path depth of that test, and the share of the
+    #: direct-dark surface pixels (95.4 % of the surface pixels) that path shading lights: measured 0.991
+    #: (and 0.996 of the mirror's hits) at 256 samples, depth 4; 0.85 at 64, 0.66 at 32 (the light comes
+    #: from a small sunlit patch, which few diffuse samples find). Also the glossy test's bound (its
+    #: direct shading lights under 0.1 of the lobes).
+    lit_samples: int = 256
+    lit_depth: int = 4
+    lit_share: float = 0.95
+    #: Against Mitsuba's `path` (same max_depth, 256 repeats along the pixel-centre rays), at 256 samples:
+    #: 100 % of the 1295 surface pixels within 4 combined standard errors at depth 3 and 4; z spread
+    #: 0.85 / 1.00, mean z -0.011 / 0.011 (at 64 samples: 99.8 % within 4, mean z -0.32: the heavy tail
+    #: of a small sunlit patch seen by few samples).
+    reference_samples: int = 256
+    reference_z: float = 4.0
+    reference_share: float = 0.99
+    reference_mean_z: float = 0.15
+    #: G-buffer colour at the mirror hit's pixel against the truth's reflection: within consistency_z
+    #: combined standard errors plus the colour's smallest step to a neighbouring pixel, depth 3: measured
+    #: on the 227 visible mirror pixels 100 % at 64 and 128 samples (99.1 / 98.7 % within 2; without the
+    #: step term 100 / 99.6 % within 3).
+    consistency_samples: int = 64
+    consistency_z: float = 4.0
+    consistency_share: float = 0.98
+
+
+SHADING = ShadingTolerances()
+# --- end SHADING ---

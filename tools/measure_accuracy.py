@@ -89,7 +89,7 @@ SEEDS = 16
 KINDS = ("geometry", "outcome", "radiance", "monte-carlo")
 CATEGORIES = ("escaped", "offscreen", "backface", "occluded", "visible")
 MISS_REASONS = ("none: budget", "none: offscreen", "none: end", "none: thickness")
-VARIANTS = ("ssr", "ssr+cm", "ssr+pccm", "cm", "pccm")
+VARIANTS = ("ssr", "ssr+cm", "ssr+pccm", "cm", "pccm", "ssr+bbr", "bbr")
 
 #: Metric path -> kind. Paths are read with ssrtruth.testing.metric_value.
 METRICS = {
@@ -99,6 +99,7 @@ METRICS = {
     **{f"shares.outcome.{name}": "outcome" for name in MISS_REASONS},
     **{f"recovered.{variant}.{category}": "radiance"
        for variant in ("ssr+cm", "ssr+pccm") for category in ("escaped", "offscreen")},
+    **{f"recovered.ssr+bbr.{category}": "radiance" for category in ("offscreen", "backface", "occluded")},
     **{f"reflection_error.{variant}.all.mae": "radiance" for variant in VARIANTS},
 }
 
@@ -219,6 +220,19 @@ def compare(gbuffer, truth, cubemap, method: str, shared: dict | None = None):
     return errors.compare(gbuffer, truth, result, cubemap, shared=shared, perceptual=False)
 
 
+def view_shared(scene, gbuffer, cubemap, case: "Case", seed: int) -> dict:
+    """The ``shared`` dict of :func:`ssrtruth.errors.compare` for a view: its fallback layers, the BBR one
+    from the default billboards captured as `run` captures them (once per view)."""
+    from ssrtruth import fallback
+    from ssrtruth.billboards import DEFAULT_RESOLUTION
+    from ssrtruth.gt.billboards import capture_billboards, choose_billboards
+
+    boards = capture_billboards(scene, choose_billboards(scene, probe=cubemap.probe), probe=cubemap.probe,
+                                resolution=min(DEFAULT_RESOLUTION, max(case.size)), shading=case.shading(seed))
+    cm, pccm = fallback.fallback_layers(gbuffer, cubemap)
+    return {"fallbacks": (cm, pccm, fallback.bbr_fallback(gbuffer, cm, boards)[0])}
+
+
 class _LastRender:
     """The last view rendered, with its ``shared`` dict for :func:`ssrtruth.errors.compare`:
     the cases of one view and size follow each other, and each method reuses the render."""
@@ -232,9 +246,10 @@ class _LastRender:
         key = (case.scene, case.view, tuple(case.size), case.cubemap, case.lighting, case.samples, seed)
         if key != self.key:
             self.key, self.value = None, None  # free the previous render first
-            render = gt.render(_scene(case.scene), view=case.view, size=case.size, cubemap_size=case.cubemap,
-                               shading=case.shading(seed))
-            self.key, self.value = key, (*render, {})
+            scene = _scene(case.scene)
+            gbuffer, truth, cubemap = gt.render(scene, view=case.view, size=case.size, cubemap_size=case.cubemap,
+                                                shading=case.shading(seed))
+            self.key, self.value = key, (gbuffer, truth, cubemap, view_shared(scene, gbuffer, cubemap, case, seed))
         return self.value
 
 

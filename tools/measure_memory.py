@@ -24,6 +24,13 @@ smallest image size. Copy the fitted numbers into ``src/ssrtruth/memory.py``
 ``--samples`` (default 16) only shortens the Monte Carlo shading: the samples
 run in one symbolic Dr.Jit loop, so the peak does not depend on them (the tool
 checks one case at the default 256 with ``--check-samples``).
+
+``--glossy`` measures what the glossy truth adds (``Coefficients.glossy_pixel``):
+``render`` and ``run`` of the bundled ``glossy-strips`` scene at each size,
+once as it is (its floor's six rough strips: the glossy truth at its default
+64 lobe samples) and once with those strips made perfect mirrors (``--mirror
+'strip-*'``: the same geometry, the mirror truth only), and fits the difference
+per pixel of the image.
 """
 
 from __future__ import annotations
@@ -105,6 +112,8 @@ def main(argv=None) -> int:
                              "~12 GB on the measured code)")
     parser.add_argument("--check-samples", action="store_true", help="also run `render` at the smallest size "
                         "with the default 256 samples, to show the peak does not depend on them")
+    parser.add_argument("--glossy", action="store_true", help="also measure the glossy truth's memory (render and "
+                        "run of glossy-strips with and without its rough strips; see above)")
     parser.add_argument("--keep", help="keep the scratch directories under this folder")
     args = parser.parse_args(argv)
 
@@ -118,6 +127,7 @@ def main(argv=None) -> int:
     scratch.mkdir(parents=True, exist_ok=True)
     samples = ["--samples", str(args.samples)]
     results: dict[str, list[tuple[int, int, int, float]]] = {c: [] for c in commands}
+    glossy_results: dict[str, list[tuple[int, int]]] = {"render": [], "run": []}
     print(f"# {_versions()}; {platform.node()}, {os.cpu_count()} cores; {datetime.date.today()}")
     print(f"{'command':<13} {'size':>10} {'MP':>6} {'peak MiB':>9} {'GB/MP':>6} {'s':>6}")
     try:
@@ -159,6 +169,22 @@ def main(argv=None) -> int:
                         shutil.rmtree(out, ignore_errors=True)
             if not args.keep:
                 shutil.rmtree(rendered, ignore_errors=True)
+            if args.glossy:
+                for command in ("render", "run"):
+                    peaks = []
+                    for extra in ([], ["--mirror", "strip-*"]):
+                        out = scratch / f"glossy-{command}-{size}{'-mirror' if extra else ''}"
+                        out.mkdir(exist_ok=True)
+                        peak, seconds, code = measure([command, "glossy-strips", "--size", size, *samples, *extra,
+                                                       "-o", str(out)])
+                        peaks.append(peak if code == 0 else None)
+                        if not args.keep:
+                            shutil.rmtree(out, ignore_errors=True)
+                    if None not in peaks:
+                        glossy_results[command].append((pixels, peaks[0] - peaks[1]))
+                        print(f"{command + ' glossy':<13} {size:>10} {pixels / 1e6:>6.2f} {peaks[0] / 2**20:>9.0f} "
+                              f"(mirror strips {peaks[1] / 2**20:.0f} MiB: the glossy truth adds "
+                              f"{(peaks[0] - peaks[1]) / 2**20:.0f} MiB)", flush=True)
 
         w0, h0 = sizes[0]
         cube_points = []
@@ -188,6 +214,12 @@ def main(argv=None) -> int:
         resid = max(abs(base + slope * p - v) / v for p, v in points)
         w, h, peak, _ = max(rows, key=lambda r: r[0] * r[1])
         print(f"{command:<13} {base / 2**20:>9.0f} {slope:>8.0f} {resid:>8.1%} {peak / (w * h) * 1e6 / 1e9:>17.2f}")
+    for command, points in glossy_results.items():
+        if len(points) >= 2:
+            base, slope = fit(points)
+            largest = max(points)
+            print(f"glossy truth, {command}: {base / 2**20:.0f} MiB + {slope:.0f} bytes per pixel (largest size "
+                  f"{largest[1] / largest[0]:.0f} B/px); Coefficients.glossy_pixel")
     if len(cube_points) >= 2:
         base, slope = fit(cube_points)
         print(f"cubemap term: {slope:.0f} bytes per cubemap texel (6 N^2), at {w0}x{h0}")

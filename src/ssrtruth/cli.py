@@ -126,7 +126,9 @@ def _cmd_render(args) -> int:
     rendered = render_directory(args.output, args.scene, view=args.view, size=_size(args), mirror=args.mirror,
                                 probe=_probe(args), cubemap_size=args.cubemap_size, samples=args.samples,
                                 camera=_camera_choice(args), mirror_floor=args.mirror_floor,
-                                glossy_samples=args.glossy_samples, layers=args.layers)
+                                glossy_samples=args.glossy_samples, layers=args.layers,
+                                billboards=args.billboards, billboard_resolution=args.billboard_resolution,
+                                shading=args.shading, path_depth=args.path_depth)
     return _print_paths(rendered.written)
 
 
@@ -206,7 +208,9 @@ def _cmd_run(args) -> int:
                        mirror_floor=args.mirror_floor, gbuffer_source=args.gbuffer, depth_bits=args.depth_bits,
                        samples=args.samples, params=_ssr_params(args), fallback=args.fallback, blend=args.blend,
                        blur=args.blur, cubemap_size=args.cubemap_size, probe=_probe(args),
-                       glossy_samples=args.glossy_samples)
+                       glossy_samples=args.glossy_samples, billboards=args.billboards,
+                       billboard_resolution=args.billboard_resolution, shading=args.shading,
+                       path_depth=args.path_depth)
     _print_summary(report)
     _print_warnings(report)
     print(f"report: {html}")
@@ -229,10 +233,7 @@ def _print_raster_timings(result) -> None:
 def _cmd_raster(args) -> int:
     from .jobs import raster
 
-    params = _ssr_params(args)
-    if params.thickness_mode != "constant" or params.layers != 1:  # the GLSL passes have no depth layers yet
-        name, value = ("layers", params.layers) if params.layers != 1 else ("thickness_mode", params.thickness_mode)
-        raise InputError.for_parameter(name, value, "is not in the GLSL passes yet (trace or run use it)")
+    params = _ssr_params(args)  # thickness_mode / layers: the pipeline renders the depth layers they read
     result, written = raster(args.output, args.scene, view=args.view, size=_size(args), methods=args.method,
                              depth_bits=args.depth_bits, frames=args.frames, variant=args.variant,
                              mirror=args.mirror, cubemap_size=args.cubemap_size, shadows=args.shadows,
@@ -267,6 +268,21 @@ def _cmd_sweep_report(args) -> int:
     return _print_paths([write_sweep_report(args.directory)])
 
 
+def _accumulation(args):
+    """``path``'s accumulation parameters (None without ``--accumulate``; its options alone are refused)."""
+    from .temporal.accumulate import AccumulationParams
+
+    given = {"alpha": args.accumulate_alpha, "depth_relative": args.accumulate_depth}
+    if not args.accumulate:
+        extra = [flag for flag, value in (("--accumulate-alpha", given["alpha"]),
+                                          ("--accumulate-depth", given["depth_relative"]),
+                                          ("--accumulate-clamp", args.accumulate_clamp or None)) if value is not None]
+        if extra:
+            raise InputError(f"{extra[0]}: applies with --accumulate only")
+        return None
+    return AccumulationParams(**{k: v for k, v in given.items() if v is not None}, clamp=args.accumulate_clamp)
+
+
 def _cmd_path(args) -> int:
     from .temporal.job import run_path
 
@@ -277,13 +293,23 @@ def _cmd_path(args) -> int:
                       cubemap_size=args.cubemap_size, probe=_probe(args), samples=args.samples,
                       glossy_samples=args.glossy_samples, output=args.output,
                       jump_pixels=args.jump_pixels, video=args.video, camera=_camera_choice(args),
-                      mirror_floor=args.mirror_floor, progress=not args.quiet)
+                      mirror_floor=args.mirror_floor, progress=not args.quiet,
+                      accumulate=_accumulation(args), shading=args.shading, path_depth=args.path_depth)
     for method, entry in result.summary.items():
         shown = {key: "-" if entry[key] is None else f"{entry[key]:.2%}"
                  for key in ("flip_rate", "steady_flip_rate", "hit_jump_rate")}
         print(f"{method}: outcome flip rate {shown['flip_rate']} ({shown['steady_flip_rate']} where the truth's "
               f"category stayed), hit jump rate {shown['hit_jump_rate']} over {len(result.path)} frames",
               file=sys.stderr)
+        if entry.get("accumulated_of"):
+            from .vocabulary import variant_with_fallback
+
+            variant = variant_with_fallback(args.fallback).name
+            ratio = entry["error_ratio"].get(variant)
+            temporal = entry["temporal_error_ratio"].get(variant)
+            print(f"{method}: reflection error {'-' if ratio is None else f'{ratio:.3f}'} and temporal error "
+                  f"{'-' if temporal is None else f'{temporal:.3f}'} times {entry['accumulated_of']}'s ({variant}), "
+                  f"history reset on {entry['history_reset_rate'] or 0:.2%} of the pixels", file=sys.stderr)
     print(result.directory / "path.html")
     return 0
 
@@ -327,6 +353,17 @@ def _cubemap_options(p, *, size: int = 256) -> None:
     p.add_argument("--probe", metavar="X,Y,Z",
                    help="cubemap probe in world space (default: above the reflective surfaces, halfway to the "
                         "scene's bounds)")
+
+
+def _billboard_options(p) -> None:
+    """The billboards of the BBR variants (render and run)."""
+    p.add_argument("--billboards", action="append", metavar="SHAPE_OR_GLOB",
+                   help="shapes (ids or fnmatch globs, repeatable or comma-separated) captured as billboards for "
+                        "the BBR variants; 'none' for none (default: up to 8 non-reflective, not room-sized shapes "
+                        "near the reflective ones, the largest seen from the probe first)")
+    p.add_argument("--billboard-resolution", type=int, metavar="N",
+                   help="texels along each side of a billboard, 1-2048 (default 128, or the view's longer side "
+                        "where smaller)")
 
 
 def _ssr_options(p) -> None:
@@ -438,6 +475,20 @@ def _glossy_option(p) -> None:
                         "mirrors keep the exact ray)")
 
 
+def _shading_option(p) -> None:
+    """--shading and --path-depth of render and run; the library validates them and owns the defaults."""
+    from .gt.render import DEFAULT_PATH_DEPTH, MAX_PATH_DEPTH
+
+    # No argparse choices: the library's one-line error names the flag and the modes, exit 2.
+    p.add_argument("--shading", default="direct", metavar="direct|path",
+                   help="the one shading function of every buffer: direct (emission + direct light through the "
+                        "non-specular part, default) or path (plus indirect light: Mitsuba's path tracer, "
+                        "--samples paths per shaded point, every emitter lighting)")
+    p.add_argument("--path-depth", type=int, default=None, metavar="D",
+                   help=f"--shading path: longest light path in segments from the viewer of the shaded point, "
+                        f"2 (direct only) to {MAX_PATH_DEPTH} (default {DEFAULT_PATH_DEPTH})")
+
+
 def _fast_option(p) -> None:
     p.add_argument("--fast", action="store_true", help="skip SSIM and FLIP, the slowest metrics (default: off)")
 
@@ -494,7 +545,9 @@ def build_parser() -> argparse.ArgumentParser:
     _mirror_option(p)
     _mesh_options(p)
     _cubemap_options(p)
+    _billboard_options(p)
     _samples_option(p)
+    _shading_option(p)
     _glossy_option(p)
     p.add_argument("--layers", type=int, choices=(1, 2), default=1,
                    help="G-buffer depth layers: 2 adds the back-face depth (per-pixel thickness, back_depth.Z) and "
@@ -534,7 +587,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="render, trace, compare and report in one go")
     _scene_options(p)
     _cubemap_options(p)
+    _billboard_options(p)
     _samples_option(p)
+    _shading_option(p)
     _glossy_option(p)
     _ssr_options(p)
     _resolve_options(p)
@@ -623,8 +678,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="hit jump threshold in pixels (default 2, the class map's hit tolerance)")
     p.add_argument("--no-video", dest="video", action="store_false",
                    help="no MP4/GIF of truth, SSR and class map (default: written)")
+    p.add_argument("--accumulate", action="store_true",
+                   help="with --glossy stochastic: a new seed every frame and an accumulated variant of each "
+                        "method (reprojected history, depth rejection, blend), scored like the methods "
+                        "(default: off)")
+    p.add_argument("--accumulate-alpha", type=float, default=None, metavar="A",
+                   help="--accumulate: the current frame's weight once the history is full, (0, 1] (default 0.1)")
+    p.add_argument("--accumulate-depth", type=float, default=None, metavar="R",
+                   help="--accumulate: reject history whose reprojected depth differs by more than R of the "
+                        "point's (default 0.05)")
+    p.add_argument("--accumulate-clamp", action="store_true",
+                   help="--accumulate: clamp the history into the current 3x3 neighbourhood (default: off)")
     _cubemap_options(p)
     _samples_option(p)
+    _shading_option(p)
     _glossy_option(p)
     _ssr_options(p)
     _resolve_options(p)

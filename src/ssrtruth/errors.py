@@ -505,7 +505,8 @@ def _crop_metrics(view: _View, shown: np.ndarray) -> tuple[float | None, float]:
 def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
             tolerance: ErrorTolerance | None = None, blend_mode: str = "fade", blur: float = 0.0,
             classes: ClassMap | None = None, exposure: float | None = None,
-            shared: dict | None = None, perceptual: bool = True) -> tuple[MethodMetrics, ClassMap, dict]:
+            shared: dict | None = None, perceptual: bool = True,
+            billboards=None) -> tuple[MethodMetrics, ClassMap, dict]:
     """Metrics of one SSR method against the truth.
 
     Parameters
@@ -534,6 +535,9 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         Compute SSIM and FLIP (the slowest metrics: about 2.3 s of CPU for
         FLIP and 0.2 s for SSIM per distinct composite of a 1280x720 view,
         on its reflective pixels' bounding box, on a 2-core EPYC).
+    billboards : ssrtruth.billboards.Billboards, optional
+        The view's billboards (the ``ssr+bbr`` and ``bbr`` variants); None:
+        those variants equal ``ssr+cm`` and ``cm``. Read once per ``shared``.
 
     Returns
     -------
@@ -557,7 +561,7 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         absolute reflection error, 0 where undefined), for pictures and EXR
         layers.
     """
-    from .fallback import Resolved, fallback_layers, resolve_variants
+    from .fallback import Resolved, bbr_fallback, fallback_layers, resolve_variants
     from .images import auto_exposure
 
     from .categories import truth_categories
@@ -572,6 +576,9 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
         classes = classify(gbuffer, truth, trace, tolerance=tolerance, categories=shared[key])
     if "fallbacks" not in shared:
         shared["fallbacks"] = fallback_layers(gbuffer, cubemap)
+    if len(shared["fallbacks"]) == 2:  # the billboards' layer (BBR, then CM) beside them, once per view
+        cm, pccm = shared["fallbacks"]
+        shared["fallbacks"] = (cm, pccm, bbr_fallback(gbuffer, cm, billboards)[0])
     # The fallbacks alone do not depend on the trace: made for the first method, then reused.
     resolved = resolve_variants(gbuffer, trace, cubemap, blend_mode=blend_mode, blur=blur,
                                 fallbacks=shared["fallbacks"], alone=shared.get("alone"))
@@ -639,12 +646,13 @@ def compare(gbuffer: GBuffer, truth: Truth, trace: Trace, cubemap: Cubemap, *,
 
     # The estimates are independent and numpy releases the GIL in its loops: two at a time. The
     # fallbacks alone and the oracles do not depend on the SSR method: computed once per view.
-    own = [v for v in VARIANTS if v not in ("cm", "pccm")]
+    fallbacks_alone = [v for v, spec in VARIANTS.items() if not spec.uses_ssr]
+    own = [v for v in VARIANTS if v not in fallbacks_alone]
     with ThreadPoolExecutor(max_workers=2) as pool:
         futures = {v: pool.submit(estimate, resolved.reflection[v], resolved.composite[v]) for v in own}
         futures.update({("variant", v): pool.submit(estimate, resolved.reflection[v], resolved.composite[v],
                                                     keep=True)
-                        for v in ("cm", "pccm") if ("variant", v) not in view.estimates})
+                        for v in fallbacks_alone if ("variant", v) not in view.estimates})
         # No oracle where the truth's hit is not on screen (like SSR, it has nothing there). The
         # categories, hence the oracles, do not depend on the SSR method: computed once per `shared`.
         if "oracles" not in shared:

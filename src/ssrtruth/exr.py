@@ -24,8 +24,8 @@ from .camera import Camera
 from .exceptions import InputError
 
 __all__ = ["write_exr", "read_exr", "image_size", "save_gbuffer", "load_gbuffer", "save_truth", "load_truth",
-           "save_cubemap", "load_cubemap", "save_trace", "load_trace", "trace_timing_path", "common_attributes", "PREFIX",
-           "VOLATILE_KEYS"]
+           "save_cubemap", "load_cubemap", "save_billboards", "load_billboards", "save_trace", "load_trace",
+           "trace_timing_path", "common_attributes", "PREFIX", "VOLATILE_KEYS"]
 
 PREFIX = "ssrtruth:"
 
@@ -302,6 +302,72 @@ def load_cubemap(path) -> tuple[Cubemap, dict]:
     _check_finite(path, {"faces": faces, "probe": np.asarray(probe, dtype=float),
                          "proxy_min": np.asarray(lo, dtype=float), "proxy_max": np.asarray(hi, dtype=float)})
     return _construct(Cubemap, path, faces=faces, probe=probe, proxy_min=lo, proxy_max=hi), meta
+
+
+def save_billboards(path, billboards, *, metadata: dict | None = None, camera: Camera | None = None,
+                    shape_names=None) -> None:
+    """Write ``billboards.exr``: the K billboards' textures stacked top to bottom, (K N, N) texels,
+    as layers ``color.R/G/B`` (linear radiance), ``alpha.A`` (coverage) and ``offset.Z`` (signed
+    distance from the quad's plane along its normal, metres); the header's ``quads`` holds each
+    quad's shape, centre, u, v, normal, half_size and depth (world space), ``probe`` the point they face."""
+    from .billboards import Billboards
+
+    k, n = len(billboards), billboards.resolution
+    meta = dict(metadata or {})
+    if shape_names is not None:
+        meta["shape_names"] = list(shape_names)
+    meta.update(quads=billboards.quads_json(), probe=billboards.probe.tolist(), billboard_resolution=n,
+                layout="billboard k holds texel rows k*N .. k*N+N-1; row 0 of each at its quad's +v edge, "
+                       "column 0 at its -u edge")
+    channels = {"color": np.ascontiguousarray(billboards.color.reshape(k * n, n, 3), dtype=np.float32),
+                "alpha.A": np.ascontiguousarray(billboards.alpha.reshape(k * n, n), dtype=np.float32),
+                "offset.Z": np.ascontiguousarray(billboards.offset.reshape(k * n, n), dtype=np.float32)}
+    if camera is not None:
+        attrs = common_attributes(camera, Billboards.KIND, meta)
+    else:
+        meta["kind"] = Billboards.KIND
+        attrs = {key: (v if isinstance(v, str) else json.dumps(v)) for key, v in meta.items()
+                 if key not in VOLATILE_KEYS}
+    write_exr(path, channels, attrs)
+
+
+def load_billboards(path):
+    """Read ``billboards.exr`` (:func:`save_billboards`); returns ``(Billboards, metadata)``.
+
+    Raises
+    ------
+    InputError
+        Not a billboards EXR, a layer or the ``quads`` metadata missing or malformed, values not finite.
+    """
+    from .billboards import Billboards
+
+    channels, attributes = read_exr(path)
+    _check_kind(attributes, Billboards.KIND, path)
+    meta = _metadata(attributes)
+    quads = meta.get("quads")
+    if not isinstance(quads, list) or not quads or not all(isinstance(q, dict) for q in quads):
+        raise InputError(f"{path}: billboard metadata 'quads' is not a list of quads")
+    try:
+        color = np.stack([channels[f"color.{c}"] for c in "RGB"], axis=-1)
+        alpha, offset = channels["alpha.A"], channels["offset.Z"]
+    except KeyError as exc:
+        raise InputError(f"{path}: billboard layer {exc} missing") from None
+    k = len(quads)
+    rows, n = alpha.shape
+    if rows != k * n:
+        raise InputError(f"{path}: {rows}x{n} texels do not hold {k} square billboards of {n} texels")
+    try:
+        fields = {key: [q[key] for q in quads] for key in ("centre", "u", "v", "normal", "half_size", "depth")}
+        shapes = [str(q["shape"]) for q in quads]
+        arrays = {key: np.asarray(value, dtype=np.float64) for key, value in fields.items()}
+    except KeyError as exc:
+        raise InputError(f"{path}: billboard metadata lacks {exc}") from None
+    except (ValueError, TypeError):
+        raise InputError(f"{path}: billboard metadata 'quads' holds values that are not numbers") from None
+    probe = _vector3(meta, "probe", path)
+    _check_finite(path, {"color": color, "alpha": alpha, "offset": offset, **arrays})
+    return _construct(Billboards, path, shapes=shapes, color=color.reshape(k, n, n, 3), alpha=alpha.reshape(k, n, n),
+                      offset=offset.reshape(k, n, n), probe=probe, **fields), meta
 
 
 def trace_timing_path(path) -> Path:

@@ -1,6 +1,6 @@
-"""What a renderer shows where SSR finds nothing: cubemap (CM) and
-parallax-corrected cubemap (PCCM) lookups, the thesis's blend modes, blur,
-Fresnel and the composites of every variant.
+"""What a renderer shows where SSR finds nothing: cubemap (CM),
+parallax-corrected cubemap (PCCM) and billboard (BBR, then CM) lookups, the
+thesis's blend modes, blur, Fresnel and the composites of every variant.
 
 All functions are pure numpy: arrays and parameters in, arrays out.
 """
@@ -17,7 +17,7 @@ from .exceptions import InputError
 from .optics import reflect, schlick_fresnel
 from .vocabulary import VARIANTS, check_blend
 
-__all__ = ["Resolved", "cubemap_lookup", "pccm_directions", "fallback_layers", "reflection_world",
+__all__ = ["Resolved", "cubemap_lookup", "pccm_directions", "fallback_layers", "bbr_fallback", "reflection_world",
            "blur_along_screen_y", "blend", "fresnel", "resolve_variants"]
 
 
@@ -196,17 +196,48 @@ def fallback_layers(gbuffer: GBuffer, cubemap: Cubemap) -> tuple[np.ndarray, np.
     return cm, pccm
 
 
+def bbr_fallback(gbuffer: GBuffer, cm: np.ndarray, billboards=None, *, params=None) -> tuple[np.ndarray, np.ndarray]:
+    """The BBR reflection layer (billboards, then the cubemap ``cm`` where no billboard is hit) of every
+    reflective pixel, (H, W, 3) float32, and where a billboard was hit, (H, W) bool.
+
+    ``cm`` is :func:`fallback_layers`' first layer; ``billboards`` a
+    :class:`ssrtruth.billboards.Billboards` (None: the layer is ``cm`` itself, the very array, and
+    nothing is hit); ``params`` a :class:`ssrtruth.billboards.BillboardParams`. Independent of the
+    SSR method, like :func:`fallback_layers`.
+    """
+    hit = np.zeros(gbuffer.reflective.shape, dtype=bool)
+    if billboards is None:
+        return cm, hit
+    from .billboards import bbr_layer
+
+    reflective = gbuffer.reflective
+    camera = gbuffer.camera
+    p = gbuffer.position[reflective].astype(np.float64)
+    view = p / np.maximum(_length(p), 1e-30)
+    r = reflect(view, gbuffer.normal[reflective].astype(np.float64))
+    r /= np.maximum(_length(r), 1e-30)
+    colour, hit[reflective] = bbr_layer(camera.view_to_world(p), camera.view_to_world_directions(r), cm[reflective],
+                                        billboards, params=params)
+    out = np.zeros_like(gbuffer.color)
+    out[reflective] = colour
+    return out, hit
+
+
 def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_mode: str = "fade",
-                     blur: float = 0.0, fallbacks: tuple[np.ndarray, np.ndarray] | None = None,
-                     alone: Resolved | None = None) -> Resolved:
+                     blur: float = 0.0, fallbacks: tuple | None = None,
+                     alone: Resolved | None = None, billboards=None) -> Resolved:
     """Reflection layers and composites of every variant of :data:`ssrtruth.vocabulary.VARIANTS`.
 
     ``ssr`` is SSR alone (black without a hit); ``ssr+cm`` and ``ssr+pccm``
     blend SSR with the cubemap or the parallax-corrected cubemap by
-    ``blend_mode``; ``cm`` and ``pccm`` are the fallbacks alone. Every
-    composite uses the same Schlick F, so composite errors come from the
-    reflection term alone. ``fallbacks`` may pass :func:`fallback_layers`
-    computed once for several methods; ``alone`` an earlier result of the
+    ``blend_mode``; ``cm`` and ``pccm`` are the fallbacks alone; ``ssr+bbr``
+    and ``bbr`` the same with :func:`bbr_fallback` of ``billboards`` (a
+    :class:`ssrtruth.billboards.Billboards`; None: they equal ``ssr+cm`` and
+    ``cm``). Every composite uses the same Schlick F, so composite errors
+    come from the reflection term alone. ``fallbacks`` may pass
+    :func:`fallback_layers` computed once for several methods, or those two
+    layers and :func:`bbr_fallback`'s layer (then ``billboards`` is not
+    read); ``alone`` an earlier result of the
     same view, whose fallback-alone variants and Fresnel (they depend on no
     trace) are reused, the very arrays, instead of made again. ``blur`` (the
     thesis's distance blur) blurs every hit's colour, or only the rough
@@ -214,7 +245,10 @@ def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_
     """
     check_blend(blend_mode)
     reflective = gbuffer.reflective
-    cm, pccm = fallbacks if fallbacks is not None else fallback_layers(gbuffer, cubemap)
+    cm, pccm = fallbacks[:2] if fallbacks is not None else fallback_layers(gbuffer, cubemap)
+    bbr = fallbacks[2] if fallbacks is not None and len(fallbacks) > 2 else None
+    if bbr is None and (alone is None or "bbr" not in alone.reflection):
+        bbr = bbr_fallback(gbuffer, cm, billboards)[0]
     ssr_color = blur_along_screen_y(gbuffer, trace, pixels_per_metre=blur) if blur else trace.color
     if blur and getattr(trace.params, "glossy", "none") == "blur":
         # The glossy mode "blur" blurs rough pixels only: mirrors keep the sharp fetch.
@@ -232,6 +266,9 @@ def resolve_variants(gbuffer: GBuffer, trace: Trace, cubemap: Cubemap, *, blend_
     ssr_color = take(ssr_color)
     color = take(gbuffer.color)
     fallback_color = {"none": np.zeros_like(color), "cm": take(cm), "pccm": take(pccm)}
+    if bbr is None:  # reused from ``alone``: its layer holds the same values, spread
+        bbr = alone.reflection["bbr"]
+    fallback_color["bbr"] = fallback_color["cm"] if bbr is cm else take(bbr)
     f = _fresnel_of(take(gbuffer.normal), take(gbuffer.position), take(gbuffer.r0))
 
     def spread(values, base=None):

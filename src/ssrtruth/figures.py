@@ -351,7 +351,7 @@ def save_panels(path, *, truth, variants: dict, error, reflective, exposure: flo
         The ground-truth composite (linear radiance).
     variants : dict
         Variant name -> (H, W, 3) float composite, in display order, usually
-        ``ssr``, ``ssr+cm``, ``ssr+pccm``.
+        ``ssr``, ``ssr+cm``, ``ssr+pccm``, ``ssr+bbr``.
     error : (H, W) float array
         Reflection error of the *first* variant (e.g. ``layers["error"]["ssr"]``).
     reflective : (H, W) bool array

@@ -48,6 +48,7 @@ class RenderedView:
     truth: object
     cubemap: object
     written: list
+    billboards: object = None  #: ssrtruth.billboards.Billboards, or None without billboards
 
 
 def load_view(scene: str | os.PathLike | None = None, *, view: str | None = None, size=None, camera=None,
@@ -69,11 +70,23 @@ def load_view(scene: str | os.PathLike | None = None, *, view: str | None = None
     return LoadedView(scene=loaded, view=view, camera=camera_for(loaded, view, size))
 
 
-def _shading_options(samples: int | None):
-    """Shading with ``samples`` Monte Carlo samples (None: the default), validated before any work."""
-    from .gt import DEFAULT_SAMPLES, ShadingOptions, check_samples
+def has_rough_surfaces(chosen: LoadedView, mirror=None) -> bool:
+    """Whether the scene has rough reflective materials (then the glossy truth's memory counts)."""
+    from .gt import shape_materials
 
-    return ShadingOptions(samples=DEFAULT_SAMPLES if samples is None else check_samples(samples))
+    scene = chosen.scene
+    materials = shape_materials(scene.mitsuba.shapes(), scene.shape_names, list(mirror or ()) + list(scene.mirror))
+    return any(m.reflective and m.roughness > 0 for m in materials)
+
+
+def _shading_options(samples: int | None, shading: str = "direct", path_depth: int | None = None):
+    """Shading with ``samples`` Monte Carlo samples (None: the default), ``shading`` direct or path and
+    ``path_depth`` (None: the default), validated before any work."""
+    from .gt import DEFAULT_SAMPLES, ShadingOptions, check_samples
+    from .gt.render import DEFAULT_PATH_DEPTH
+
+    return ShadingOptions(samples=DEFAULT_SAMPLES if samples is None else check_samples(samples), shading=shading,
+                          path_depth=DEFAULT_PATH_DEPTH if path_depth is None else path_depth)
 
 
 def _check_glossy_samples(glossy_samples):
@@ -103,6 +116,8 @@ def _render_ground_truth(chosen: LoadedView, *, size, mirror, probe, cubemap_siz
         gbuffer = add_layers(chosen.scene, gbuffer, back_depth=back_depth, second_layer=second_layer,
                              mirror=mirror, shading=options)
     shading = {"samples": options.samples, "environment_lighting": chosen.scene.environment_lighting}
+    if options.shading == "path":  # direct shading's metadata stays as it was
+        shading.update(mode="path", path_depth=options.path_depth, environment_lighting=True)
     if truth.has_glossy:
         shading["glossy_samples"] = DEFAULT_GLOSSY_SAMPLES if glossy_samples is None else glossy_samples
     metadata = ground_truth_metadata(chosen.scene, chosen.view, mirror=mirror, truth=truth, shading=shading)
@@ -127,6 +142,62 @@ def _check_probe(probe):
     return values
 
 
+def _check_billboards(chosen: LoadedView, billboards, billboard_resolution: int | None, *, mirror):
+    """The shapes ``billboards`` names (None: the default rule, chosen after the render, which
+    needs the probe), validated before the long work: a pattern that matches no shape fails here."""
+    from .gt.billboards import check_resolution, choose_billboards
+
+    if billboard_resolution is not None:
+        check_resolution(billboard_resolution)
+    if billboards is None:
+        return None
+    return choose_billboards(chosen.scene, billboards, mirror=mirror)
+
+
+def _capture_billboards(chosen: LoadedView, names, cubemap, *, billboard_resolution: int | None, mirror, options):
+    """The billboards of ``names`` (None: the default selection around ``cubemap.probe``) facing the
+    cubemap's probe, or None where none is selected (logged). ``billboard_resolution`` None: 128
+    texels, or the view's longer side where it is smaller (a reflected object never covers more)."""
+    from .billboards import DEFAULT_RESOLUTION
+    from .gt.billboards import capture_billboards, choose_billboards
+
+    if billboard_resolution is None:
+        billboard_resolution = min(DEFAULT_RESOLUTION, max(chosen.camera.width, chosen.camera.height))
+
+    if names is None:
+        names = choose_billboards(chosen.scene, None, mirror=mirror, probe=cubemap.probe)
+        log.info(f"default billboards (the {len(names)} objects nearest the reflective surfaces, largest seen "
+                 f"from the probe first): {', '.join(names) or 'none'}")
+    if not names:
+        log.info("no billboards: the BBR variants equal CM's")
+        return None
+    return capture_billboards(chosen.scene, names, probe=cubemap.probe, resolution=billboard_resolution,
+                              mirror=mirror, shading=options)
+
+
+def _billboard_metadata(billboards) -> dict:
+    """What the render's metadata records of its billboards (``billboards``: shapes and texels; an
+    empty list of shapes without any)."""
+    if billboards is None:
+        return {"shapes": [], "resolution": None}
+    return {"shapes": list(billboards.shapes), "resolution": billboards.resolution}
+
+
+def _load_billboards(directory: Path, reference: dict):
+    """``billboards.exr`` of a render directory, checked against ``gbuffer.exr``'s header; None where absent."""
+    from . import exr
+    from .atomic import check_published
+
+    path = directory / "billboards.exr"
+    if not path.is_file():
+        return None
+    check_published(directory, ["billboards.exr"], interrupted_only=True)
+    billboards, meta = exr.load_billboards(path)
+    _check_same_render(directory, {k: reference.get(k) for k in ("scene", "view", "camera")}, {"billboards.exr": meta})
+    check_published(directory, ["billboards.exr"])
+    return billboards
+
+
 def _announce_replacements(directory, names) -> None:
     """Outputs replace earlier ones of the same name: say so, never silently."""
     from .outputs import existing_outputs
@@ -140,7 +211,9 @@ def _announce_replacements(directory, names) -> None:
 def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None = None, *,
                      view: str | None = None, size=None, mirror: Sequence[str] | None = None, probe=None,
                      cubemap_size: int = 256, samples: int | None = None, camera=None,
-                     mirror_floor: bool = False, glossy_samples: int | None = None, layers: int = 1) -> RenderedView:
+                     mirror_floor: bool = False, glossy_samples: int | None = None, layers: int = 1,
+                     billboards=None, billboard_resolution: int | None = None, shading: str = "direct",
+                     path_depth: int | None = None) -> RenderedView:
     """Render a view's G-buffer, mirror truth and cubemap into ``output`` (``ssrtruth render``).
 
     Parameters are those of :func:`load_view` and :func:`ssrtruth.gt.render`
@@ -155,17 +228,26 @@ def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None 
     (logged), none otherwise (:func:`ssrtruth.gt.render`); ``shading`` then
     records it as ``glossy_samples``. ``layers=2`` adds the G-buffer's depth
     layers (:func:`ssrtruth.gt.layers.add_layers`: ``back_depth`` and the second layer).
+    ``shading="path"`` shades every buffer with path-traced light (direct and indirect, ``path_depth``
+    segments at most; :class:`ssrtruth.gt.ShadingOptions`); ``shading`` then records ``mode`` and
+    ``path_depth``, and ``environment_lighting`` true (every emitter lights).
+    ``billboards``: the shapes captured as billboard impostors for the BBR variants
+    (:func:`ssrtruth.billboards.select_billboards`: None the default rule, ``"none"`` none, or
+    names/globs, a comma list or a sequence), ``billboard_resolution`` texels along each side (1-2048;
+    default 128, or the view's longer side where smaller);
+    written as ``billboards.exr`` (:data:`~ssrtruth.outputs.BILLBOARD_FILES`) in the same publish.
 
     Returns
     -------
     RenderedView
-        The buffers and the files written (``GROUND_TRUTH_FILES``).
+        The buffers and the files written (``GROUND_TRUTH_FILES``, and ``BILLBOARD_FILES`` with billboards).
     """
     from . import backend
     from .atomic import prepare_output_dir
-    from .outputs import GROUND_TRUTH_FILES, write_ground_truth
+    from .outputs import (BILLBOARD_FILES, GROUND_TRUTH_FILES, publication, render_metadata, write_billboards,
+                          write_ground_truth)
 
-    options = _shading_options(samples)
+    options = _shading_options(samples, shading, path_depth)
     glossy_samples = _check_glossy_samples(glossy_samples)
     if isinstance(layers, bool) or layers not in (1, 2):
         raise InputError.for_parameter("layers", layers, "must be 1 or 2")
@@ -176,19 +258,29 @@ def render_directory(output: str | os.PathLike, scene: str | os.PathLike | None 
         chosen, size = scene, scene.camera.size
     else:
         chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
-    memory.check_memory("render", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size)
+    billboard_names = _check_billboards(chosen, billboards, billboard_resolution, mirror=mirror)
+    memory.check_memory("render", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size,
+                        glossy=has_rough_surfaces(chosen, mirror))
     log.info(f"variant {backend.variant()}, view {chosen.view!r}, {chosen.camera.width}x{chosen.camera.height}")
     gbuffer, truth, cubemap, metadata = _render_ground_truth(chosen, size=size, mirror=mirror, probe=probe,
                                                              cubemap_size=cubemap_size, options=options,
                                                              glossy_samples=glossy_samples, back_depth=layers == 2,
                                                              second_layer=layers == 2)
+    captured = _capture_billboards(chosen, billboard_names, cubemap, billboard_resolution=billboard_resolution,
+                                   mirror=mirror, options=options)
+    metadata["billboards"] = _billboard_metadata(captured)
     log.info(f"writing {output}")
-    _announce_replacements(output, GROUND_TRUTH_FILES)
-    written = write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata)
+    _announce_replacements(output, [*GROUND_TRUTH_FILES, *(BILLBOARD_FILES if captured is not None else ())])
+    metadata = render_metadata(gbuffer, truth, metadata)
+    with publication(output, "render") as out:
+        written = write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata, out=out, ready=True)
+        if captured is not None:
+            written += write_billboards(output, captured, metadata=metadata, camera=gbuffer.camera,
+                                        shape_names=gbuffer.shape_names, out=out)
     reflective = int(gbuffer.reflective.sum())
     escaped = int((gbuffer.reflective & ~truth.hit).sum())
     log.info(f"done: {reflective} reflective pixels, {escaped} escaped; wrote {len(written)} files")
-    return RenderedView(gbuffer=gbuffer, truth=truth, cubemap=cubemap, written=written)
+    return RenderedView(gbuffer=gbuffer, truth=truth, cubemap=cubemap, written=written, billboards=captured)
 
 
 def _check_directory(directory: str | os.PathLike) -> Path:
@@ -228,7 +320,7 @@ def _check_glossy_options(params, blur: float) -> None:
 
 
 def _trace_and_write(directory, gbuffer, cubemap, metadata: dict, *, method: str, params, fallback: str,
-                     blend: str, blur: float, fallbacks=None, warn: bool = False, out=None):
+                     blend: str, blur: float, fallbacks=None, warn: bool = False, out=None, billboards=None):
     """Trace one method, resolve every variant and write ``ssr-<method>.exr`` with its previews
     (into the publication ``out`` when given; with ``warn``, the settings that bind are logged at
     WARNING: :func:`ssrtruth.report.trace_warnings`).
@@ -253,7 +345,8 @@ def _trace_and_write(directory, gbuffer, cubemap, metadata: dict, *, method: str
 
         for line in trace_warnings(gbuffer, result):
             log.warning(line)
-    resolved = resolve_variants(gbuffer, result, cubemap, blend_mode=blend, blur=blur, fallbacks=fallbacks)
+    resolved = resolve_variants(gbuffer, result, cubemap, blend_mode=blend, blur=blur, fallbacks=fallbacks,
+                                billboards=billboards)
     _announce_replacements(directory, trace_files(method))
     trace_metadata = dict(metadata, blend=blend, blur=blur)
     written = write_trace(directory, gbuffer, result, resolved, fallback=fallback, metadata=trace_metadata, out=out)
@@ -306,10 +399,11 @@ def trace_directory(directory: str | os.PathLike, *, method: str = "screen", par
     _check_same_render(directory, {k: meta.get(k) for k in ("scene", "view", "camera")}, {"cubemap.exr": cube_meta})
     # After the headers' checks, which say more where the files disagree.
     check_published(directory, ["gbuffer.exr", "cubemap.exr"])
+    billboards = _load_billboards(directory, meta)
     metadata = {key: meta[key] for key in ("scene", "scene_file", "view", "mirror", "preview_exposure", "shading")
                 if key in meta}
     return _trace_and_write(directory, gbuffer, cubemap, metadata, method=method, params=params, fallback=fallback,
-                            blend=blend, blur=blur, warn=True)[2]
+                            blend=blend, blur=blur, warn=True, billboards=billboards)[2]
 
 
 @dataclass(eq=False)
@@ -322,6 +416,7 @@ class RenderDirectory:
     truth: object
     cubemap: object
     traces: dict  #: method -> (Trace, its EXR metadata)
+    billboards: object = None  #: ssrtruth.billboards.Billboards of ``billboards.exr``, None where absent
 
 
 def load_render_directory(directory: str | os.PathLike, methods: Sequence[str] | None = None, *,
@@ -361,8 +456,9 @@ def load_render_directory(directory: str | os.PathLike, methods: Sequence[str] |
         raise InputError(f"{directory / 'truth.exr'}: size differs from gbuffer.exr's")
     # After the headers' checks, which say more where the files disagree.
     check_published(directory, ["gbuffer.exr", "truth.exr", "cubemap.exr", *(f"ssr-{m}.exr" for m in traces)])
+    billboards = _load_billboards(directory, meta)
     return RenderDirectory(directory=directory, gbuffer=gbuffer, metadata=meta, truth=truth, cubemap=cubemap,
-                           traces=traces)
+                           traces=traces, billboards=billboards)
 
 
 def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | None = None, *, imports=None,
@@ -476,7 +572,9 @@ def raster(output: str | os.PathLike, scene: str | os.PathLike | None = None, *,
     from .vocabulary import check_methods, check_variant
 
     methods = check_methods(methods)
-    check_variant(variant)
+    if check_variant(variant).fallback == "bbr":
+        raise InputError.for_parameter("variant", variant, "billboard reflections have no GLSL pass (Mitsuba and "
+                                       "Dr.Jit only: use run or compare)")
     if isinstance(blur, bool) or not isinstance(blur, Real) or not (math.isfinite(blur) and blur >= 0):
         raise InputError.for_parameter("pixels_per_metre", blur, "must be a finite number >= 0")
     if params is not None:
@@ -520,15 +618,18 @@ def raster(output: str | os.PathLike, scene: str | os.PathLike | None = None, *,
     return result, written
 
 
-def _raster_gbuffer(loaded: LoadedView, size, exact, cubemap, *, mirror, depth_bits):
-    """The rasterizer's G-buffer of the view, restricted to pixels Mitsuba also calls reflective."""
+def _raster_gbuffer(loaded: LoadedView, size, exact, cubemap, *, mirror, depth_bits, params=None):
+    """The rasterizer's G-buffer of the view, restricted to pixels Mitsuba also calls reflective; with the
+    depth layers ``params`` reads (``thickness_mode``, ``layers``: the pipeline renders them)."""
     import numpy as np
 
     from .raster.pipeline import pipeline
+    from .ssr_params import SSRParams
 
     log.info(f"rasterizing the G-buffer ({depth_bits}-bit depth)")
+    layers = None if params is None else SSRParams(thickness_mode=params.thickness_mode, layers=params.layers)
     result = pipeline(loaded.scene, loaded.view, size, methods=["screen"], depth_bits=depth_bits, frames=1,
-                      cubemap=cubemap, mirror=mirror)
+                      cubemap=cubemap, mirror=mirror, params=layers)
     for line in result.warnings:
         log.warning(line)
     raster_gbuffer = result.gbuffer
@@ -546,7 +647,8 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
         output: str | os.PathLike = DEFAULT_OUTPUT, params=None, perceptual: bool = True, camera=None,
         mirror_floor: bool = False, gbuffer_source: str = "mitsuba", depth_bits: int = 24,
         samples: int | None = None, fallback: str = "pccm", blend: str = "fade", blur: float = 0.0,
-        cubemap_size: int = 256, probe=None, glossy_samples: int | None = None):
+        cubemap_size: int = 256, probe=None, glossy_samples: int | None = None, billboards=None,
+        billboard_resolution: int | None = None, shading: str = "direct", path_depth: int | None = None):
     """Render, trace every method, compare and write the report (``ssrtruth run``).
 
     Every option of :func:`render_directory` and :func:`trace_directory`
@@ -569,14 +671,16 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
 
     ``glossy_samples``: as :func:`render_directory`; the glossy truth is
     picked where the view has rough reflective surfaces, and the log says so.
+    ``billboards`` and ``billboard_resolution``: as :func:`render_directory`
+    (the BBR variants; the capture's and the lookup's times are logged).
 
     Returns
     -------
     (Path of report.html, Report)
     """
     from .atomic import prepare_output_dir
-    from .fallback import fallback_layers
-    from .outputs import publication, render_metadata, write_ground_truth, write_report
+    from .fallback import bbr_fallback, fallback_layers
+    from .outputs import publication, render_metadata, write_billboards, write_ground_truth, write_report
     from .report import build_report
     from .ssr_params import SSRParams
     from .vocabulary import check_methods
@@ -584,7 +688,7 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
     methods = check_methods(methods)
     if gbuffer_source not in GBUFFER_SOURCES:
         raise InputError.for_parameter("gbuffer_source", gbuffer_source, f"must be {' or '.join(GBUFFER_SOURCES)}")
-    options = _shading_options(samples)
+    options = _shading_options(samples, shading, path_depth)
     glossy_samples = _check_glossy_samples(glossy_samples)
     _check_cubemap_size(cubemap_size)
     probe = _check_probe(probe)
@@ -595,28 +699,46 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
     _check_glossy_options(params, blur)
     prepare_output_dir(output, create=False)
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
+    billboard_names = _check_billboards(chosen, billboards, billboard_resolution, mirror=mirror)
     memory.check_memory("run", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size,
-                        methods=len(methods), perceptual=perceptual, gbuffer_source=gbuffer_source)
+                        methods=len(methods), perceptual=perceptual, gbuffer_source=gbuffer_source,
+                        glossy=has_rough_surfaces(chosen, mirror))
     params.resolved(chosen.camera)  # what depends on the size (hiz_levels) fails now, before the render
-    # The depth layers the trace options need are rendered with the G-buffer; the rasterizer has none.
+    # The depth layers the trace options need are rendered with the G-buffer: Mitsuba's (gt.layers), or the
+    # rasterizer's own passes (back-face depth, depth peel) with --gbuffer raster.
     back_depth, second_layer = params.thickness_mode == "backface" or params.layers == 2, params.layers == 2
-    if gbuffer_source == "raster" and (back_depth or second_layer):
-        name, value = ("layers", 2) if second_layer else ("thickness_mode", "backface")
-        raise InputError.for_parameter(name, value, "needs the Mitsuba G-buffer's depth layers (the raster "
-                                       "G-buffer has none; use --gbuffer mitsuba)")
+    if gbuffer_source == "raster":
+        back_depth = second_layer = False
     log.info(f"rendering the ground truth of view {chosen.view!r} ({chosen.camera.width}x{chosen.camera.height})")
     gbuffer, truth, cubemap, metadata = _render_ground_truth(chosen, size=size, mirror=mirror, probe=probe,
                                                              cubemap_size=cubemap_size, options=options,
                                                              glossy_samples=glossy_samples, back_depth=back_depth,
                                                              second_layer=second_layer)
+    import time
+
+    started = time.perf_counter()
+    captured = _capture_billboards(chosen, billboard_names, cubemap, billboard_resolution=billboard_resolution,
+                                   mirror=mirror, options=options)
+    capture_seconds = time.perf_counter() - started
+    metadata["billboards"] = _billboard_metadata(captured)
     if gbuffer_source == "raster":
-        gbuffer, source = _raster_gbuffer(chosen, size, gbuffer, cubemap, mirror=mirror, depth_bits=depth_bits)
+        gbuffer, source = _raster_gbuffer(chosen, size, gbuffer, cubemap, mirror=mirror, depth_bits=depth_bits,
+                                          params=params)
         metadata["gbuffer_source"] = source
     metadata = render_metadata(gbuffer, truth, metadata)
     # One publish for the whole command: a run killed at any stage leaves the directory as it was.
     with publication(output, "run") as out:
         write_ground_truth(output, gbuffer, truth, cubemap, metadata=metadata, out=out, ready=True)
+        if captured is not None:
+            write_billboards(output, captured, metadata=metadata, camera=gbuffer.camera,
+                             shape_names=gbuffer.shape_names, out=out)
         fallbacks = fallback_layers(gbuffer, cubemap)
+        started = time.perf_counter()
+        fallbacks = (*fallbacks, bbr_fallback(gbuffer, fallbacks[0], captured)[0])  # once for every method
+        lookup_seconds = time.perf_counter() - started
+        if captured is not None:
+            log.info(f"billboards: capture {capture_seconds:.2f} s, lookup {lookup_seconds:.3f} s "
+                     f"({int(gbuffer.reflective.sum())} rays x {len(captured)} quads)")
         traces = {}
         for method in methods:
             trace, trace_metadata, _ = _trace_and_write(output, gbuffer, cubemap, metadata, method=method,
@@ -626,7 +748,7 @@ def run(scene: str | os.PathLike | None = None, *, view: str | None = None, size
         memory.release_memory()  # the kernels' Dr.Jit buffers, before the compare's peak
         # Scored from memory: the arrays are those just written (float32 round-trips exactly).
         inputs = RenderDirectory(directory=Path(output), gbuffer=gbuffer, metadata=metadata, truth=truth,
-                                 cubemap=cubemap, traces=traces)
+                                 cubemap=cubemap, traces=traces, billboards=captured)
         for method in methods:
             log.info(f"comparing {method} with the truth")
         scored = build_report(inputs, perceptual=perceptual, fallbacks=fallbacks)

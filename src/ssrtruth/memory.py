@@ -10,7 +10,9 @@ case, on the default bundled scene)::
 
     peak = base + bytes_per_pixel * W * H + bytes_per_texel * 6 * N^2
 
-with ``N`` the cubemap face size, times a safety margin. The numbers are
+with ``N`` the cubemap face size, plus the glossy truth's ``GLOSSY_BASE +
+glossy_pixel * W * H`` where the view has rough reflective surfaces, times a
+safety margin. The numbers are
 :data:`COEFFICIENTS`, with their provenance in :data:`PROVENANCE`.
 
 The memory available is ``MemAvailable`` of ``/proc/meminfo`` (what the
@@ -33,7 +35,7 @@ from dataclasses import dataclass
 
 from .exceptions import InputError
 
-__all__ = ["COEFFICIENTS", "PROVENANCE", "SAFETY_MARGIN", "MEMORY_LIMIT_ENV", "LOADED_SCENE", "READING", "Coefficients",
+__all__ = ["COEFFICIENTS", "PROVENANCE", "SAFETY_MARGIN", "GLOSSY_BASE", "MEMORY_LIMIT_ENV", "LOADED_SCENE", "READING", "Coefficients",
            "COMMANDS", "estimate_peak", "available_memory", "parse_bytes", "format_bytes", "check_memory",
            "release_memory", "trim_heap"]
 
@@ -48,9 +50,10 @@ class Coefficients:
     ``peak = base + pixel_bytes * W * H + texel_bytes * 6 * N^2``, where
     ``pixel_bytes`` is ``per_pixel`` (measured with 2 SSR methods, FLIP and
     SSIM off) plus ``per_method_pixel`` for each method beyond 2 (less for
-    fewer), ``perceptual_pixel`` where FLIP and SSIM run and ``raster_pixel``
-    for ``run --gbuffer raster``. ``held`` is what the process holds where the
-    job calls :func:`check_memory` (the default scene loaded), part of the peak.
+    fewer), ``perceptual_pixel`` where FLIP and SSIM run, ``raster_pixel``
+    for ``run --gbuffer raster`` and ``glossy_pixel`` (with :data:`GLOSSY_BASE`)
+    where the glossy truth is rendered. ``held`` is what the process holds where
+    the job calls :func:`check_memory` (the default scene loaded), part of the peak.
     """
 
     base: float
@@ -60,6 +63,7 @@ class Coefficients:
     per_method_pixel: float = 0.0
     perceptual_pixel: float = 0.0
     raster_pixel: float = 0.0
+    glossy_pixel: float = 0.0
 
 
 #: Multiplies every estimate. The fits' largest residual is 4.9 % (run, 320x180 to 2560x1440),
@@ -78,11 +82,21 @@ COMMANDS = ("render", "trace", "compare", "run", "raster")
 LOADED_SCENE = 148e6
 READING = 41e6
 
+#: What the glossy truth adds beside ``Coefficients.glossy_pixel`` (its kernel's code and fixed buffers):
+#: `render` of glossy-strips added 11 and 22 MiB at 320x180 in two measurements (`run` 5 and 7 MiB).
+GLOSSY_BASE = 30e6
+
 #: The fitted models: tools/measure_memory.py, see :data:`PROVENANCE`. Each ``base`` excludes
 #: the default cubemap (256^2 x 6 texels at ``per_texel``), which the fit saw in every case.
 COEFFICIENTS: dict[str, Coefficients] = {
     # Fit within 1.4 %; the PNG previews (ssrtruth.outputs) make the peak, beside the Dr.Jit outputs.
-    "render": Coefficients(base=168e6, per_pixel=251.0, held=LOADED_SCENE, per_texel=160.0),
+    # The glossy truth (tools/measure_memory.py --glossy: glossy-strips with its rough strips against the same
+    # strips as mirrors, 42 % of the pixels rough, 64 lobe samples): +11-22 / 43 / 44 / 131 MiB at 320x180 /
+    # 640x360 / 1280x720 / 1920x1080 (the tool's fit: 16 MiB + 124 B/px over the two small sizes; from one
+    # process to the next the allocator's blocks move the difference by 10-20 MiB); GLOSSY_BASE + 80 B/px
+    # bounds every measurement. Its 3 truth layers (glossy, glossy_stderr, lobe shares: 44 B/px) live
+    # through the outputs, where the render's peak is.
+    "render": Coefficients(base=168e6, per_pixel=251.0, held=LOADED_SCENE, per_texel=160.0, glossy_pixel=80.0),
     # Within 2.6 %. trace and compare read the cubemap: 36 bytes per texel (its planes and the
     # stacked faces; not measured).
     "trace": Coefficients(base=149e6, per_pixel=386.0, held=READING, per_texel=36.0),
@@ -95,8 +109,9 @@ COEFFICIENTS: dict[str, Coefficients] = {
     # run --fast fitted at 957 B/px (3.4 %, 320x180 to 2560x1440); FLIP and SSIM add 24 B/px (run: 981 B/px,
     # 4.9 %). Measured peaks: 1.08 GB/MP for `run` at 1920x1080 (2129 MiB), 1.25 at 1280x720 (the base
     # weighs more), 0.99 at 2560x1440. The base is the fit's with FLIP and SSIM, as compare's.
+    # The glossy truth, as render's: +5-7 / 28 / 70 / 113 MiB; GLOSSY_BASE + 80 B/px bounds them.
     "run": Coefficients(base=130e6, per_pixel=957.0, held=LOADED_SCENE, per_texel=160.0, per_method_pixel=234.0,
-                        perceptual_pixel=24.0, raster_pixel=200.0),
+                        perceptual_pixel=24.0, raster_pixel=200.0, glossy_pixel=80.0),
     # Not measured (needs OpenGL): the rasterizer renders its G-buffer, cubemap and traces and
     # writes them, a subset of what `run --fast` held before the compare's cuts of 2026-12-17 afternoon
     # (which the rasterizer does not run), so that model (1277 B/px) bounds it.
@@ -115,14 +130,16 @@ PROVENANCE = {
             "sums in the workers, oracles kept where defined, the C heap trimmed between stages) at 320x180, "
             "1280x720, 1920x1080, 2560x1440; the cubemap term from `render` at 320x180 with --cubemap-size 64, 256, 512, 1024; "
             "per_method_pixel from `run --fast` at 1920x1080 with one and two methods; each base less the "
-            "default 256^2 cubemap"),
+            "default 256^2 cubemap; glossy_pixel (render, run) from `render` and `run` of glossy-strips against "
+            "the same with --mirror 'strip-*' (tools/measure_memory.py --glossy) at 320x180, 640x360, 1280x720 "
+            "and 1920x1080, --samples 16, on the code of 2026-12-17 15:30"),
     "scope": ("CPU (LLVM) only: with SSRTRUTH_DEVICE=gpu Dr.Jit's buffers live on the GPU and host memory "
               "is lower; the Monte Carlo sample count does not change the peak (one symbolic loop)"),
 }
 
 
 def estimate_peak(command: str, width: int, height: int, *, cubemap_size: int = 256, methods: int = 2,
-                  perceptual: bool = True, gbuffer_source: str = "mitsuba") -> int:
+                  perceptual: bool = True, gbuffer_source: str = "mitsuba", glossy: bool = False) -> int:
     """Estimated peak resident memory of a command at a size, in bytes (safety margin included).
 
     Parameters
@@ -138,6 +155,10 @@ def estimate_peak(command: str, width: int, height: int, *, cubemap_size: int = 
         FLIP and SSIM are computed (``compare``, ``run``; ``--fast`` is False).
     gbuffer_source : {"mitsuba", "raster"}
         ``run --gbuffer``.
+    glossy : bool
+        The glossy truth is rendered (the view has rough reflective
+        surfaces): ``GLOSSY_BASE + glossy_pixel`` per pixel more (``render``,
+        ``run``; measured where 42 % of the pixels are rough).
 
     Returns
     -------
@@ -159,6 +180,8 @@ def estimate_peak(command: str, width: int, height: int, *, cubemap_size: int = 
     if gbuffer_source == "raster":
         per_pixel += c.raster_pixel
     peak = c.base + per_pixel * pixels + c.per_texel * 6 * cubemap_size ** 2
+    if glossy and c.glossy_pixel:
+        peak += GLOSSY_BASE + c.glossy_pixel * pixels
     return int(peak * SAFETY_MARGIN)
 
 

@@ -31,11 +31,11 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import ClassVar, Mapping
 
 __all__ = ["NONE_TOTAL", "ErrorStats", "VariantError", "ImageMetrics", "NoiseFloor", "DisplayTransform",
            "StepStats", "PixelCounts", "PixelShares", "MethodMetrics", "ShapeRoughness", "RoughnessSummary",
-           "SceneSummary", "CameraSummary", "ShadingSummary", "CubemapSummary", "Report"]
+           "SceneSummary", "CameraSummary", "ShadingSummary", "CubemapSummary", "BillboardSummary", "Report"]
 
 #: Key of the total of SSR's misses (every ``none`` outcome, whatever the
 #: reason) in :attr:`PixelCounts.outcome` and :attr:`PixelShares.outcome`.
@@ -641,24 +641,35 @@ class ShadingSummary:
     glossy_samples : int or None
         Lobe samples per rough reflective pixel of the glossy truth; None
         where the render has none (only the mirror truth).
+    mode : {"direct", "path"}
+        The one shading function: direct light only, or with Mitsuba's path
+        tracer for the indirect light (``--shading``).
+    path_depth : int or None
+        With ``mode="path"``: the longest light path in segments from the
+        viewer of the shaded point (``--path-depth``).
     """
 
     samples: int
     environment_lighting: bool
     glossy_samples: int | None = None
+    mode: str = "direct"
+    path_depth: int | None = None
 
     def to_dict(self) -> dict:
         out = {"samples": self.samples, "environment_lighting": self.environment_lighting}
         if self.glossy_samples is not None:
             out["glossy_samples"] = self.glossy_samples
+        if self.mode != "direct":  # direct shading's summary stays what it was
+            out.update(mode=self.mode, path_depth=self.path_depth)
         return out
 
     @classmethod
     def from_dict(cls, data: Mapping) -> ShadingSummary:
         _fields(data, ("samples", "environment_lighting"), "shading")
-        glossy = data.get("glossy_samples")
+        glossy, depth = data.get("glossy_samples"), data.get("path_depth")
         return cls(samples=int(data["samples"]), environment_lighting=bool(data["environment_lighting"]),
-                   glossy_samples=None if glossy is None else int(glossy))
+                   glossy_samples=None if glossy is None else int(glossy), mode=str(data.get("mode", "direct")),
+                   path_depth=None if depth is None else int(depth))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -690,6 +701,40 @@ class CubemapSummary:
         _fields(data, ("size", "probe", "proxy_min", "proxy_max"), "cubemap")
         return cls(size=int(data["size"]), probe=[float(v) for v in data["probe"]],
                    proxy_min=[float(v) for v in data["proxy_min"]], proxy_max=[float(v) for v in data["proxy_max"]])
+
+
+@dataclass(frozen=True)
+class BillboardSummary:
+    """The billboards the BBR variants looked up (``ssrtruth render/run --billboards``).
+
+    Attributes
+    ----------
+    shapes : list of str
+        The captured shapes; empty where the render has none (then ``ssr+bbr`` and ``bbr`` equal
+        ``ssr+cm`` and ``cm``).
+    resolution : int or None
+        Texels along each side of every billboard.
+
+    The capture's and the lookup's wall times are logged by ``run`` (not stored: ``compare`` of the
+    directory gives the same report).
+    """
+
+    shapes: list[str]
+    resolution: int | None = None
+
+    NONE_NOTE: ClassVar[str] = "no billboards: the BBR variants equal the cubemap's (SSR + BBR = SSR + CM, BBR = CM)"
+
+    def to_dict(self) -> dict:
+        out = {"shapes": list(self.shapes), "resolution": self.resolution}
+        if not self.shapes:
+            out["note"] = self.NONE_NOTE
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> BillboardSummary:
+        _fields(data, ("shapes",), "billboards")
+        resolution = data.get("resolution")
+        return cls(shapes=[str(v) for v in data["shapes"]], resolution=None if resolution is None else int(resolution))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -738,6 +783,10 @@ class Report:
     cubemap : CubemapSummary or None
         Size, probe and box proxy of the fallback cubemap; None where unknown
         (``report.json`` then has no ``cubemap``).
+    billboards : BillboardSummary or None
+        The billboards of the BBR variants (an empty ``shapes`` where there
+        are none, with a ``note``); None only in reports read back from
+        before billboards existed.
     warnings : list of str
         Settings that bind or make the numbers meaningless, one sentence each
         (:func:`ssrtruth.report.setting_warnings`); empty when none does.
@@ -762,6 +811,7 @@ class Report:
     shading: ShadingSummary | None = None
     cubemap: CubemapSummary | None = None
     warnings: list[str] = field(default_factory=list)
+    billboards: BillboardSummary | None = None
 
     def __post_init__(self):
         if len(self.size) != 2:
@@ -776,6 +826,8 @@ class Report:
             out["shading"] = self.shading.to_dict()
         if self.cubemap is not None:
             out["cubemap"] = self.cubemap.to_dict()
+        if self.billboards is not None:
+            out["billboards"] = self.billboards.to_dict()
         out["display_transform"] = self.display_transform.to_dict()
         out["methods"] = {name: metrics.to_dict() for name, metrics in self.methods.items()}
         out["roughness"] = self.roughness.to_dict()
@@ -793,7 +845,7 @@ class Report:
         _fields(data, ("scene", "view", "scene_file", "size", "camera", "mirror", "versions", "created",
                        "display_transform", "methods", "roughness", "error_scale", "files"), "report")
         defaults, source, shading = data.get("defaults"), data.get("gbuffer_source"), data.get("shading")
-        cubemap = data.get("cubemap")
+        cubemap, billboards = data.get("cubemap"), data.get("billboards")
         return cls(scene=data["scene"], view=data["view"], scene_file=data["scene_file"], size=tuple(data["size"]),
                    camera=CameraSummary.from_dict(data["camera"]), mirror=list(data["mirror"]),
                    versions=dict(data["versions"]), created=data["created"],
@@ -804,4 +856,5 @@ class Report:
                    gbuffer_source=None if source is None else copy.deepcopy(dict(source)),
                    shading=None if shading is None else ShadingSummary.from_dict(shading),
                    cubemap=None if cubemap is None else CubemapSummary.from_dict(cubemap),
-                   warnings=[str(line) for line in data.get("warnings") or []])
+                   warnings=[str(line) for line in data.get("warnings") or []],
+                   billboards=None if billboards is None else BillboardSummary.from_dict(billboards))

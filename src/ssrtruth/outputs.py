@@ -15,7 +15,8 @@ from .exceptions import InputError
 from .exr import save_cubemap, save_gbuffer, save_truth
 from .vocabulary import VARIANTS, variant_with_fallback
 
-__all__ = ["write_ground_truth", "write_trace", "write_raster", "write_report", "ground_truth_metadata",
+__all__ = ["write_ground_truth", "write_billboards", "BILLBOARD_FILES",
+           "write_trace", "write_raster", "write_report", "ground_truth_metadata",
            "render_metadata", "existing_outputs", "stale_outputs", "publication", "versions", "GROUND_TRUTH_FILES",
            "trace_files", "raster_files", "report_files"]
 
@@ -37,6 +38,16 @@ GROUND_TRUTH_FILES = {
     "truth.png": "exact reflection on reflective pixels (the glossy truth on rough ones)",
     "composite.png": "ground-truth composite (1 - F) base + F reflection",
     "cubemap.png": "cubemap unfolded as a cross",
+}
+
+
+#: What ``render`` and ``run`` write beside the ground truth when billboards are captured (``--billboards``).
+BILLBOARD_FILES = {
+    "billboards.exr": "billboard reflections' impostors: per captured shape one N x N texture (stacked top to "
+                      "bottom) with layers color (linear radiance), alpha.A (coverage) and offset.Z (signed distance "
+                      "from the quad's plane, metres, positive towards the probe); header: each quad's shape, "
+                      "centre, u, v, normal, half_size, depth and the probe they face",
+    "billboards.png": "the billboards' textures side by side, tone-mapped; uncovered texels dark grey",
 }
 
 
@@ -79,6 +90,9 @@ def ground_truth_metadata(scene, view: str, *, mirror=None, truth: Truth | None 
                            "environment_lighting": bool(shading["environment_lighting"])}
         if shading.get("glossy_samples") is not None:  # the glossy truth's lobe samples per rough pixel
             meta["shading"]["glossy_samples"] = int(shading["glossy_samples"])
+        if shading.get("mode", "direct") != "direct":  # path shading: its mode and depth (direct: as before)
+            meta["shading"]["mode"] = str(shading["mode"])
+            meta["shading"]["path_depth"] = int(shading["path_depth"])
     if truth is not None:
         meta["preview_exposure"] = images.auto_exposure(truth.composite)  # write_ground_truth refines it
     meta.update(extra)
@@ -116,7 +130,8 @@ def stale_outputs(command: str) -> list[str]:
     if command in ("render", "run"):
         from .export import EXPORT_NAMES
 
-        return every_trace + every_report + list(EXPORT_NAMES)
+        # A render without billboards makes an earlier render's billboards.exr stale too.
+        return every_trace + every_report + list(EXPORT_NAMES) + list(BILLBOARD_FILES)
     if command in ("trace", "compare"):
         return every_report
     if command == "raster":
@@ -201,6 +216,25 @@ def write_ground_truth(directory: str | os.PathLike, gbuffer: GBuffer, truth: Tr
         }
         for name, picture in previews.items():
             images.save_png(into.path(name), np.asarray(picture()))
+        planned = into.planned[first:]
+    return planned
+
+
+def write_billboards(directory: str | os.PathLike, billboards, *, metadata: dict | None = None, camera=None,
+                     shape_names=None, out: OutputSet | None = None) -> list[Path]:
+    """Write ``billboards.exr`` and ``billboards.png`` (:data:`BILLBOARD_FILES`) into ``directory``, all or
+    nothing (with the rest of ``out`` when given: the render's publication). ``metadata``: the render's
+    (:func:`render_metadata`); ``camera`` and ``shape_names``: the view's and the G-buffer's, for the header."""
+    from .exr import save_billboards
+
+    meta = dict(metadata or {})
+    exposure = float(meta.get("preview_exposure") or images.auto_exposure(billboards.color))
+    with _into(out, directory, "render") as into:
+        first = len(into.planned)
+        save_billboards(into.path("billboards.exr"), billboards, metadata=meta, camera=camera, shape_names=shape_names)
+        shown = images.tonemap(billboards.color, exposure=exposure)
+        shown = np.where(billboards.alpha[..., None] > 0, shown, 0.2)
+        images.save_png(into.path("billboards.png"), np.concatenate(list(shown), axis=1))
         planned = into.planned[first:]
     return planned
 

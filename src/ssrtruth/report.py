@@ -24,12 +24,12 @@ from .buffers import GBuffer, Truth
 from .categories import Category
 from .classes import CATEGORY_NAMES, CLASS_CODES, MISSES, OUTCOME_NAMES, Outcome
 from .figures import OUTCOME_ORDER, format_share, outcome_label, shared_error_scale
-from .metrics import (NONE_TOTAL, CameraSummary, CubemapSummary, DisplayTransform, Report, RoughnessSummary,
-                      SceneSummary, ShadingSummary, ShapeRoughness)
+from .metrics import (NONE_TOTAL, BillboardSummary, CameraSummary, CubemapSummary, DisplayTransform, Report,
+                      RoughnessSummary, SceneSummary, ShadingSummary, ShapeRoughness)
 from .vocabulary import FALLBACK_VARIANTS, METHODS, VARIANTS, variant_label, variant_with_fallback
 
 __all__ = ["ScoredView", "ReportPictures", "build_report", "scene_summary", "setting_warnings", "trace_warnings",
-           "cubemap_summary", "lead_sentence", "write_pages", "write_html",
+           "cubemap_summary", "billboard_summary", "lead_sentence", "write_pages", "write_html",
            "MISSING", "BUDGET_WARNING_SHARE", "NO_LIGHT_WARNING", "GLOSSY_TRUTH_NOTE", "MIRROR_TRUTH_NOTE",
            "ORACLE_NOTE", "NOISE_FLOOR_NOTE", "SHADING_NOTE", "DISPLAY_NOTE", "ORACLE_LABELS"]
 
@@ -138,6 +138,10 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=N
         More warnings for the report (the self-checks of imported results),
         after those of :func:`setting_warnings`.
 
+    ``inputs.billboards`` (where the render directory has ``billboards.exr``)
+    feeds the BBR variants; without it they equal the cubemap's and
+    ``report.billboards`` says "no billboards".
+
     Returns
     -------
     ScoredView
@@ -157,11 +161,12 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=N
     exposure = float(meta.get("preview_exposure") or 1.0)
     camera = gbuffer.camera
     results, shared = {}, ({} if fallbacks is None else {"fallbacks": fallbacks})
+    billboards = getattr(inputs, "billboards", None)
     for method, (trace, trace_meta) in inputs.traces.items():
         metrics, class_map, layers = compare(gbuffer, truth, trace, cubemap, tolerance=tolerance,
                                              blend_mode=trace_meta.get("blend", "fade"),
                                              blur=float(trace_meta.get("blur", 0.0)), exposure=exposure,
-                                             shared=shared, perceptual=perceptual)
+                                             shared=shared, perceptual=perceptual, billboards=billboards)
         if trace_meta.get("fallback") is not None:
             metrics = dataclasses.replace(metrics, fallback=str(trace_meta["fallback"]))
         if getattr(truth, "has_glossy", False):
@@ -201,6 +206,7 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=N
         shading=None if shading is None else ShadingSummary.from_dict(shading),
         cubemap=cubemap_summary(cubemap),
         warnings=setting_warnings(gbuffer, cubemap, methods) + list(warnings),
+        billboards=billboard_summary(billboards),
     )
     return ScoredView(report=report, results=results, gbuffer=gbuffer, truth=truth, exposure=exposure,
                       traces={method: trace for method, (trace, _) in inputs.traces.items()})
@@ -259,6 +265,13 @@ def cubemap_summary(cubemap) -> CubemapSummary | None:
     return CubemapSummary(size=cubemap.resolution, probe=[float(v) for v in cubemap.probe],
                           proxy_min=[float(v) for v in cubemap.proxy_min],
                           proxy_max=[float(v) for v in cubemap.proxy_max])
+
+
+def billboard_summary(billboards) -> BillboardSummary:
+    """What the report states of the view's billboards (an empty ``shapes`` without any)."""
+    if billboards is None:
+        return BillboardSummary(shapes=[])
+    return BillboardSummary(shapes=list(billboards.shapes), resolution=billboards.resolution)
 
 
 def setting_warnings(gbuffer, cubemap, methods) -> list[str]:

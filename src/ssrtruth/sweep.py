@@ -63,8 +63,8 @@ RESULT_FILES = {
 #: The keys a spec may have, table -> keys (``grid`` also takes a sub-table per method).
 SPEC_KEYS = {
     "": ("sweep", "scenes", "grid"),
-    "sweep": ("methods", "sizes", "samples", "cubemap_size", "gbuffer", "depth_bits", "metrics", "perceptual",
-              "cache"),
+    "sweep": ("methods", "sizes", "samples", "shading", "path_depth", "cubemap_size", "gbuffer", "depth_bits",
+              "metrics", "perceptual", "cache"),
     "scenes": ("scene", "views", "cameras", "path", "mirror", "mirror_floor"),
     "cameras": ("look_from", "look_at", "fov"),
     "path": ("frames", "orbit", "dolly", "pan", "keys", "about"),
@@ -150,13 +150,14 @@ class ViewSpec:
     layers: int = 1  #: 2: the G-buffer's depth layers too (a grid over thickness_mode or layers reads them)
     path: dict | None = None  #: the camera path this view is a frame of (:func:`_paths`), or None
     frame: int | None = None  #: the frame of ``path``, 0-based
+    shading: dict | None = None  #: ``{"mode": "path", "path_depth": D}`` (``--shading path``); None: direct
 
     def payload(self, cache: Path, depth_bits=()) -> dict:
         return {"key": self.key, "cache": str(cache), "scene": self.scene, "view": self.view,
                 "size": list(self.size), "samples": self.samples, "cubemap_size": self.cubemap_size,
                 "mirror": list(self.mirror), "mirror_floor": self.mirror_floor, "camera": self.camera,
                 "depth_bits": sorted(set(depth_bits)), "layers": self.layers, "path": self.path,
-                "frame": self.frame}
+                "frame": self.frame, "shading": self.shading}
 
 
 @dataclass(frozen=True)
@@ -488,6 +489,26 @@ def _paths(spec: _Spec, entry: dict, index: int) -> list[dict | None]:
     return out
 
 
+def _shading(spec: _Spec, sweep: dict) -> dict | None:
+    """``[sweep] shading`` / ``path_depth``: None for direct shading (the default), else ``{"mode": "path",
+    "path_depth": D}`` (``ssrtruth render --shading path --path-depth D``)."""
+    from .gt.render import DEFAULT_PATH_DEPTH, check_path_depth, check_shading
+
+    try:
+        mode = check_shading(sweep.get("shading", "direct"))
+    except InputError as exc:
+        raise spec.error("sweep.shading", exc.problem or str(exc), "sweep") from None
+    if "path_depth" in sweep and mode != "path":
+        raise spec.error("sweep.path_depth", "applies with shading = \"path\" only", "sweep")
+    if mode == "direct":
+        return None
+    try:
+        depth = check_path_depth(sweep.get("path_depth", DEFAULT_PATH_DEPTH))
+    except InputError as exc:
+        raise spec.error("sweep.path_depth", exc.problem or str(exc), "sweep") from None
+    return {"mode": "path", "path_depth": depth}
+
+
 def _path_label(path: dict, frame: int) -> str:
     """``orbit30/frame03`` (frames counted from 1, as ``ssrtruth path``'s ``frame-0003`` folders)."""
     motion = "keys" if path["kind"] == "keys" else f"{path['kind']}{path['amount']:g}"
@@ -543,6 +564,7 @@ def parse_spec(text: str, *, path: str | os.PathLike | None = None) -> SweepSpec
     if samples is not None:
         _check_int(spec, samples, "sweep.samples", 1, 4096)
     cubemap_size = _check_int(spec, sweep.get("cubemap_size", 128), "sweep.cubemap_size", 1, 4096)
+    shading = _shading(spec, sweep)
     sources = spec.nonempty_list(sweep.get("gbuffer", ["mitsuba"]), "sweep.gbuffer", "sweep")
     for source in sources:
         if source not in GBUFFER_SOURCES:
@@ -609,13 +631,15 @@ def parse_spec(text: str, *, path: str | os.PathLike | None = None) -> SweepSpec
                 inputs["layers"] = layers
             if camera_path is not None:  # likewise for views that are not frames of a path
                 inputs.update(path=camera_path, frame=frame)
+            if shading is not None:  # and for direct shading
+                inputs["shading"] = shading
             key = _digest(inputs)[:20]
             label = (f"{entry['scene']}/{view or 'default'}" + (f"/camera{number + 1}" if camera else "")
                      + (f"/{_path_label(camera_path, frame)}" if camera_path else ""))
             views.setdefault(key, ViewSpec(key=key, scene=scene, view=view, size=size, samples=samples,
                                            cubemap_size=cubemap_size, mirror=tuple(mirror),
                                            mirror_floor=mirror_floor, camera=camera, label=label,
-                                           layers=layers, path=camera_path, frame=frame))
+                                           layers=layers, path=camera_path, frame=frame, shading=shading))
     cases = []
     for view in views.values():
         for source in sources:
@@ -630,7 +654,7 @@ def parse_spec(text: str, *, path: str | os.PathLike | None = None) -> SweepSpec
                for m, combos in per_method.items()}
     # Views that are not path frames hash as they did before paths existed (resume stays possible).
     canonical = {"views": [{k: v for k, v in dataclasses.asdict(view).items()
-                            if v is not None or k not in ("path", "frame")} for view in views.values()],
+                            if v is not None or k not in ("path", "frame", "shading")} for view in views.values()],
                  "cases": [c.case_id for c in cases],
                  "metrics": list(metrics), "cache": None if cache_path is None else str(cache_path)}
     return SweepSpec(text=text, path=None if path is None else Path(path), digest=_digest(canonical)[:16],
@@ -729,9 +753,11 @@ def prepare_view(payload: dict) -> dict:
             start = time.perf_counter()
             try:
                 chosen = _chosen_view(payload)
+                shading = payload.get("shading") or {"mode": "direct", "path_depth": None}
                 jobs.render_directory(staging, chosen, mirror=payload["mirror"] or None,
                                       cubemap_size=payload["cubemap_size"], samples=payload["samples"],
-                                      layers=payload.get("layers", 1))
+                                      layers=payload.get("layers", 1), shading=shading["mode"],
+                                      path_depth=shading["path_depth"])
             except BaseException:
                 shutil.rmtree(staging, ignore_errors=True)
                 raise
@@ -740,6 +766,8 @@ def prepare_view(payload: dict) -> dict:
                                               "mirror_floor", "camera")}
             if payload.get("path"):
                 inputs.update(path=payload["path"], frame=payload["frame"])
+            if payload.get("shading"):
+                inputs["shading"] = payload["shading"]
             (staging / "truth.json").write_text(json.dumps({"key": payload["key"], "inputs": inputs,
                                                             "truth_seconds": seconds,
                                                             "versions": _stack_versions()}, indent=1))
@@ -822,12 +850,13 @@ def _render_raster_gbuffer(payload: dict, folder: Path, target: Path, bits: int,
         raise
 
 
-#: This worker's loaded views: cache folder + G-buffer source -> (gbuffer, truth, cubemap, meta, shared).
+#: This worker's loaded views: cache folder + G-buffer source -> (gbuffer, truth, cubemap, meta, shared,
+#: billboards).
 _VIEWS: OrderedDict = OrderedDict()
 
 
 def _loaded_view(folder: Path, gbuffer_source: str, depth_bits: int | None):
-    from . import exr
+    from . import exr, jobs
 
     key = (str(folder), gbuffer_source, depth_bits)
     if key in _VIEWS:
@@ -841,7 +870,8 @@ def _loaded_view(folder: Path, gbuffer_source: str, depth_bits: int | None):
     if gbuffer_source == "raster":
         gbuffer, raster_meta = exr.load_gbuffer(folder / f"raster-{depth_bits}.exr")
         meta = dict(meta, gbuffer_source=raster_meta.get("gbuffer_source"))
-    view = (gbuffer, truth, cubemap, meta, {})  # {}: compare's per-view work, shared by the view's cases
+    billboards = jobs._load_billboards(folder, meta)  # the BBR variants' quads (None: BBR is CM)
+    view = (gbuffer, truth, cubemap, meta, {}, billboards)  # {}: compare's per-view work, shared by its cases
     _VIEWS[key] = view
     while len(_VIEWS) > VIEWS_KEPT:
         _VIEWS.popitem(last=False)
@@ -873,7 +903,7 @@ def run_case(payload: dict) -> dict:
         from .ssr import trace
         from .ssr_params import SSRParams
 
-        (gbuffer, truth, cubemap, meta, shared), load_seconds = _loaded_view(Path(payload["cache"]),
+        (gbuffer, truth, cubemap, meta, shared, billboards), load_seconds = _loaded_view(Path(payload["cache"]),
                                                                              payload["gbuffer"],
                                                                              payload["depth_bits"])
         params = SSRParams(**payload["params"])
@@ -881,7 +911,7 @@ def run_case(payload: dict) -> dict:
         result = trace(gbuffer, method=payload["method"], params=params)
         t1 = time.perf_counter()
         metrics, _, _ = compare(gbuffer, truth, result, cubemap, exposure=float(meta.get("preview_exposure") or 1.0),
-                                shared=shared, perceptual=payload["perceptual"])
+                                shared=shared, perceptual=payload["perceptual"], billboards=billboards)
         t2, cpu2 = time.perf_counter(), time.process_time()
         for name, value in metrics.params.items():
             row[f"param.{name}"] = value

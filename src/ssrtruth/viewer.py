@@ -152,8 +152,10 @@ def _pack(scored, blobs, reflective, width, height) -> dict:
         entry["errors"] = {}
         for name in VARIANTS:
             error = np.asarray(layers["error"][name])
-            # The fallbacks alone (cm, pccm) have the same errors under every method: packed once.
-            same = next((index for earlier, index in seen.get(name, []) if np.array_equal(earlier, error)), None)
+            # Identical maps are packed once: the fallbacks alone (cm, pccm, bbr) under every method, and a BBR
+            # variant that equals CM's (no billboards, or none met).
+            same = next((index for entries in seen.values() for earlier, index in entries
+                         if np.array_equal(earlier, error)), None)
             if same is None:
                 same = blobs.add(lambda error=error: quantize_error(error.ravel()[flat]), planes=(1, 2, 3))
                 seen.setdefault(name, []).append((error, same))

@@ -170,6 +170,9 @@ FALLBACKS: Mapping[str, Fallback] = _table([
     Fallback("cm", "CM", "a cubemap rendered at the probe, looked up along the reflected direction", 1),
     Fallback("pccm", "PCCM", "the cubemap looked up towards the reflected ray's exit from the box proxy "
              "(parallax-corrected, Lagarde and Zanuttini 2012)", 2),
+    # No GLSL pass reads code 3 yet: jobs.raster refuses the BBR variants.
+    Fallback("bbr", "BBR", "billboard reflections (the thesis's BBR): the reflected ray against textured, "
+             "depth-carrying quads of selected objects facing the probe, then the cubemap (CM) where it hits none", 3),
 ])
 
 #: Blend modes, in order of their shader codes.
@@ -184,8 +187,10 @@ VARIANTS: Mapping[str, Variant] = _table([
     Variant("ssr", "SSR", True, "none"),
     Variant("ssr+cm", "SSR + CM", True, "cm"),
     Variant("ssr+pccm", "SSR + PCCM", True, "pccm"),
+    Variant("ssr+bbr", "SSR + BBR", True, "bbr"),
     Variant("cm", "CM", False, "cm"),
     Variant("pccm", "PCCM", False, "pccm"),
+    Variant("bbr", "BBR", False, "bbr"),
 ])
 
 METHOD_NAMES = tuple(METHODS)

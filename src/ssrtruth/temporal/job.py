@@ -219,7 +219,7 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
              samples: int | None = None, output: str | os.PathLike = "ssrtruth-path",
              jump_pixels: float | None = None, video: bool = True, write_frames: bool = True, camera=None,
              mirror_floor: bool = False, glossy_samples: int | None = None, progress: bool = True,
-             accumulate=None) -> PathResult:
+             accumulate=None, shading: str = "direct", path_depth: int | None = None) -> PathResult:
     """Render, trace and score every frame of a camera path; write the frames and the path's files
     (``ssrtruth path``).
 
@@ -237,7 +237,7 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
         ``.gltf``/``.glb`` file: its camera animation, :func:`~ssrtruth.temporal.gltf_camera.gltf_camera_path`).
     about : (3,) array_like, optional
         Orbit centre, world space; a centre inside geometry is warned about.
-    methods, params, fallback, blend, blur, cubemap_size, probe, samples, mirror
+    methods, params, fallback, blend, blur, cubemap_size, probe, samples, mirror, shading, path_depth
         As :func:`ssrtruth.jobs.run` (the step budget ``params.max_steps`` is
         the distance dependence's parameter).
     glossy_samples : int, optional
@@ -266,7 +266,7 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
     from .. import memory
     from ..atomic import OutputSet, prepare_output_dir
     from ..jobs import (_check_cubemap_size, _check_glossy_samples, _check_probe, _check_resolve_options,
-                        _shading_options, load_view)
+                        _shading_options, has_rough_surfaces, load_view)
     from ..ssr_params import SSRParams
     from ..vocabulary import check_methods
     from .metrics import DEFAULT_JUMP_PIXELS
@@ -289,7 +289,7 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
         if kind != "orbit":
             raise InputError.for_parameter("about", None, "applies to orbit paths only")
     methods = check_methods(methods)
-    options = _shading_options(samples)
+    options = _shading_options(samples, shading, path_depth)
     glossy_samples = _check_glossy_samples(glossy_samples)
     _check_cubemap_size(cubemap_size)
     probe = _check_probe(probe)
@@ -310,7 +310,7 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
     prepare_output_dir(output, create=False)
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
     memory.check_memory("run", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size,
-                        methods=len(methods), perceptual=False)
+                        methods=len(methods), perceptual=False, glossy=has_rough_surfaces(chosen, mirror))
     params.resolved(chosen.camera)
     camera_path = _build_path(kind, chosen, frames=frames, orbit=orbit, dolly=dolly, pan=pan, keys=keys,
                               about=about)
@@ -487,7 +487,8 @@ def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, pa
                 from ..gt.layers import add_layers
 
                 gbuffer = add_layers(scene, gbuffer, back_depth=params.thickness_mode == "backface",
-                                     second_layer=params.layers == 2, mirror=mirror, shading=options)
+                                     second_layer=params.layers == 2, mirror=mirror, shading=options,
+                                     camera_as_input=True)
             start = timer.add("truth + G-buffer", start)
             # Accumulation needs a new seed every frame (a fixed one repeats the same noise).
             frame_params = params if accumulate is None else dataclasses.replace(

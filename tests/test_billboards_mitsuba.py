@@ -1,0 +1,139 @@
+"""Billboard reflections with Mitsuba: the capture's geometry, what ssr+bbr recovers of an occluded object,
+the variants in every report, and bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ssrtruth import fallback
+from ssrtruth.cli import main
+from tolerances import BILLBOARDS
+
+pytestmark = pytest.mark.mitsuba
+
+
+@pytest.fixture(scope="module")
+def blue_billboard(render_cache):
+    from ssrtruth.gt.billboards import capture_billboards
+
+    scene, gbuffer, truth, cubemap = render_cache("mirror-sphere", "front")
+    board = capture_billboards(scene, ["sphere-blue"], probe=cubemap.probe, resolution=128)
+    return scene, gbuffer, truth, cubemap, board
+
+
+def test_the_capture_faces_the_probe_and_covers_the_object(blue_billboard):
+    scene, _, _, cubemap, board = blue_billboard
+    shape = scene.mitsuba.shapes()[scene.shape_names.index("sphere-blue")]
+    lo, hi = np.array(shape.bbox().min, float), np.array(shape.bbox().max, float)
+    centre, radius = (lo + hi) / 2, float((hi - lo)[0] / 2)
+    towards = (cubemap.probe - centre) / np.linalg.norm(cubemap.probe - centre)
+    np.testing.assert_allclose(board.normal[0], towards, atol=1e-9)
+    np.testing.assert_allclose(board.centre[0], centre, atol=1e-9)
+    alpha = board.alpha[0]
+    # Covers the object: no texel on the border is covered (its projection lies inside the quad), and the
+    # covered share is the disc's share of the quad.
+    assert not alpha[0].any() and not alpha[-1].any() and not alpha[:, 0].any() and not alpha[:, -1].any()
+    disc = np.pi * radius ** 2 / (4 * board.half_size[0, 0] * board.half_size[0, 1])
+    assert abs(alpha.mean() / disc - 1) < BILLBOARDS.sphere_coverage_relative
+    # Depth: each covered texel's point (texel centre + offset along the normal) lies on the sphere, on
+    # its probe side (offset > 0).
+    from ssrtruth.billboards import texel_centres
+
+    points = texel_centres(board.quad(0), board.resolution) + board.offset[0][..., None] * board.normal[0]
+    covered = alpha > 0
+    distance = np.linalg.norm(points[covered] - centre, axis=-1)
+    np.testing.assert_allclose(distance, radius, rtol=1e-4)  # float32 hit points
+    assert np.all(board.offset[0][covered] > 0) and np.all(board.offset[0][covered] <= board.depth[0] + 1e-6)
+    # Radiance only where the object is (its side away from the light is black: shadowed, as in the truth).
+    assert board.color[0][covered].max() > 0 and not board.color[0][~covered].any()
+
+
+def test_ssr_bbr_recovers_the_occluded_sphere_where_ssr_cm_does_not(blue_billboard):
+    # mirror-sphere: the blue sphere stands behind the red one; the band of blue above the red sphere's
+    # reflection is 'occluded' (catalog.json). SSR cannot see it; its billboard can.
+    from ssrtruth.categories import Category, truth_categories
+    from ssrtruth.classes import ErrorTolerance
+    from ssrtruth.ssr import trace
+
+    _, gbuffer, truth, cubemap, board = blue_billboard
+    category = truth_categories(gbuffer, truth, tolerance=ErrorTolerance().category)
+    blue = gbuffer.shape_names.index("sphere-blue")
+    pixels = gbuffer.reflective & (category == Category.OCCLUDED) & (truth.hit_shape == blue)
+    assert pixels.sum() >= BILLBOARDS.occluded_pixels_at_least
+    result = trace(gbuffer, method="screen")
+    resolved = fallback.resolve_variants(gbuffer, result, cubemap, billboards=board)
+    _, hit = fallback.bbr_fallback(gbuffer, fallback.fallback_layers(gbuffer, cubemap)[0], board)
+    assert hit[pixels].mean() >= BILLBOARDS.occluded_billboard_hit_share_at_least
+
+    def median_relative(variant):
+        error = np.abs(resolved.composite[variant][pixels] - truth.composite[pixels]).max(axis=-1)
+        return float(np.median(error / truth.composite[pixels].max(axis=-1)))
+
+    assert median_relative("ssr+bbr") <= BILLBOARDS.occluded_bbr_median_relative_at_most
+    assert median_relative("ssr+cm") >= BILLBOARDS.occluded_cm_median_relative_at_least
+    assert median_relative("ssr+bbr") < median_relative("ssr+pccm")
+
+
+def _run(capsys, *args):
+    code = main([str(a) for a in args])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_run_reports_the_bbr_variants_and_compare_reads_the_billboards_back(capsys, tmp_path):
+    out = tmp_path / "run"
+    code, _, err = _run(capsys, "run", "mirror-sphere", "--size", "64x36", "--cubemap-size", 16, "--method", "screen",
+                        "--billboards", "sphere-blue,sphere-red", "--billboard-resolution", 32, "--fast", "-q",
+                        "-o", out)
+    assert code == 0, err
+    assert (out / "billboards.exr").is_file() and (out / "billboards.png").is_file()
+    report = json.loads((out / "report.json").read_text())
+    assert report["billboards"]["shapes"] == ["sphere-red", "sphere-blue"]  # scene order
+    assert report["billboards"]["resolution"] == 32
+    metrics = report["methods"]["screen"]
+    for variant in ("ssr+bbr", "bbr"):
+        assert variant in metrics["reflection_error"] and variant in metrics["recovered"]
+        assert variant in metrics["composite"]
+    html = (out / "report.html").read_text()
+    assert "SSR + BBR" in html and "sphere-red, sphere-blue" in html
+    # compare on the directory: the billboards come from billboards.exr, the numbers are the run's.
+    code, _, err = _run(capsys, "compare", out, "--fast", "-q")
+    assert code == 0, err
+    again = json.loads((out / "report.json").read_text())
+    report.pop("created"), again.pop("created")
+    assert again == report
+
+
+def test_without_billboards_the_report_says_so_and_bbr_equals_cm(capsys, tmp_path):
+    out = tmp_path / "none"
+    code, _, err = _run(capsys, "run", "mirror-sphere", "--size", "48x27", "--cubemap-size", 8, "--method", "screen",
+                        "--billboards", "none", "--fast", "-q", "-o", out)
+    assert code == 0, err
+    assert not (out / "billboards.exr").exists()
+    report = json.loads((out / "report.json").read_text())
+    assert report["billboards"]["shapes"] == [] and "no billboards" in report["billboards"]["note"]
+    assert "no billboards" in (out / "report.html").read_text()
+    metrics = report["methods"]["screen"]
+    assert metrics["recovered"]["ssr+bbr"] == metrics["recovered"]["ssr+cm"]
+    assert metrics["reflection_error"]["bbr"] == metrics["reflection_error"]["cm"]
+
+
+@pytest.mark.parametrize("command", ["render", "run"])
+def test_billboards_matching_no_shape_is_one_line_exit_2_and_nothing_written(capsys, tmp_path, command):
+    out = tmp_path / "out"
+    code, _, err = _run(capsys, command, "mirror-sphere", "--size", "32x18", "--billboards", "sphere-red",
+                        "--billboards", "chair*", "-o", out)
+    assert code == 2
+    lines = [line for line in err.splitlines() if line.startswith("ssrtruth: error:")]
+    assert lines == ["ssrtruth: error: --billboards 'chair*': matches no non-reflective shape of the scene"], err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_raster_refuses_the_bbr_variants(capsys, tmp_path):
+    out = tmp_path / "raster"
+    code, _, err = _run(capsys, "raster", "mirror-sphere", "--size", "32x18", "--variant", "ssr+bbr", "-o", out)
+    assert code == 2 and "--variant 'ssr+bbr': billboard reflections have no GLSL pass" in err, err
+    assert not out.exists() or not any(out.iterdir())
