@@ -93,3 +93,21 @@ def upload_cache(gl_session, render_cache):
     with gl_session:  # current, as in gl_context (tests/conftest.py)
         for _, textures in cache.values():
             textures.release()
+
+
+def trace_agreement(glsl, drjit, reflective) -> dict:
+    """How two traces of one G-buffer agree (GLSL against Dr.Jit): shares of the reflective pixels with the
+    same hit flag, step counts and end reason; over the common hits the largest hit-pixel (pixels),
+    hit-position and confidence differences and the share of identical colours."""
+    both = glsl.hit & drjit.hit
+    distance = np.hypot(*(glsl.hit_pixel - drjit.hit_pixel)[both].T)
+    same_steps = (glsl.march_steps == drjit.march_steps) & (glsl.refine_steps == drjit.refine_steps)
+    return {
+        "hit_mask_share": float((glsl.hit == drjit.hit)[reflective].mean()),
+        "hit_pixel": float(distance.max(initial=0.0)),
+        "step_share": float(same_steps[reflective].mean()),
+        "end_reason_share": float((glsl.end_reason == drjit.end_reason)[reflective].mean()),
+        "hit_position": float(np.linalg.norm(glsl.hit_position - drjit.hit_position, axis=-1)[both].max(initial=0.0)),
+        "confidence": float(np.abs(glsl.confidence - drjit.confidence)[both].max(initial=0.0)),
+        "color_share": float(np.all(glsl.color == drjit.color, axis=-1)[both].mean()) if both.any() else 1.0,
+    }

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from conftest import save_failure_images
+from ssr_checks import trace_agreement as _agreement
 from tolerances import RASTER_LAYERS as TOL
 
 from ssrtruth.exceptions import InputError
@@ -30,20 +31,6 @@ OPTIONS = {
     "layers2": SSRParams(layers=2),
     "both-ndc": SSRParams(thickness_mode="backface", layers=2, depth="ndc"),
 }
-
-
-def _agreement(glsl, drjit, reflective) -> dict:
-    """The issue's measures on the reflective pixels (shares), and the largest hit-point distance (pixels)."""
-    both = glsl.hit & drjit.hit
-    distance = np.hypot(*(glsl.hit_pixel - drjit.hit_pixel)[both].T)
-    same_steps = (glsl.march_steps == drjit.march_steps) & (glsl.refine_steps == drjit.refine_steps)
-    return {
-        "hit_mask_share": float((glsl.hit == drjit.hit)[reflective].mean()),
-        "hit_pixel": float(distance.max(initial=0.0)),
-        "step_share": float(same_steps[reflective].mean()),
-        "end_reason_share": float((glsl.end_reason == drjit.end_reason)[reflective].mean()),
-        "color_share": float(np.all(glsl.color == drjit.color, axis=-1)[both].mean()) if both.any() else 1.0,
-    }
 
 
 def _check(glsl, drjit, reflective, name: str) -> dict:

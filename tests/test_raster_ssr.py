@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import save_failure_images
+from ssr_checks import trace_agreement as _agreement
 from ssr_checks import upload_cache
 from tolerances import RASTER_SSR
 
@@ -39,22 +40,6 @@ def uploaded(_gl_session, render_cache):
     """``get(scene) -> (gbuffer, GBufferTextures)``: the 320x180 Mitsuba G-buffer
     and its upload, once per module."""
     yield from upload_cache(_gl_session, render_cache)
-
-
-def _agreement(glsl, drjit, reflective) -> dict:
-    """The measures the tolerances bound (shares of reflective pixels or of common hits)."""
-    both = glsl.hit & drjit.hit
-    distance = np.hypot(*(glsl.hit_pixel - drjit.hit_pixel)[both].T)
-    same_steps = (glsl.march_steps == drjit.march_steps) & (glsl.refine_steps == drjit.refine_steps)
-    return {
-        "hit_mask_share": float((glsl.hit == drjit.hit)[reflective].mean()),
-        "hit_pixel": float(distance.max(initial=0.0)),
-        "step_share": float(same_steps[reflective].mean()),
-        "end_reason_share": float((glsl.end_reason == drjit.end_reason)[reflective].mean()),
-        "hit_position": float(np.linalg.norm(glsl.hit_position - drjit.hit_position, axis=-1)[both].max(initial=0.0)),
-        "confidence": float(np.abs(glsl.confidence - drjit.confidence)[both].max(initial=0.0)),
-        "color_share": float(np.all(glsl.color == drjit.color, axis=-1)[both].mean()) if both.any() else 1.0,
-    }
 
 
 def _check_against_drjit(ctx, uploaded, scene: str, method: str, params: SSRParams, name: str):

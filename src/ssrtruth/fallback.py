@@ -174,6 +174,17 @@ class Resolved:
     fresnel: np.ndarray
 
 
+def _reflective_rays_world(gbuffer: GBuffer) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`reflection_world` on the reflective pixels only (the same per-pixel operations): (n, 3) float64
+    world-space origins and unit mirror directions, in row-major order of the reflective pixels."""
+    camera = gbuffer.camera
+    p = gbuffer.position[gbuffer.reflective].astype(np.float64)
+    view = p / np.maximum(_length(p), 1e-30)
+    r = reflect(view, gbuffer.normal[gbuffer.reflective].astype(np.float64))
+    r /= np.maximum(_length(r), 1e-30)
+    return camera.view_to_world(p), camera.view_to_world_directions(r)
+
+
 def fallback_layers(gbuffer: GBuffer, cubemap: Cubemap) -> tuple[np.ndarray, np.ndarray]:
     """The CM and PCCM reflection layers of every reflective pixel, (H, W, 3) float32 each.
 
@@ -181,13 +192,7 @@ def fallback_layers(gbuffer: GBuffer, cubemap: Cubemap) -> tuple[np.ndarray, np.
     them to :func:`resolve_variants` for each method.
     """
     reflective = gbuffer.reflective
-    # reflection_world on the reflective pixels only: the same per-pixel operations.
-    camera = gbuffer.camera
-    p = gbuffer.position[reflective].astype(np.float64)
-    view = p / np.maximum(_length(p), 1e-30)
-    r = reflect(view, gbuffer.normal[reflective].astype(np.float64))
-    r /= np.maximum(_length(r), 1e-30)
-    positions, directions = camera.view_to_world(p), camera.view_to_world_directions(r)
+    positions, directions = _reflective_rays_world(gbuffer)
     cm = np.zeros_like(gbuffer.color)
     pccm = np.zeros_like(gbuffer.color)
     cm[reflective] = cubemap_lookup(cubemap, directions)
@@ -211,13 +216,7 @@ def bbr_fallback(gbuffer: GBuffer, cm: np.ndarray, billboards=None, *, params=No
     from .billboards import bbr_layer
 
     reflective = gbuffer.reflective
-    camera = gbuffer.camera
-    p = gbuffer.position[reflective].astype(np.float64)
-    view = p / np.maximum(_length(p), 1e-30)
-    r = reflect(view, gbuffer.normal[reflective].astype(np.float64))
-    r /= np.maximum(_length(r), 1e-30)
-    colour, hit[reflective] = bbr_layer(camera.view_to_world(p), camera.view_to_world_directions(r), cm[reflective],
-                                        billboards, params=params)
+    colour, hit[reflective] = bbr_layer(*_reflective_rays_world(gbuffer), cm[reflective], billboards, params=params)
     out = np.zeros_like(gbuffer.color)
     out[reflective] = colour
     return out, hit
