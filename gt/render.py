@@ -216,10 +216,12 @@ class _Shader:
             self.sampler.seed(options.seed, wavefront)
         self.path_integrator = None
         if self.indirect:
-            # Segments after the first (x -> y): max_depth counts from y's ray; y's own emission is the
-            # direct term's (hidden); Russian roulette would start at rr_depth, never reached.
+            # Segments after the first (x -> y): max_depth counts from y's ray; Russian roulette would start
+            # at rr_depth, never reached. Emitters stay visible: hide_emitters would not only drop y's own
+            # emission (the direct term's, subtracted in _indirect_sample) but let the first ray pass
+            # through area lights to what lies behind them (Mitsuba 3.9).
             self.path_integrator = mi.load_dict({"type": "path", "max_depth": options.path_depth - 1,
-                                                 "rr_depth": options.path_depth, "hide_emitters": True})
+                                                 "rr_depth": options.path_depth, "hide_emitters": False})
 
         # Registry id of a shape pointer -> index into scene.shapes().
         shapes = self.scene.shapes()
@@ -358,14 +360,19 @@ class _Shader:
 
     def _indirect_sample(self, si, bsdf, ctx, sampler, active):
         """One sample of the indirect light through the diffuse lobe: a BSDF-sampled direction and the
-        radiance Mitsuba's path integrator brings back along it, less the emission it meets first (the
-        direct term's: the integrator hides emitters at its first vertex)."""
+        radiance Mitsuba's path integrator brings back along it, less the emission it meets first (an area
+        light's or the environment's: the direct term's, which the integrator adds with weight 1 at its
+        first vertex)."""
         dr, mi = self.dr, self.mi
         sample, weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
         ok = active & (sample.pdf > 0) & (dr.max(weight) > 0)
         ray = si.spawn_ray(si.to_world(sample.wo))
+        first = self.scene.ray_intersect(ray, ray_flags=_ray_flags(mi), coherent=False, active=ok)
+        emitter = first.emitter(self.scene, ok)  # the environment where the ray escapes
+        seen = ok & (emitter != None)
+        emitted = dr.select(seen, emitter.eval(first, seen), mi.Color3f(0.0))
         incoming, _, _ = self.path_integrator.sample(self.scene, sampler, ray, None, ok)
-        return dr.select(ok, weight * mi.Color3f(incoming), mi.Color3f(0.0))
+        return dr.select(ok, weight * (mi.Color3f(incoming) - emitted), mi.Color3f(0.0))
 
 
 def _is_delta(mi, emitter) -> bool:

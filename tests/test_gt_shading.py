@@ -140,12 +140,20 @@ def test_path_lights_a_closed_room_through_its_window(gt, tmp_path):
     assert np.mean(floor[hit] > 0) >= SHADING.lit_share
 
 
+#: A ceiling lamp (an area light, one-sided, facing down) under the ceiling: the area light's samples and its
+#: emission met by indirect rays (the direct term's, subtracted) against Mitsuba's own estimate.
+LAMP = ('<shape type="rectangle" id="lamp"><transform name="to_world"><scale x="0.4" y="0.4"/>'
+        '<rotate x="1" angle="90"/><translate x="0" y="2.9" z="0"/></transform>'
+        '<emitter type="area"><rgb name="radiance" value="6,6,6"/></emitter></shape>')
+
+
 @pytest.mark.mitsuba
-@pytest.mark.parametrize("depth", [3, 4])
-def test_path_shading_agrees_with_mitsubas_path_integrator(gt, tmp_path, depth):
+@pytest.mark.parametrize("depth, extra", [(3, ""), (4, ""), (3, LAMP)], ids=["3", "4", "3-lamp"])
+def test_path_shading_agrees_with_mitsubas_path_integrator(gt, tmp_path, depth, extra):
     # At a diffuse surface our shading (exact sunlight + indirect through the diffuse lobe) covers the
-    # light paths Mitsuba's `path` with the same max_depth traces from the eye.
-    scene, (gbuffer, _) = _render(gt, tmp_path, samples=SHADING.reference_samples, shading="path", path_depth=depth)
+    # light paths Mitsuba's `path` with the same max_depth traces from the eye, with an area light too.
+    scene, (gbuffer, _) = _render(gt, tmp_path, extra=extra, samples=SHADING.reference_samples, shading="path",
+                                  path_depth=depth)
     camera = gbuffer.camera
     chosen = (gbuffer.valid & ~gbuffer.reflective).ravel()
     directions = camera.view_to_world_directions(camera.view_ray_directions().reshape(-1, 3))[chosen]
@@ -220,7 +228,9 @@ def test_the_glossy_truth_and_the_cubemap_shade_with_path_light_too(gt, tmp_path
     (["--shading", "global"], "--shading 'global': must be one of direct, path"),
     (["--shading", "path", "--path-depth", "0"], "--path-depth 0: must be an integer between 2 (direct light only) "
                                                  "and 64"),
-    (["--path-depth", "-3"], "--path-depth -3: must be an integer between 2 (direct light only) and 64"),
+    (["--shading", "path", "--path-depth", "-3"], "--path-depth -3: must be an integer between 2 (direct light "
+                                                  "only) and 64"),
+    (["--path-depth", "3"], "--path-depth 3: applies with shading path only"),
 ])
 def test_cli_rejects_bad_shading_before_any_work(capsys, tmp_path, command, flags, line):
     from ssrtruth.cli import main

@@ -346,7 +346,9 @@ def lookup(positions: np.ndarray, directions: np.ndarray, billboards: Billboards
         covered = flat_alpha[k, texel] >= params.alpha_threshold
         rows, texel = rows[covered], texel[covered]
         surface = t[rows] + flat_offset[k, texel] / denom[rows]
-        nearer = surface < best[rows]
+        # A captured surface behind the ray's origin (the origin between the quad's plane and its object)
+        # is not on the ray: it must not win over the hits in front.
+        nearer = (surface > 0) & (surface < best[rows])
         rows, texel, surface = rows[nearer], texel[nearer], surface[nearer]
         best[rows] = surface
         index[rows] = k

@@ -85,6 +85,8 @@ def _shading_options(samples: int | None, shading: str = "direct", path_depth: i
     from .gt import DEFAULT_SAMPLES, ShadingOptions, check_samples
     from .gt.render import DEFAULT_PATH_DEPTH
 
+    if path_depth is not None and shading != "path":
+        raise InputError.for_parameter("path_depth", path_depth, "applies with shading path only")
     return ShadingOptions(samples=DEFAULT_SAMPLES if samples is None else check_samples(samples), shading=shading,
                           path_depth=DEFAULT_PATH_DEPTH if path_depth is None else path_depth)
 

@@ -633,6 +633,9 @@ def parse_spec(text: str, *, path: str | os.PathLike | None = None) -> SweepSpec
                 inputs.update(path=camera_path, frame=frame)
             if shading is not None:  # and for direct shading
                 inputs["shading"] = shading
+            # Truths carry the default billboards (billboards.exr) since the BBR variants: a cache made
+            # before them, without billboards, is not reused as if it had them.
+            inputs["billboards"] = "default"
             key = _digest(inputs)[:20]
             label = (f"{entry['scene']}/{view or 'default'}" + (f"/camera{number + 1}" if camera else "")
                      + (f"/{_path_label(camera_path, frame)}" if camera_path else ""))
@@ -839,8 +842,12 @@ def _render_raster_gbuffer(payload: dict, folder: Path, target: Path, bits: int,
 
     exact, meta = exr.load_gbuffer(folder / "gbuffer.exr")
     cubemap, _ = exr.load_cubemap(folder / "cubemap.exr")
+    from .ssr_params import SSRParams
+
+    # A grid over thickness_mode or layers reads the depth layers: the rasterizer renders its own.
+    layers = SSRParams(thickness_mode="backface", layers=2) if payload.get("layers", 1) == 2 else None
     gbuffer, source = jobs._raster_gbuffer(chosen, tuple(payload["size"]), exact, cubemap,
-                                           mirror=payload["mirror"] or None, depth_bits=bits)
+                                           mirror=payload["mirror"] or None, depth_bits=bits, params=layers)
     staging = folder / f".raster-{bits}.{socket.gethostname()}.{os.getpid()}.exr"
     try:
         exr.save_gbuffer(staging, gbuffer, metadata=dict(meta, gbuffer_source=source))

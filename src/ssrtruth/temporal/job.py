@@ -294,6 +294,8 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
     _check_cubemap_size(cubemap_size)
     probe = _check_probe(probe)
     _check_resolve_options(fallback, blend, blur)
+    if fallback == "bbr":  # a path captures no billboards: its BBR would be CM under another name
+        raise InputError.for_parameter("fallback", fallback, "path captures no billboards: use cm or pccm")
     jump_pixels = DEFAULT_JUMP_PIXELS if jump_pixels is None else _check_number("jump_pixels", jump_pixels,
                                                                                   positive=True)
     params = params or SSRParams()

@@ -193,7 +193,8 @@ def first_frame_metrics(state: FrameState, *, frame: int, time: float, distance:
                    else np.zeros(0, np.int64))
     reference = None
     for method, current in state.methods.items():
-        correct = int(np.count_nonzero(reflective & (current.outcome == Outcome.CORRECT)))
+        # Of the visible pixels: a second layer makes occluded pixels correct too (class 41), not of this share.
+        correct = int(np.count_nonzero(visible & (current.outcome == Outcome.CORRECT)))
         metrics = FrameMetrics(frame=frame, time=time, method=method, camera_distance=distance,
                                reflective=int(reflective.sum()), visible=int(visible.sum()), correct=correct,
                                correct_share_of_visible=_share(correct, int(visible.sum())))
