@@ -127,7 +127,7 @@ def test_lookup_alpha_tests_and_orders_overlapping_quads_by_the_texels_depth():
     with pytest.raises(InputError):
         BillboardParams(alpha_threshold=0)
     # A captured surface behind the ray's origin (red's plane at z = -3 with an offset of +3.5: its surface at
-    # z = +0.5, behind the origin looking down -Z) is not on the ray: green, in front, is the hit.
+    # z = +0.5, behind the origin looking down -Z) is ordered by red's plane crossing (3 m): green, at 2 m, wins.
     behind = dict(far, offset=np.full((4, 4), 3.5))
     color, hit, distance, index = lookup(origin, rays, _billboards(near, behind))
     assert hit[0] and index[0] == 0 and np.all(color[0] == [0, 1, 0]) and distance[0] > 0

@@ -346,9 +346,11 @@ def lookup(positions: np.ndarray, directions: np.ndarray, billboards: Billboards
         covered = flat_alpha[k, texel] >= params.alpha_threshold
         rows, texel = rows[covered], texel[covered]
         surface = t[rows] + flat_offset[k, texel] / denom[rows]
-        # A captured surface behind the ray's origin (the origin between the quad's plane and its object)
-        # is not on the ray: it must not win over the hits in front.
-        nearer = (surface > 0) & (surface < best[rows])
+        # The offset would put the captured surface behind the ray's origin (the origin between the quad's
+        # plane and its object, e.g. a mirror under an object seen from its far side): order that hit by its
+        # plane crossing instead, so it cannot win over hits in front, and keep it (an impostor is flat).
+        surface = np.where(surface > 0, surface, t[rows])
+        nearer = surface < best[rows]
         rows, texel, surface = rows[nearer], texel[nearer], surface[nearer]
         best[rows] = surface
         index[rows] = k
