@@ -255,3 +255,54 @@ def test_render_directory_writes_path_shading_and_direct_metadata_is_unchanged(g
     assert meta["shading"] == {"samples": 4, "environment_lighting": True, "mode": "path", "path_depth": 3}
     np.testing.assert_array_equal(gbuffer.color_stderr, rendered.gbuffer.color_stderr)
     assert np.count_nonzero(gbuffer.color_stderr) > 0  # the path-traced noise reaches the files
+
+
+_LAMP_ROOM = """<scene version="3.0.0">
+  <sensor type="perspective" id="side">
+    <float name="fov" value="60"/><string name="fov_axis" value="y"/>
+    <float name="near_clip" value="0.05"/><float name="far_clip" value="20"/>
+    <transform name="to_world"><lookat origin="2.2,0.7,0" target="0,0,0" up="0,1,0"/></transform>
+    <film type="hdrfilm"><integer name="width" value="32"/><integer name="height" value="24"/></film>
+  </sensor>
+  <shape type="rectangle" id="floor"><transform name="to_world"><scale x="2" y="2"/><rotate x="1" angle="-90"/>
+    </transform><bsdf type="diffuse"><rgb name="reflectance" value="0.6"/></bsdf></shape>
+  <shape type="rectangle" id="mirror"><transform name="to_world"><scale x="0.3" y="0.3"/><rotate x="1" angle="-90"/>
+    <translate x="1.2" y="0.001" z="0.9"/></transform>
+    <bsdf type="conductor"><string name="material" value="none"/></bsdf></shape>
+  <shape type="rectangle" id="lamp"><transform name="to_world"><scale x="0.6" y="0.6"/><rotate x="1" angle="90"/>
+    <translate x="0" y="1" z="0"/></transform><bsdf type="diffuse"><rgb name="reflectance" value="0.5"/></bsdf>
+    <emitter type="area"><rgb name="radiance" value="0.5,0.5,0.5"/></emitter></shape>
+  <shape type="rectangle" id="panel"><transform name="to_world"><scale x="0.8" y="0.8"/><rotate x="1" angle="90"/>
+    <translate x="0" y="1.6" z="0"/></transform><bsdf type="diffuse"><rgb name="reflectance" value="0.9"/></bsdf></shape>
+  <emitter type="point"><point name="position" x="0" y="1.3" z="0"/><rgb name="intensity" value="80,80,80"/></emitter>
+</scene>
+"""
+
+
+@pytest.mark.mitsuba
+def test_indirect_rays_stop_at_area_lights(gt, tmp_path):
+    """A floor under a one-sided ceiling lamp, above which a point light brightly lights a panel's underside:
+    the floor's indirect rays that meet the lamp stop there (their first hit's emission is the direct term's),
+    as in Mitsuba's `path`; they must not see the bright panel through the lamp (Mitsuba 3.9's
+    `hide_emitters` does that: found by review, and this case told the two apart)."""
+    path = tmp_path / "lamp.xml"
+    path.write_text(_LAMP_ROOM)
+    scene = gt.load_scene(path)
+    gbuffer, _ = gt.render_views(scene, size=(32, 24), shading=gt.ShadingOptions(
+        samples=SHADING.reference_samples, shading="path", path_depth=3))
+    camera = gbuffer.camera
+    chosen = (gbuffer.valid & ~gbuffer.reflective).ravel()
+    directions = camera.view_to_world_directions(camera.view_ray_directions().reshape(-1, 3))[chosen]
+    origins = np.broadcast_to(camera.eye, directions.shape)
+    reference, reference_se = integrator_estimates(scene.mitsuba, origins, directions,
+                                                   {"type": "path", "max_depth": 3},
+                                                   repeats=SHADING.reference_samples, seed=11)
+    ours = gbuffer.color.reshape(-1, 3)[chosen].astype(np.float64)
+    ours_se = gbuffer.color_stderr.reshape(-1, 3)[chosen].astype(np.float64)
+    combined = np.sqrt(ours_se**2 + reference_se**2) + 1e-6 * np.abs(reference)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.where(combined > 0, (ours - reference) / combined, 0.0)
+    # Measured 2026-12-17 (32x24, 768 pixels): 100 % within 4 combined standard errors, mean z 0.07; with
+    # hide_emitters (the code before the review) 97.8 %, failing the bar.
+    assert np.mean(np.all(np.abs(z) <= SHADING.reference_z, axis=-1)) >= SHADING.reference_share
+    assert abs(float(np.mean(z))) <= SHADING.reference_mean_z
