@@ -447,6 +447,21 @@ def test_raster_gbuffer_cases(tmp_path):
 
 
 @pytest.mark.mitsuba
+@pytest.mark.gl
+@pytest.mark.slow
+def test_raster_cases_of_a_layered_grid_get_the_rasterizers_layers(tmp_path):
+    spec = RASTER_SPEC.replace('depth_bits = [16, 24]', 'depth_bits = [24]').replace(
+        "thickness = [0.2]", 'thickness = [0.2]\nlayers = [1, 2]\nthickness_mode = ["constant", "backface"]')
+    result = sweep.run_sweep(sweep.parse_spec(spec), tmp_path / "out", quiet=True)
+    assert [r["status"] for r in result.rows] == ["ok"] * 8, [r["error"] for r in result.rows]
+    from ssrtruth import exr
+
+    cache = next((tmp_path / "out" / "cache").iterdir())
+    raster, _ = exr.load_gbuffer(cache / "raster-24.exr")
+    assert raster.has_back_depth and raster.has_second_layer  # rendered by the rasterizer for the grid
+
+
+@pytest.mark.mitsuba
 @pytest.mark.slow
 def test_mesh_file_cameras_are_views(tmp_path):
     # A 10 m floor (made a mirror) and a 2 m wall standing on it.
