@@ -53,7 +53,7 @@ from ssrtruth.buffers import LOBE_CATEGORIES
 from ssrtruth.categories import CategoryTolerance
 from ssrtruth.exceptions import InputError
 
-from .render import _KernelCamera, _ray_flags, _Shader
+from .render import _KernelCamera, _ray_flags, _Shader, pixel_rays
 
 __all__ = ["DEFAULT_GLOSSY_SAMPLES", "MAX_GLOSSY_SAMPLES", "LOBE_CATEGORIES", "check_glossy_samples",
            "LobeIntegral", "lobe_integral", "lattice_generator"]
@@ -216,14 +216,9 @@ def _integrate(scene, camera, materials, gbuffer, *, glossy_samples, shading, to
     # again costs under 1 % of the kernel (one coherent ray per lane against N lobe rays and their shading);
     # keeping the G-buffer kernel's hits would hold a SurfaceInteraction per pixel in memory instead.
     pixel = mi.UInt32(index)
-    px = mi.Float(pixel % w) + 0.5
-    py = mi.Float(pixel // w) + 0.5
-    dir_view = mi.Vector3f(*kernel.ray_direction(px, py))
-    world_dir = mi.Vector3f(*kernel.rotate_to_world(dir_view.x, dir_view.y, dir_view.z))
-    near_distance = kernel.near / -dir_view.z
-    eye = mi.Point3f(*(kernel.eye if camera_as_input else (float(v) for v in camera.eye)))
-    si = scene.mitsuba.ray_intersect(mi.Ray3f(eye + world_dir * near_distance, world_dir),
-                                     ray_flags=_ray_flags(mi), coherent=True)
+    ray, dir_view, near_distance = pixel_rays(mi, kernel, pixel, w,
+                                              eye=None if camera_as_input else camera.eye)
+    si = scene.mitsuba.ray_intersect(ray, ray_flags=_ray_flags(mi), coherent=True)
     active = si.is_valid()
     bsdf = si.bsdf()
     ctx = _specular_context(mi)

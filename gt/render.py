@@ -375,6 +375,22 @@ class _Shader:
         return dr.select(ok, weight * (mi.Color3f(incoming) - emitted), mi.Color3f(0.0))
 
 
+def pixel_rays(mi, kernel, pixel, width: int, *, eye=None):
+    """The pixel-centre rays of ``pixel`` (flat indices, ``mi.UInt32``) from the near plane (geometry nearer
+    than it is clipped, as in GL): ``(ray, view-space direction, distance from the eye to the near plane)``.
+
+    ``kernel`` is the camera or its :class:`_KernelCamera`; ``eye`` the camera's eye as literals (None: the
+    kernel camera's inputs). The G-buffer kernel and the glossy truth trace the same rays with it.
+    """
+    px = mi.Float(pixel % width) + 0.5
+    py = mi.Float(pixel // width) + 0.5
+    dir_view = mi.Vector3f(*kernel.ray_direction(px, py))
+    world_dir = mi.Vector3f(*kernel.rotate_to_world(dir_view.x, dir_view.y, dir_view.z))
+    near_distance = kernel.near / -dir_view.z
+    eye = mi.Point3f(*(kernel.eye if eye is None else (float(v) for v in eye)))
+    return mi.Ray3f(eye + world_dir * near_distance, world_dir), dir_view, near_distance
+
+
 def _is_delta(mi, emitter) -> bool:
     """Point, spot, directional: light from one point or direction, shaded exactly."""
     flags = emitter.flags()
@@ -532,15 +548,8 @@ def render_views(scene: Scene | str, *, view: str | None = None, size: tuple[int
     # single render bakes them in as literals, which Dr.Jit folds: measured 0.79 against 0.96 s warm at
     # 1920x1080 on atrium (2 cores), one compile per view (cached on disk across runs).
     kernel = _KernelCamera(dr, mi.Float, camera) if camera_as_input else camera
-    # Pixel rays, from the near plane (geometry nearer than it is clipped, as in GL).
-    pixel = dr.arange(mi.UInt32, n)
-    px = mi.Float(pixel % w) + 0.5
-    py = mi.Float(pixel // w) + 0.5
-    dir_view = mi.Vector3f(*kernel.ray_direction(px, py))
-    world_dir = mi.Vector3f(*kernel.rotate_to_world(dir_view.x, dir_view.y, dir_view.z))
-    near_distance = kernel.near / -dir_view.z
-    eye = mi.Point3f(*(kernel.eye if camera_as_input else (float(v) for v in camera.eye)))
-    ray = mi.Ray3f(eye + world_dir * near_distance, world_dir)
+    ray, dir_view, near_distance = pixel_rays(mi, kernel, dr.arange(mi.UInt32, n), w,
+                                              eye=None if camera_as_input else camera.eye)
 
     si = scene.mitsuba.ray_intersect(ray, ray_flags=_ray_flags(mi), coherent=True)
     valid = si.is_valid() & (si.t <= kernel.far / -dir_view.z - near_distance)

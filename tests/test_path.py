@@ -395,11 +395,9 @@ def test_bad_gltf_files_are_one_line_naming_the_file(tmp_path, name, expected):
     assert "\n" not in message and str(path) in message and expected in message, message
 
 
-def test_the_gif_is_streamed_to_disk_frame_by_frame(tmp_path, monkeypatch):
-    # Without imageio-ffmpeg: each frame reaches the file as it is added (nothing kept for the end).
+def _without_ffmpeg(monkeypatch) -> None:
+    """Make ``import imageio_ffmpeg`` fail, as where the video extra is not installed."""
     import builtins
-
-    from ssrtruth.temporal.files import VideoWriter
 
     real_import = builtins.__import__
 
@@ -409,6 +407,13 @@ def test_the_gif_is_streamed_to_disk_frame_by_frame(tmp_path, monkeypatch):
         return real_import(name, *args, **kwargs)
 
     monkeypatch.setattr(builtins, "__import__", no_ffmpeg)
+
+
+def test_the_gif_is_streamed_to_disk_frame_by_frame(tmp_path, monkeypatch):
+    # Without imageio-ffmpeg: each frame reaches the file as it is added (nothing kept for the end).
+    from ssrtruth.temporal.files import VideoWriter
+
+    _without_ffmpeg(monkeypatch)
     writer = VideoWriter(tmp_path)
     rng = np.random.default_rng(3)
     sizes = []
@@ -423,22 +428,13 @@ def test_the_gif_is_streamed_to_disk_frame_by_frame(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("encoder", ["gif", "mp4"])
 def test_the_video_is_written_frame_for_frame(tmp_path, monkeypatch, encoder):
-    import builtins
-
     from ssrtruth.atomic import OutputSet
     from ssrtruth.temporal.files import encode_video
 
     if encoder == "mp4":
         pytest.importorskip("imageio_ffmpeg")
     else:  # as where imageio-ffmpeg is not installed
-        real_import = builtins.__import__
-
-        def no_ffmpeg(name, *args, **kwargs):
-            if name == "imageio_ffmpeg":
-                raise ImportError(name)
-            return real_import(name, *args, **kwargs)
-
-        monkeypatch.setattr(builtins, "__import__", no_ffmpeg)
+        _without_ffmpeg(monkeypatch)
     # Odd sides: the MP4 is padded to even ones, not resized.
     frames = [np.full((33, 47, 3), 40 * k, np.uint8) for k in range(4)]
     with OutputSet(tmp_path, command="path") as out:
