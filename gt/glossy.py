@@ -244,7 +244,7 @@ def _integrate(scene, camera, materials, gbuffer, *, glossy_samples, shading, to
         si2 = scene.mitsuba.ray_intersect(ray, ray_flags=_ray_flags(mi), coherent=False, active=ok)
         hit = ok & si2.is_valid()
         escaped = ok & ~si2.is_valid()
-        radiance, _ = shader.radiance(si2, hit)
+        radiance, _ = shader.radiance(si2, hit, coherent=False)
         radiance = dr.select(hit, radiance, shader.environment(ray.d, escaped))
         a = dr.select(ok, weight * radiance, zero3)
         b = dr.select(ok, weight, zero3)

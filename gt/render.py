@@ -266,9 +266,13 @@ class _Shader:
         si.wi = -direction
         return dr.select(active, env.eval(si, active), mi.Color3f(0.0))
 
-    def radiance(self, si, active):
+    def radiance(self, si, active, *, coherent: bool = True):
         """Emission + direct (with path shading, and indirect) light through the BSDF's diffuse part at ``si``,
         seen from ``si.wi``.
+
+        ``coherent`` tells Embree whether the delta lights' shadow rays of neighbouring lanes travel together
+        (primary hits) or not (hits of reflected or lobe rays); the answers are the same, the speed is not:
+        the coherent hint made the glossy truth's shadow rays 10 % slower (glossy-strips, 1280x720, 64 samples).
 
         Returns
         -------
@@ -292,7 +296,7 @@ class _Shader:
             contribution = bsdf.eval(ctx, si, si.to_local(ds.d), active & (ds.pdf > 0)) * weight
             # Shadow rays only where the light would contribute (faces it, inside a spot's cone).
             lit = active & (ds.pdf > 0) & (dr.max(contribution) > 0)
-            lit &= ~self.scene.ray_test(si.spawn_ray_to(ds.p), coherent=True, active=lit)
+            lit &= ~self.scene.ray_test(si.spawn_ray_to(ds.p), coherent=coherent, active=lit)
             result += dr.select(lit, contribution, zero)
         if not (self.stochastic or self.indirect):
             return result, dr.zeros(mi.Color3f, dr.width(active))  # exact: no standard error
