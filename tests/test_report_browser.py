@@ -13,22 +13,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from browser_support import BROWSER_MARKS, external_requests, open_browser, severe_console_entries
 from ssrtruth import report
 from ssrtruth.vocabulary import VARIANTS
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMEDRIVER = Path("/usr/bin/chromedriver")
 #: Small enough to render in seconds, wide enough that the viewer draws it 4x (zoom 640 // 160).
 SIZE = (160, 90)
 #: Significant digits the viewer shows errors with (templates/viewer.js: toPrecision(3)).
 SHOWN_DIGITS = 3
 
-pytestmark = [
-    pytest.mark.browser, pytest.mark.mitsuba, pytest.mark.slow,
-    pytest.mark.skipif(not (CHROMIUM.is_file() and CHROMEDRIVER.is_file()),
-                       reason=f"no headless browser: {CHROMIUM} or {CHROMEDRIVER} missing "
-                              "(apt-get install chromium chromium-driver)"),
-]
+pytestmark = [pytest.mark.mitsuba, *BROWSER_MARKS]
 
 
 @pytest.fixture(scope="module")
@@ -52,18 +46,7 @@ def page(gt, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def browser(tmp_path_factory):
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    options = webdriver.ChromeOptions()
-    options.binary_location = str(CHROMIUM)
-    for flag in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 "--window-size=1400,1000", f"--user-data-dir={tmp_path_factory.mktemp('chromium-profile')}"):
-        options.add_argument(flag)
-    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    # The driver's path is given: Selenium Manager is never asked to find (or download) one.
-    driver = webdriver.Chrome(service=Service(executable_path=str(CHROMEDRIVER)), options=options)
+    driver = open_browser(tmp_path_factory.mktemp("chromium-profile"))
     try:
         yield driver
     finally:
@@ -89,12 +72,8 @@ def _canvas_pixel(browser, canvas, x: int, y: int) -> tuple:
 
 def test_the_page_loads_without_console_errors(browser, page):
     _open(browser, page)
-    severe = [entry for entry in browser.get_log("browser") if entry["level"] == "SEVERE"]
-    assert severe == []
-    # Nothing outside the page was asked for.
-    requested = browser.execute_script(
-        "return performance.getEntriesByType('resource').map(e => e.name).filter(n => !n.startsWith('data:'));")
-    assert requested == []
+    assert severe_console_entries(browser) == []
+    assert external_requests(browser) == []  # nothing outside the page was asked for
 
 
 def test_the_viewer_switches_images(browser, page):
