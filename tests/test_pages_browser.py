@@ -93,6 +93,12 @@ def test_the_path_page_loads_shows_its_tables_and_plays_its_video(browser, path_
         ".map(c => c.textContent.trim())];")
     assert table[0] == len(expected)
     assert {"frame", "method"} <= set(table[1])
+    # The frame column links every frame's folder.
+    links = browser.execute_script(
+        "return Array.from(Array.from(document.querySelectorAll('table')).pop().querySelectorAll('tbody a'))"
+        ".map(a => a.getAttribute('href'));")
+    assert links == [f"frame-{int(row['frame']):04d}/" for row in expected]
+    assert all((path_page / link).is_dir() for link in links)
     assert "Outcome flip rate" in browser.find_element(By.TAG_NAME, "body").text
     if videos[0].endswith(".mp4"):
         video = browser.find_element(By.TAG_NAME, "video")
@@ -117,3 +123,28 @@ def test_the_sweep_page_loads_and_shows_its_plots_and_best_settings(browser, swe
     assert images >= 3  # the Pareto plots at least
     text = browser.find_element(By.TAG_NAME, "body").text
     assert "Best setting per method and view" in text and "mirror-sphere/front" in text
+
+
+def test_a_path_frames_report_shows_its_camera_path_section(browser, path_page):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    from ssrtruth.jobs import compare_directory
+
+    html, _ = compare_directory(path_page / "frame-0002", perceptual=False)
+    browser.get(html.as_uri())
+    status = browser.find_element(By.CSS_SELECTOR, "#viewer .status")
+    WebDriverWait(browser, 60).until(lambda _: status.get_attribute("data-state") != "loading")
+    assert status.get_attribute("data-state") == "ready", status.text
+    assert severe_console_entries(browser) == []
+    section = browser.find_element(By.CSS_SELECTOR, "section.path")
+    assert "Frame 2 of 3" in section.text
+    assert len(section.find_elements(By.CSS_SELECTOR, "table tbody tr")) == 2  # screen and view
+    # Its links lead to the path's page and to the frames before and after, which exist.
+    targets = [a.get_attribute("href") for a in section.find_elements(By.TAG_NAME, "a")]
+    assert [t.rstrip("/").rsplit("/", 1)[1] for t in targets] == ["path.html", "frame-0001", "frame-0003"]
+    for target in targets:
+        assert (path_page / target.rstrip("/").rsplit("/", 1)[1]).exists()
+    browser.find_element(By.LINK_TEXT, "the path's page").click()
+    WebDriverWait(browser, 30).until(lambda b: b.current_url.endswith("/path.html"))
+    assert severe_console_entries(browser) == []

@@ -293,14 +293,42 @@ def _check_directory(directory: str | os.PathLike) -> Path:
     return directory
 
 
+def cubemap_file(directory: Path) -> Path:
+    """The cubemap of a render directory: its own ``cubemap.exr`` or, in a frame folder of ``ssrtruth path``
+    (``frame.json`` beside the EXRs) without one, the path's (``../cubemap.exr``: rendered once for every
+    frame, as it does not depend on the camera)."""
+    own = directory / "cubemap.exr"
+    shared = directory.parent / "cubemap.exr"
+    if not own.is_file() and (directory / "frame.json").is_file() and shared.is_file():
+        return shared
+    return own
+
+
+#: How a path's shared cubemap is named in a frame folder's checks (its camera is frame 1's, not compared).
+SHARED_CUBEMAP_NAMES = ("../cubemap.exr",)
+
+
+def _relative_name(directory: Path, path: Path) -> str:
+    """``cubemap.exr``, or ``../cubemap.exr`` for a path's shared one (as the errors name it)."""
+    return path.name if path.parent == directory else f"../{path.name}"
+
+
+def _check_cubemap_file(directory: Path, path: Path) -> None:
+    """The complete-publish check of the cubemap (the path's manifest holds a shared one)."""
+    from .atomic import check_published
+
+    check_published(path.parent, [path.name])
+
+
 def _check_same_render(directory: Path, reference: dict, others: dict) -> None:
-    """Every file of a directory must come from the same scene, view and camera as gbuffer.exr."""
+    """Every file of a directory must come from the same scene, view and camera as gbuffer.exr (a path's
+    shared cubemap, ``../cubemap.exr``, from the same scene and view: its camera is frame 1's)."""
     for name, other in others.items():
         for key in ("scene", "view"):
             if other.get(key) != reference.get(key):
                 raise InputError(f"{directory / name}: {key} {other.get(key)!r} differs from gbuffer.exr's "
                                  f"{reference.get(key)!r}")
-        if "camera" in other and other["camera"] != reference.get("camera"):
+        if "camera" in other and other["camera"] != reference.get("camera") and name not in SHARED_CUBEMAP_NAMES:
             raise InputError(f"{directory / name}: camera (size, fov, near/far or pose) differs from gbuffer.exr's")
 
 
@@ -392,15 +420,18 @@ def trace_directory(directory: str | os.PathLike, *, method: str = "screen", par
     params = params or SSRParams()
     _check_glossy_options(params, blur)
     directory = _check_directory(directory)
+    cube_file = cubemap_file(directory)
     memory.check_memory("trace", *exr.image_size(directory / "gbuffer.exr"),
-                        cubemap_size=exr.image_size(directory / "cubemap.exr")[0])
+                        cubemap_size=exr.image_size(cube_file)[0])
     log.info(f"reading {directory}")
     check_published(directory, ["gbuffer.exr", "cubemap.exr"], interrupted_only=True)
     gbuffer, meta = exr.load_gbuffer(directory / "gbuffer.exr")
-    cubemap, cube_meta = exr.load_cubemap(directory / "cubemap.exr")
-    _check_same_render(directory, {k: meta.get(k) for k in ("scene", "view", "camera")}, {"cubemap.exr": cube_meta})
+    cubemap, cube_meta = exr.load_cubemap(cube_file)
+    _check_same_render(directory, {k: meta.get(k) for k in ("scene", "view", "camera")},
+                       {_relative_name(directory, cube_file): cube_meta})
     # After the headers' checks, which say more where the files disagree.
     check_published(directory, ["gbuffer.exr", "cubemap.exr"])
+    _check_cubemap_file(directory, cube_file)
     billboards = _load_billboards(directory, meta)
     metadata = {key: meta[key] for key in ("scene", "scene_file", "view", "mirror", "preview_exposure", "shading")
                 if key in meta}
@@ -437,7 +468,8 @@ def load_render_directory(directory: str | os.PathLike, methods: Sequence[str] |
     check_published(directory, ["gbuffer.exr", "truth.exr", "cubemap.exr", *named], interrupted_only=True)
     gbuffer, meta = exr.load_gbuffer(directory / "gbuffer.exr")
     truth, truth_meta = exr.load_truth(directory / "truth.exr")
-    cubemap, cube_meta = exr.load_cubemap(directory / "cubemap.exr")
+    cube_file = cubemap_file(directory)
+    cubemap, cube_meta = exr.load_cubemap(cube_file)
     if methods is None:
         methods = [m for m in METHODS if (directory / f"ssr-{m}.exr").is_file()]
         if not methods and require_trace:
@@ -452,12 +484,13 @@ def load_render_directory(directory: str | os.PathLike, methods: Sequence[str] |
         if trace.method != method:
             raise InputError(f"{path}: holds a trace of method {trace.method!r}, not {method!r}")
         traces[method] = (trace, trace_meta)
-    _check_same_render(directory, meta, {"truth.exr": truth_meta, "cubemap.exr": cube_meta,
+    _check_same_render(directory, meta, {"truth.exr": truth_meta, _relative_name(directory, cube_file): cube_meta,
                                          **{f"ssr-{m}.exr": t[1] for m, t in traces.items()}})
     if truth.hit.shape != gbuffer.reflective.shape:
         raise InputError(f"{directory / 'truth.exr'}: size differs from gbuffer.exr's")
     # After the headers' checks, which say more where the files disagree.
     check_published(directory, ["gbuffer.exr", "truth.exr", "cubemap.exr", *(f"ssr-{m}.exr" for m in traces)])
+    _check_cubemap_file(directory, cube_file)
     billboards = _load_billboards(directory, meta)
     return RenderDirectory(directory=directory, gbuffer=gbuffer, metadata=meta, truth=truth, cubemap=cubemap,
                            traces=traces, billboards=billboards)
@@ -509,14 +542,19 @@ def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | Non
             external.check_result_name(name)
         conventions.check_convention(convention)
     memory.check_memory("compare", *exr.image_size(folder / "gbuffer.exr"),
-                        cubemap_size=exr.image_size(folder / "cubemap.exr")[0],
+                        cubemap_size=exr.image_size(cubemap_file(folder))[0],
                         methods=max(len(counted) + len(imports), 1), perceptual=perceptual)
     inputs = load_render_directory(directory, methods, require_trace=not imports)
     checks = _import_results(inputs, imports, convention=convention, depth_kind=depth_kind,
                              normal_space=normal_space, tolerance=tolerance)
     for method in inputs.traces:
         log.info(f"comparing {method} with the truth")
-    scored = build_report(inputs, tolerance=tolerance, perceptual=perceptual, warnings=checks)
+    path = None
+    if isinstance(inputs.metadata.get("path"), dict) and (inputs.directory / "frame.json").is_file():
+        from .temporal.files import frame_report_context
+
+        path = frame_report_context(inputs.directory, inputs.metadata["path"])
+    scored = build_report(inputs, tolerance=tolerance, perceptual=perceptual, warnings=checks, path=path)
     memory.release_memory()  # the compare's freed temporaries, before the pictures' peak
     log.info(f"writing the report into {inputs.directory}")
     return write_report(inputs.directory, scored), scored.report

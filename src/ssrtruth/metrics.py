@@ -787,6 +787,11 @@ class Report:
         The billboards of the BBR variants (an empty ``shapes`` where there
         are none, with a ``note``); None only in reports read back from
         before billboards existed.
+    path : dict or None
+        Set in the report of a frame folder of ``ssrtruth path``: where the
+        frame lies on its path and its temporal metrics beside the path's
+        (:func:`ssrtruth.temporal.files.frame_report_context`); ``report.json``
+        has no ``path`` otherwise.
     warnings : list of str
         Settings that bind or make the numbers meaningless, one sentence each
         (:func:`ssrtruth.report.setting_warnings`); empty when none does.
@@ -812,6 +817,7 @@ class Report:
     cubemap: CubemapSummary | None = None
     warnings: list[str] = field(default_factory=list)
     billboards: BillboardSummary | None = None
+    path: dict | None = None
 
     def __post_init__(self):
         if len(self.size) != 2:
@@ -835,6 +841,8 @@ class Report:
             out["defaults"] = list(self.defaults)
         if self.gbuffer_source is not None:
             out["gbuffer_source"] = copy.deepcopy(self.gbuffer_source)
+        if self.path is not None:
+            out["path"] = copy.deepcopy(self.path)
         out["error_scale"] = self.error_scale
         out["files"] = list(self.files)
         return out
@@ -845,7 +853,7 @@ class Report:
         _fields(data, ("scene", "view", "scene_file", "size", "camera", "mirror", "versions", "created",
                        "display_transform", "methods", "roughness", "error_scale", "files"), "report")
         defaults, source, shading = data.get("defaults"), data.get("gbuffer_source"), data.get("shading")
-        cubemap, billboards = data.get("cubemap"), data.get("billboards")
+        cubemap, billboards, path = data.get("cubemap"), data.get("billboards"), data.get("path")
         return cls(scene=data["scene"], view=data["view"], scene_file=data["scene_file"], size=tuple(data["size"]),
                    camera=CameraSummary.from_dict(data["camera"]), mirror=list(data["mirror"]),
                    versions=dict(data["versions"]), created=data["created"],
@@ -857,4 +865,5 @@ class Report:
                    shading=None if shading is None else ShadingSummary.from_dict(shading),
                    cubemap=None if cubemap is None else CubemapSummary.from_dict(cubemap),
                    warnings=[str(line) for line in data.get("warnings") or []],
-                   billboards=None if billboards is None else BillboardSummary.from_dict(billboards))
+                   billboards=None if billboards is None else BillboardSummary.from_dict(billboards),
+                   path=None if path is None else copy.deepcopy(dict(path)))

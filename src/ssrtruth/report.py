@@ -122,7 +122,8 @@ class ScoredView:
         return list(self.results)
 
 
-def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=None, warnings=()) -> ScoredView:
+def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=None, warnings=(),
+                 path: dict | None = None) -> ScoredView:
     """Score every trace of a read-back render directory against its truth.
 
     Parameters
@@ -137,6 +138,9 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=N
     warnings : sequence of str
         More warnings for the report (the self-checks of imported results),
         after those of :func:`setting_warnings`.
+    path : dict, optional
+        The report's ``path`` section where the directory is a frame folder
+        of ``ssrtruth path`` (:func:`ssrtruth.temporal.files.frame_report_context`).
 
     ``inputs.billboards`` (where the render directory has ``billboards.exr``)
     feeds the BBR variants; without it they equal the cubemap's and
@@ -207,6 +211,7 @@ def build_report(inputs, *, tolerance=None, perceptual: bool = True, fallbacks=N
         cubemap=cubemap_summary(cubemap),
         warnings=setting_warnings(gbuffer, cubemap, methods) + list(warnings),
         billboards=billboard_summary(billboards),
+        path=path,
     )
     return ScoredView(report=report, results=results, gbuffer=gbuffer, truth=truth, exposure=exposure,
                       traces={method: trace for method, (trace, _) in inputs.traces.items()})

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["FRAME_FILES", "ACCUMULATED_FILE", "write_frame", "video_panel", "write_path_files", "metrics_table",
-           "encode_video", "VideoWriter"]
+           "encode_video", "VideoWriter", "frame_report_context", "FRAME_REPORT_RATES"]
 
 #: What every frame folder holds besides the traces' files (``ssrtruth.outputs.trace_files``).
 FRAME_FILES = {
@@ -292,7 +292,8 @@ def _data_uri(png: bytes) -> str:
     return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
 
 
-def _html(camera_path, rows, summary, settings, *, pictures: dict, video: str | None) -> str:
+def _html(camera_path, rows, summary, settings, *, pictures: dict, video: str | None,
+          frame_folders: bool = False) -> str:
     import jinja2
 
     environment = jinja2.Environment(loader=jinja2.PackageLoader("ssrtruth", "templates"), autoescape=True,
@@ -310,7 +311,8 @@ def _html(camera_path, rows, summary, settings, *, pictures: dict, video: str | 
     columns, flat = metrics_table(rows)
     return environment.get_template("path.html.j2").render(
         path=camera_path.to_dict(), summary=summary, settings=settings, pictures=pictures, video=video,
-        columns=columns, rows=flat, ssr_variants=[name for name, v in VARIANTS.items() if v.uses_ssr])
+        columns=columns, rows=flat, ssr_variants=[name for name, v in VARIANTS.items() if v.uses_ssr],
+        frame_folders=frame_folders)
 
 
 def _json_default(value):
@@ -374,5 +376,80 @@ def write_path_files(out, camera_path, rows: list, summary: dict, settings: dict
         shown = video.name
     if cubemap.is_file():
         os.replace(cubemap, out.path("cubemap.exr"))
-    out.path("path.html").write_text(_html(camera_path, rows, summary, settings, pictures=pictures, video=shown))
+    out.path("path.html").write_text(_html(camera_path, rows, summary, settings, pictures=pictures, video=shown,
+                                           frame_folders=frames_written))
     return out.planned[first:]
+
+
+#: The temporal metrics a frame's report shows (metrics.csv's columns; the temporal error per variant besides).
+FRAME_REPORT_RATES = ("flip_rate", "steady_flip_rate", "class_flip_rate", "hit_jump_rate")
+
+
+def _csv_number(text: str | None):
+    if text is None or text == "":
+        return None
+    value = float(text)
+    return int(value) if value.is_integer() and "." not in text and "e" not in text.lower() else value
+
+
+def frame_report_context(directory: Path, path_meta: dict) -> dict:
+    """The ``path`` entry of a path frame's report (``ssrtruth compare frame-NNNN``): where the frame lies on
+    its path and its temporal metrics beside the path's, read from the path's ``metrics.csv`` and
+    ``path.json`` beside the frame folder.
+
+    Parameters
+    ----------
+    directory : Path
+        The frame folder.
+    path_meta : dict
+        The ``path`` entry of its ``gbuffer.exr`` header (``kind``, ``frame``, ``frames``, ``time``).
+
+    Returns
+    -------
+    dict
+        ``kind``, ``frame``, ``frames``, ``time``; ``page``, ``previous``, ``next`` (paths relative to the
+        report, None where absent); ``fallback`` (the path's); ``methods``: per method this frame's
+        ``compared`` pixels, :data:`FRAME_REPORT_RATES`, ``correct_share_of_visible`` and
+        ``temporal_error`` per variant (None on frame 1: no previous frame), ``over_path`` the same from
+        ``path.json``'s summary; ``note``: why there are no metrics (None where there are).
+    """
+    from ..vocabulary import VARIANTS
+
+    frame, frames = int(path_meta["frame"]), int(path_meta["frames"])
+    root = directory.parent
+
+    def sibling(index):
+        folder = root / f"frame-{index:04d}"
+        return f"../{folder.name}/" if 1 <= index <= frames and folder.is_dir() else None
+
+    context = {"kind": path_meta.get("kind"), "frame": frame, "frames": frames, "time": path_meta.get("time"),
+               "page": "../path.html" if (root / "path.html").is_file() else None,
+               "previous": sibling(frame - 1), "next": sibling(frame + 1), "fallback": None, "methods": {},
+               "note": None}
+    table, document = root / "metrics.csv", root / "path.json"
+    if not (table.is_file() and document.is_file()):
+        context["note"] = "the path's metrics.csv and path.json are not beside this frame folder"
+        return context
+    try:
+        summary = json.loads(document.read_text())
+        with open(table, newline="") as handle:
+            rows = [row for row in csv.DictReader(handle) if _csv_number(row.get("frame")) == frame]
+    except (OSError, ValueError) as exc:
+        context["note"] = f"the path's metrics could not be read ({exc})"
+        return context
+    context["fallback"] = summary.get("settings", {}).get("fallback")
+    totals = summary.get("summary", {})
+    for row in rows:
+        method = row["method"]
+        entry = {"compared": _csv_number(row.get("compared")),
+                 "correct_share_of_visible": _csv_number(row.get("correct_share_of_visible"))}
+        entry.update({name: _csv_number(row.get(name)) for name in FRAME_REPORT_RATES})
+        entry["temporal_error"] = {v: _csv_number(row.get(f"temporal_error_{v.replace('+', '_')}")) for v in VARIANTS}
+        total = totals.get(method, {})
+        entry["over_path"] = {name: total.get(name) for name in ("compared", "correct_share_of_visible",
+                                                                  *FRAME_REPORT_RATES)}
+        entry["over_path"]["temporal_error"] = dict(total.get("temporal_error") or {})
+        context["methods"][method] = entry
+    if not rows:
+        context["note"] = f"the path's metrics.csv has no row of frame {frame}"
+    return context

@@ -1,0 +1,112 @@
+"""A frame folder of ``ssrtruth path`` is a render directory: ``trace`` and ``compare`` read the path's shared
+cubemap beside it, and the frame's report page gets a camera-path section with the frame's temporal metrics
+beside the path's (the numbers of ``metrics.csv`` and ``path.json``)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+
+import pytest
+
+from ssrtruth.exceptions import InputError
+from ssrtruth.jobs import compare_directory, trace_directory
+from ssrtruth.metrics import Report
+from ssrtruth.temporal.job import run_path
+
+pytestmark = [pytest.mark.mitsuba, pytest.mark.slow]
+
+SIZE = (96, 64)
+
+
+@pytest.fixture(scope="module")
+def path_folder(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("frame-report") / "out"
+    run_path("mirror-sphere", frames=3, orbit=6.0, size=SIZE, cubemap_size=8, output=folder, progress=False,
+             video=False)
+    return folder
+
+
+def _csv_rows(folder, frame):
+    with open(folder / "metrics.csv", newline="") as handle:
+        return {row["method"]: row for row in csv.DictReader(handle) if int(row["frame"]) == frame}
+
+
+def _close(mine, theirs: str):
+    if theirs == "":
+        return mine is None
+    return mine is not None and abs(mine - float(theirs)) <= 1e-12 * max(1.0, abs(float(theirs)))
+
+
+def test_a_frame_folder_traces_and_compares_with_the_paths_cubemap(path_folder, tmp_path):
+    frame = tmp_path / "frame-0002"
+    shutil.copytree(path_folder / "frame-0002", frame)
+    for name in ("cubemap.exr", "metrics.csv", "path.json", "manifest.json"):
+        shutil.copy2(path_folder / name, tmp_path / name)
+    # No cubemap.exr of its own: trace reads ../cubemap.exr (frame 1's camera in its header, not compared).
+    assert not (frame / "cubemap.exr").exists()
+    trace_directory(frame, method="dda")
+    html, report = compare_directory(frame, perceptual=False)
+    assert set(report.methods) == {"screen", "view", "dda"}
+    path = report.path
+    assert (path["kind"], path["frame"], path["frames"], path["time"]) == ("orbit", 2, 3, 1.0)
+    assert path["fallback"] == "pccm" and path["note"] is None
+    assert path["page"] is None  # no path.html copied beside this frame
+    assert path["previous"] is None and path["next"] is None  # nor the other frames
+    # The path's methods only (dda was traced here, not along the path), with metrics.csv's numbers.
+    rows = _csv_rows(path_folder, 2)
+    assert set(path["methods"]) == set(rows) == {"screen", "view"}
+    summary = json.loads((path_folder / "path.json").read_text())["summary"]
+    for method, entry in path["methods"].items():
+        row = rows[method]
+        assert entry["compared"] == int(row["compared"]) > 0
+        for name in ("flip_rate", "steady_flip_rate", "class_flip_rate", "hit_jump_rate", "correct_share_of_visible"):
+            assert _close(entry[name], row[name]), (method, name)
+            assert entry["over_path"][name] == summary[method][name]
+        assert _close(entry["temporal_error"]["ssr+pccm"], row["temporal_error_ssr_pccm"])
+        assert entry["over_path"]["temporal_error"] == summary[method]["temporal_error"]
+    # report.json holds it and reads it back; the page shows it.
+    document = json.loads((frame / "report.json").read_text())
+    assert Report.from_dict(document).path == path
+    page = html.read_text()
+    assert "Camera path" in page and "Frame 2 of 3" in page
+    flip = path["methods"]["screen"]["flip_rate"]
+    assert f"{100 * flip:.1f} %" in page
+
+
+def test_the_report_links_the_path_page_and_the_frames_beside_it(path_folder):
+    _, report = compare_directory(path_folder / "frame-0001", perceptual=False)
+    path = report.path
+    assert path["page"] == "../path.html" and path["previous"] is None and path["next"] == "../frame-0002/"
+    # Frame 1 has no frame before it: its rates are empty in metrics.csv and on the page.
+    assert all(entry["flip_rate"] is None for entry in path["methods"].values())
+    assert "Frame 1 has no frame before it" in (path_folder / "frame-0001" / "report.html").read_text()
+    _, report = compare_directory(path_folder / "frame-0003", perceptual=False)
+    assert report.path["previous"] == "../frame-0002/" and report.path["next"] is None
+
+
+def test_a_frame_folder_without_its_path_says_so(path_folder, tmp_path):
+    alone = tmp_path / "frame-0002"
+    shutil.copytree(path_folder / "frame-0002", alone)
+    # Away from its path there is no cubemap: the error names the file the render directory lacks.
+    with pytest.raises(InputError, match=r"frame-0002/cubemap\.exr"):
+        compare_directory(alone, perceptual=False)
+    # With a cubemap but without the path's tables: the report says why it has no temporal metrics.
+    shutil.copy2(path_folder / "cubemap.exr", tmp_path / "cubemap.exr")
+    _, report = compare_directory(alone, perceptual=False)
+    assert report.path["methods"] == {} and "metrics.csv and path.json are not beside" in report.path["note"]
+
+
+def test_a_shared_cubemap_of_another_scene_is_refused(path_folder, tmp_path):
+    from ssrtruth.jobs import render_directory
+
+    frame = tmp_path / "frame-0002"
+    shutil.copytree(path_folder / "frame-0002", frame)
+    other = tmp_path / "other"
+
+    render_directory(other, "cornell-mirror", size=SIZE, cubemap_size=8)
+    shutil.copy2(other / "cubemap.exr", tmp_path / "cubemap.exr")
+    with pytest.raises(InputError, match=r"\.\./cubemap\.exr: scene 'cornell-mirror' differs"):
+        compare_directory(frame, perceptual=False)
+    assert not (frame / "report.json").exists()  # nothing written
