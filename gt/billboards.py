@@ -3,10 +3,19 @@ onto a quad that faces the cubemap probe.
 
 For every texel of a quad (:func:`ssrtruth.billboards.quad_facing`), one ray starts in front of
 the object's box on the probe's side and runs along ``-normal``; it is intersected with that
-object alone (a Mitsuba scene holding that one shape: nothing else hides it, as an impostor is
-rendered on its own), and the hit is shaded by the one shading function (:meth:`_Shader.radiance`,
-shadow rays into the whole scene, as the cubemap's texels are). The texel keeps the radiance, the
-coverage and the hit's signed distance from the quad's plane.
+object alone (nothing else hides it, as an impostor is rendered on its own), and the hit is shaded
+by the one shading function (:meth:`_Shader.radiance`, shadow rays into the whole scene, as the
+cubemap's texels are). The texel keeps the radiance, the coverage and the hit's signed distance
+from the quad's plane.
+
+"Alone" is a Mitsuba scene of a group of the selected objects (:func:`_disjoint_groups`): none of
+them reaches into the box another one's rays sweep (the quad times its depth), so within that box
+a ray can meet its own object only, as if it were alone; a hit beyond it, on another object, is a
+miss. One scene and one compiled kernel serve every object of a group, the target shape and the
+quad's direction being kernel inputs (``dr.opaque``): a scene of one shape per billboard, as
+before, compiled a kernel per billboard and capture (1.5-3 s for the 8 billboards of nave and
+table-room). Objects that touch (a table's legs and its top) fall in different groups: the whole
+scene, or one holding both, would meet the top at the very distance of a leg's flush end.
 """
 
 from __future__ import annotations
@@ -31,6 +40,38 @@ __all__ = ["choose_billboards", "capture_billboards", "MAX_RESOLUTION"]
 
 #: Largest texel count per billboard side.
 MAX_RESOLUTION = 2048
+
+
+def _ray_margin(quad) -> float:
+    """How far in front of the box (beyond its half-depth) a billboard's rays start."""
+    return quad.depth + 1e-3 * max(quad.half_u, quad.half_v, 1e-3)
+
+
+def _swept_bounds(quad) -> tuple[np.ndarray, np.ndarray]:
+    """World bounds of the box a billboard's rays sweep: the quad times [-depth, margin] along its normal."""
+    corners = np.array([quad.centre + a * quad.half_u * quad.u + b * quad.half_v * quad.v + c * quad.normal
+                        for a in (-1, 1) for b in (-1, 1) for c in (-quad.depth, _ray_margin(quad))])
+    pad = 1e-4 * max(1.0, float(np.abs(corners).max()))  # float32 rays: a little room either way
+    return corners.min(axis=0) - pad, corners.max(axis=0) + pad
+
+
+def _disjoint_groups(quads, lo, hi) -> list[list[int]]:
+    """Indices of ``quads`` (boxes ``lo``/``hi``, (K, 3)) in groups within which no object's box meets another's
+    swept box (:func:`_swept_bounds`); greedy, in order: usually one or two groups."""
+    swept = [_swept_bounds(q) for q in quads]
+
+    def meets(a_lo, a_hi, b_lo, b_hi):
+        return bool(np.all(a_lo <= b_hi) and np.all(b_lo <= a_hi))
+
+    groups: list[list[int]] = []
+    for i in range(len(quads)):
+        for group in groups:
+            if not any(meets(lo[i], hi[i], *swept[j]) or meets(lo[j], hi[j], *swept[i]) for j in group):
+                group.append(i)
+                break
+        else:
+            groups.append([i])
+    return groups
 
 
 def _boxes(scene: Scene):
@@ -103,38 +144,45 @@ def capture_billboards(scene: Scene | str, names: Sequence[str], *, probe, resol
         raise InputError.for_parameter("billboards", unknown[0], "is not a shape of the scene")
     probe = np.asarray(probe, dtype=np.float64).reshape(3)
     t0 = time.perf_counter()
-    frames, colors, alphas, offsets = [], [], [], []
-    for name in names:
-        k = where[name]
-        # The object on its own: a scene holding that one shape (the same object: its BSDF and
-        # registry id, so the shader's tables apply). Meshes cannot be intersected outside a scene.
-        alone = mi.load_dict({"type": "scene", "target": shapes[k]})
-        quad = quad_facing(lo[k], hi[k], probe)
-        centres = texel_centres(quad, resolution).reshape(-1, 3)
-        # Start in front of the box (its half-depth plus a margin) and look back along -normal.
-        margin = quad.depth + 1e-3 * max(quad.half_u, quad.half_v, 1e-3)
-        origins = centres + quad.normal * margin
-        ray = mi.Ray3f(mi.Point3f(*(mi.Float(np.ascontiguousarray(origins[:, i], dtype=np.float32)) for i in range(3))),
-                       mi.Vector3f(*(float(-c) for c in quad.normal)))
-        si = alone.ray_intersect(ray, ray_flags=_ray_flags(mi), coherent=True)
-        valid = si.is_valid()
-        shader = _Shader(scene, materials, shading, origins.shape[0])
-        radiance, _ = shader.radiance(si, valid)
-        radiance = dr.select(valid, radiance, mi.Color3f(0.0))
-        dr.eval(radiance, si.t, valid)
-        hit = valid.numpy().astype(bool)
-        # Signed distance from the plane, positive towards the probe: margin minus the distance travelled.
-        offset = np.where(hit, margin - si.t.numpy().astype(np.float64), 0.0)
-        frames.append(quad)
-        colors.append(_numpy3(radiance).reshape(resolution, resolution, 3))
-        alphas.append(hit.reshape(resolution, resolution).astype(np.float32))
-        offsets.append(offset.reshape(resolution, resolution).astype(np.float32))
-        del ray, si, valid, radiance, shader, alone
+    indices = [where[name] for name in names]
+    quads = [quad_facing(lo[k], hi[k], probe) for k in indices]
+    groups = _disjoint_groups(quads, lo[indices], hi[indices])
+    registry = [int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shapes[k]))[0]) for k in indices]
+    captured = {}
+    for group in groups:
+        # The group's objects alone: the same shape objects (their BSDFs and registry ids, so the shader's
+        # tables apply). Meshes cannot be intersected outside a scene.
+        alone = mi.load_dict({"type": "scene", **{f"billboard_{j}": shapes[indices[j]] for j in group}})
+        for j in group:
+            quad = quads[j]
+            centres = texel_centres(quad, resolution).reshape(-1, 3)
+            # Start in front of the box (its half-depth plus a margin) and look back along -normal.
+            margin = _ray_margin(quad)
+            origins = centres + quad.normal * margin
+            origin = mi.Point3f(*(mi.Float(np.ascontiguousarray(origins[:, i], dtype=np.float32)) for i in range(3)))
+            ray = mi.Ray3f(origin, mi.Vector3f(*(dr.opaque(mi.Float, float(-c)) for c in quad.normal)))
+            si = alone.ray_intersect(ray, ray_flags=_ray_flags(mi), coherent=True)
+            # Another object of the group can only be met beyond this one's swept box: a miss.
+            valid = si.is_valid() & (dr.reinterpret_array(mi.UInt32, si.shape) == dr.opaque(mi.UInt32, registry[j]))
+            shader = _Shader(scene, materials, shading, origins.shape[0])
+            radiance, _ = shader.radiance(si, valid)
+            radiance = dr.select(valid, radiance, mi.Color3f(0.0))
+            dr.eval(radiance, si.t, valid)
+            hit = valid.numpy().astype(bool)
+            # Signed distance from the plane, positive towards the probe: margin minus the distance travelled.
+            offset = np.where(hit, margin - si.t.numpy().astype(np.float64), 0.0)
+            captured[j] = (_numpy3(radiance).reshape(resolution, resolution, 3),
+                           hit.reshape(resolution, resolution).astype(np.float32),
+                           offset.reshape(resolution, resolution).astype(np.float32))
+            del origin, ray, si, valid, radiance, shader
+        del alone
+    frames = quads
+    colors, alphas, offsets = ([captured[j][part] for j in range(len(names))] for part in range(3))
     dr.flush_malloc_cache()
     result = Billboards(shapes=tuple(names), centre=[q.centre for q in frames], u=[q.u for q in frames],
                         v=[q.v for q in frames], normal=[q.normal for q in frames],
                         half_size=[(q.half_u, q.half_v) for q in frames], depth=[q.depth for q in frames],
                         color=np.stack(colors), alpha=np.stack(alphas), offset=np.stack(offsets), probe=probe)
     _log.info(f"captured {len(names)} billboard(s) at {resolution}x{resolution} texels in "
-              f"{time.perf_counter() - t0:.2f} s: {', '.join(names)}")
+              f"{time.perf_counter() - t0:.2f} s ({len(groups)} group(s) of objects apart): {', '.join(names)}")
     return result

@@ -137,3 +137,33 @@ def test_raster_refuses_the_bbr_variants(capsys, tmp_path):
     code, _, err = _run(capsys, "raster", "mirror-sphere", "--size", "32x18", "--variant", "ssr+bbr", "-o", out)
     assert code == 2 and "--variant 'ssr+bbr': billboard reflections have no GLSL pass" in err, err
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_objects_that_touch_are_captured_apart_and_each_as_if_alone():
+    # table-room's default billboards are the table's top and legs (whose ends meet the top) and three chair
+    # backs: the top and a leg never share a scene (the top would be met at the very distance of the leg's
+    # flush end), the legs and chairs, apart, do. Every billboard equals the capture of its object on its own,
+    # bit for bit. (Measured with one scene of all eight at 48x48: 283 and 221 texels of the legs' 2,304 lost
+    # their coverage, their rays meeting the top first; passing the other objects' surfaces instead changed
+    # 1,939 texels' offsets of each outer leg at 128x128, by up to 0.29 m.)
+    from ssrtruth.gt import load_scene, render_cubemap
+    from ssrtruth.gt.billboards import _disjoint_groups, capture_billboards, choose_billboards
+    from ssrtruth.billboards import quad_facing
+
+    scene = load_scene("table-room")
+    probe = render_cubemap(scene, resolution=8).probe
+    names = choose_billboards(scene, probe=probe)
+    assert "table-top" in names and "table-leg-1" in names
+    shapes = scene.mitsuba.shapes()
+    index = [scene.shape_names.index(n) for n in names]
+    lo = np.array([np.array(shapes[k].bbox().min, float) for k in index])
+    hi = np.array([np.array(shapes[k].bbox().max, float) for k in index])
+    groups = _disjoint_groups([quad_facing(lo[i], hi[i], probe) for i in range(len(names))], lo, hi)
+    group_of = {names[i]: g for g, members in enumerate(groups) for i in members}
+    assert all(group_of["table-top"] != group_of[n] for n in names if n.startswith("table-leg"))
+    assert 2 <= len(groups) < len(names)
+    together = capture_billboards(scene, names, probe=probe, resolution=48)
+    for i, name in enumerate(names):
+        alone = capture_billboards(scene, [name], probe=probe, resolution=48)
+        for part in ("color", "alpha", "offset"):
+            np.testing.assert_array_equal(getattr(together, part)[i], getattr(alone, part)[0], err_msg=(name, part))
