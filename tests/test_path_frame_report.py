@@ -110,3 +110,29 @@ def test_a_shared_cubemap_of_another_scene_is_refused(path_folder, tmp_path):
     with pytest.raises(InputError, match=r"\.\./cubemap\.exr: scene 'cornell-mirror' differs"):
         compare_directory(frame, perceptual=False)
     assert not (frame / "report.json").exists()  # nothing written
+
+
+def test_the_paths_billboards_are_captured_once_and_score_every_frames_bbr(path_folder, tmp_path):
+    # They face the cubemap's probe, which the camera does not move: one billboards.exr beside the frames,
+    # and a frame's report scores its BBR variants with it, to the number metrics.csv holds for that frame.
+    from ssrtruth.exr import load_billboards
+
+    boards, _ = load_billboards(path_folder / "billboards.exr")
+    settings = json.loads((path_folder / "path.json").read_text())["settings"]
+    assert settings["billboards"] == {"shapes": list(boards.shapes), "resolution": boards.resolution}
+    assert len(boards.shapes) > 0 and not list(path_folder.glob("frame-*/billboards.exr"))
+    _, report = compare_directory(path_folder / "frame-0002", perceptual=False)
+    assert report.billboards.shapes == list(boards.shapes)
+    rows = _csv_rows(path_folder, 2)
+    for method in ("screen", "view"):
+        errors = report.methods[method].reflection_error
+        for variant in ("ssr+bbr", "bbr", "cm"):
+            assert _close(errors[variant].all.mae, rows[method][f"error_{variant.replace('+', '_')}"]), variant
+        assert errors["bbr"].all.mae != errors["cm"].all.mae  # the billboards change what BBR shows
+    # Without billboards the BBR variants are CM's, and --fallback bbr is accepted either way.
+    bare = tmp_path / "bare"
+    run_path("mirror-sphere", frames=2, orbit=6.0, size=SIZE, cubemap_size=8, output=bare, progress=False,
+             video=False, billboards="none", fallback="bbr")
+    assert not (bare / "billboards.exr").exists()
+    row = _csv_rows(bare, 2)["screen"]
+    assert row["error_bbr"] == row["error_cm"] and row["error_ssr_bbr"] == row["error_ssr_cm"]

@@ -294,7 +294,8 @@ def _cmd_path(args) -> int:
                       glossy_samples=args.glossy_samples, output=args.output,
                       jump_pixels=args.jump_pixels, video=args.video, camera=_camera_choice(args),
                       mirror_floor=args.mirror_floor, progress=not args.quiet,
-                      accumulate=_accumulation(args), shading=args.shading, path_depth=args.path_depth)
+                      accumulate=_accumulation(args), shading=args.shading, path_depth=args.path_depth,
+                      billboards=args.billboards, billboard_resolution=args.billboard_resolution)
     for method, entry in result.summary.items():
         shown = {key: "-" if entry[key] is None else f"{entry[key]:.2%}"
                  for key in ("flip_rate", "steady_flip_rate", "hit_jump_rate")}
@@ -356,7 +357,7 @@ def _cubemap_options(p, *, size: int = 256) -> None:
 
 
 def _billboard_options(p) -> None:
-    """The billboards of the BBR variants (render and run)."""
+    """The billboards of the BBR variants (render, run and path)."""
     p.add_argument("--billboards", action="append", metavar="SHAPE_OR_GLOB",
                    help="shapes (ids or fnmatch globs, repeatable or comma-separated) captured as billboards for "
                         "the BBR variants; 'none' for none (default: up to 8 non-reflective, not room-sized shapes "
@@ -689,6 +690,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "point's (default 0.05)")
     p.add_argument("--accumulate-clamp", action="store_true",
                    help="--accumulate: clamp the history into the current 3x3 neighbourhood (default: off)")
+    _billboard_options(p)
     _cubemap_options(p)
     _samples_option(p)
     _shading_option(p)

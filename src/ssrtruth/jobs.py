@@ -186,17 +186,20 @@ def _billboard_metadata(billboards) -> dict:
 
 
 def _load_billboards(directory: Path, reference: dict):
-    """``billboards.exr`` of a render directory, checked against ``gbuffer.exr``'s header; None where absent."""
+    """``billboards.exr`` of a render directory (in a path's frame folder without one, the path's:
+    ``../billboards.exr``, as :func:`cubemap_file`), checked against ``gbuffer.exr``'s header; None where
+    absent."""
     from . import exr
     from .atomic import check_published
 
-    path = directory / "billboards.exr"
+    path = shared_file(directory, "billboards.exr")
     if not path.is_file():
         return None
-    check_published(directory, ["billboards.exr"], interrupted_only=True)
+    check_published(path.parent, [path.name], interrupted_only=True)
     billboards, meta = exr.load_billboards(path)
-    _check_same_render(directory, {k: reference.get(k) for k in ("scene", "view", "camera")}, {"billboards.exr": meta})
-    check_published(directory, ["billboards.exr"])
+    _check_same_render(directory, {k: reference.get(k) for k in ("scene", "view", "camera")},
+                       {_relative_name(directory, path): meta})
+    check_published(path.parent, [path.name])
     return billboards
 
 
@@ -293,19 +296,24 @@ def _check_directory(directory: str | os.PathLike) -> Path:
     return directory
 
 
-def cubemap_file(directory: Path) -> Path:
-    """The cubemap of a render directory: its own ``cubemap.exr`` or, in a frame folder of ``ssrtruth path``
-    (``frame.json`` beside the EXRs) without one, the path's (``../cubemap.exr``: rendered once for every
-    frame, as it does not depend on the camera)."""
-    own = directory / "cubemap.exr"
-    shared = directory.parent / "cubemap.exr"
+def shared_file(directory: Path, name: str) -> Path:
+    """``directory / name`` or, in a frame folder of ``ssrtruth path`` (``frame.json`` beside the EXRs)
+    without it, the path's (``../name``: the cubemap and the billboards, made once for every frame, as they
+    do not depend on the camera)."""
+    own = directory / name
+    shared = directory.parent / name
     if not own.is_file() and (directory / "frame.json").is_file() and shared.is_file():
         return shared
     return own
 
 
-#: How a path's shared cubemap is named in a frame folder's checks (its camera is frame 1's, not compared).
-SHARED_CUBEMAP_NAMES = ("../cubemap.exr",)
+def cubemap_file(directory: Path) -> Path:
+    """The cubemap of a render directory (:func:`shared_file`)."""
+    return shared_file(directory, "cubemap.exr")
+
+
+#: How a path's shared files are named in a frame folder's checks (their camera is frame 1's, not compared).
+SHARED_NAMES = ("../cubemap.exr", "../billboards.exr")
 
 
 def _relative_name(directory: Path, path: Path) -> str:
@@ -328,7 +336,7 @@ def _check_same_render(directory: Path, reference: dict, others: dict) -> None:
             if other.get(key) != reference.get(key):
                 raise InputError(f"{directory / name}: {key} {other.get(key)!r} differs from gbuffer.exr's "
                                  f"{reference.get(key)!r}")
-        if "camera" in other and other["camera"] != reference.get("camera") and name not in SHARED_CUBEMAP_NAMES:
+        if "camera" in other and other["camera"] != reference.get("camera") and name not in SHARED_NAMES:
             raise InputError(f"{directory / name}: camera (size, fov, near/far or pose) differs from gbuffer.exr's")
 
 

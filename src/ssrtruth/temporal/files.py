@@ -324,11 +324,11 @@ def _json_default(value):
 
 
 def write_path_files(out, camera_path, rows: list, summary: dict, settings: dict, *, video: Path | None,
-                     cubemap: Path, frames_written: bool = True) -> list[Path]:
+                     cubemap: Path, billboards: Path | None = None, frames_written: bool = True) -> list[Path]:
     """Write the path's top-level files into the publication ``out`` (see :data:`ssrtruth.temporal.job.PATH_FILES`).
 
-    ``video`` and ``cubemap`` are files already made in the staging folder (:class:`VideoWriter`'s and the
-    cubemap's), moved into the publication; ``frames_written`` False lists no frame folders in ``path.json``.
+    ``video``, ``cubemap`` and ``billboards`` (where it exists) are files already made in the staging folder
+    (:class:`VideoWriter`'s, the cubemap's and the billboards'), moved into the publication; ``frames_written`` False lists no frame folders in ``path.json``.
 
     Returns
     -------
@@ -376,6 +376,8 @@ def write_path_files(out, camera_path, rows: list, summary: dict, settings: dict
         shown = video.name
     if cubemap.is_file():
         os.replace(cubemap, out.path("cubemap.exr"))
+    if billboards is not None and billboards.is_file():
+        os.replace(billboards, out.path("billboards.exr"))
     out.path("path.html").write_text(_html(camera_path, rows, summary, settings, pictures=pictures, video=shown,
                                            frame_folders=frames_written))
     return out.planned[first:]

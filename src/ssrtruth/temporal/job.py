@@ -65,6 +65,8 @@ PATH_FILES = {
     "path.gif": "the same where no MP4 encoder is installed",
     "path.html": "the page: the summary, definitions, plots, the video and the per-frame table",
     "cubemap.exr": "the fallback cubemap of every frame (rendered once: it does not depend on the camera)",
+    "billboards.exr": "the billboards of the BBR variants of every frame, captured once facing the cubemap's probe "
+                      "(where any are selected; as render's billboards.exr)",
 }
 
 
@@ -219,7 +221,8 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
              samples: int | None = None, output: str | os.PathLike = "ssrtruth-path",
              jump_pixels: float | None = None, video: bool = True, write_frames: bool = True, camera=None,
              mirror_floor: bool = False, glossy_samples: int | None = None, progress: bool = True,
-             accumulate=None, shading: str = "direct", path_depth: int | None = None) -> PathResult:
+             accumulate=None, shading: str = "direct", path_depth: int | None = None, billboards=None,
+             billboard_resolution: int | None = None) -> PathResult:
     """Render, trace and score every frame of a camera path; write the frames and the path's files
     (``ssrtruth path``).
 
@@ -258,6 +261,11 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
         "stochastic"``): frame ``t`` traces with the seed ``glossy_seed + t - 1``
         and the rows, summary, files and page get a ``<method>-accumulated``
         variant of every method. Default None: none.
+    billboards, billboard_resolution
+        As :func:`ssrtruth.jobs.render_directory`: the billboards of the BBR
+        variants, captured once for the whole path after the cubemap (they face
+        its probe, which the camera does not move) and written as the path's
+        ``billboards.exr``.
 
     Returns
     -------
@@ -265,8 +273,8 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
     """
     from .. import memory
     from ..atomic import OutputSet, prepare_output_dir
-    from ..jobs import (_check_cubemap_size, _check_glossy_samples, _check_probe, _check_resolve_options,
-                        _shading_options, has_rough_surfaces, load_view)
+    from ..jobs import (_billboard_metadata, _check_billboards, _check_cubemap_size, _check_glossy_samples, _check_probe,
+                        _check_resolve_options, _shading_options, has_rough_surfaces, load_view)
     from ..ssr_params import SSRParams
     from ..vocabulary import check_methods
     from .metrics import DEFAULT_JUMP_PIXELS
@@ -294,8 +302,6 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
     _check_cubemap_size(cubemap_size)
     probe = _check_probe(probe)
     _check_resolve_options(fallback, blend, blur)
-    if fallback == "bbr":  # a path captures no billboards: its BBR would be CM under another name
-        raise InputError.for_parameter("fallback", fallback, "path captures no billboards: use cm or pccm")
     jump_pixels = DEFAULT_JUMP_PIXELS if jump_pixels is None else _check_number("jump_pixels", jump_pixels,
                                                                                   positive=True)
     params = params or SSRParams()
@@ -311,6 +317,7 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
                                                                f"glossy stochastic (not {params.glossy!r})")
     prepare_output_dir(output, create=False)
     chosen = load_view(scene, view=view, size=size, camera=camera, mirror_floor=mirror_floor)
+    billboard_names = _check_billboards(chosen, billboards, billboard_resolution, mirror=mirror)
     memory.check_memory("run", chosen.camera.width, chosen.camera.height, cubemap_size=cubemap_size,
                         methods=len(methods), perceptual=False, glossy=has_rough_surfaces(chosen, mirror))
     params.resolved(chosen.camera)
@@ -332,11 +339,12 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
         _remove_dead_staging(directory)
         staging = Path(tempfile.mkdtemp(prefix=f".path-staging.{os.getpid()}.", dir=directory))
         try:
-            rows, timer, exposure, video_file = _frames(
+            rows, timer, exposure, video_file, captured = _frames(
                 chosen, camera_path, base, staging, methods=methods, params=params, mirror=mirror, fallback=fallback,
                 blend=blend, blur=blur, cubemap_size=cubemap_size, probe=probe, options=options,
                 glossy_samples=glossy_samples, jump_pixels=jump_pixels, video=video, write_frames=write_frames,
-                progress=progress, accumulate=accumulate)
+                progress=progress, accumulate=accumulate, billboards=billboard_names,
+                billboard_resolution=billboard_resolution)
             from . import files
             from .accumulate import FRESH_FRAMES
             from .metrics import path_summary
@@ -347,7 +355,7 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
                         "params_note": "max_distance and view_step: frame 1's (its far plane), for every frame",
                         "fallback": fallback, "blend": blend, "blur": blur, "cubemap_size": cubemap_size,
                         "jump_pixels": jump_pixels, "glossy_samples": glossy_samples, "preview_exposure": exposure,
-                        "fresh_frames": FRESH_FRAMES,
+                        "fresh_frames": FRESH_FRAMES, "billboards": _billboard_metadata(captured),
                         "accumulate": None if accumulate is None else accumulate.to_dict()}
             if accumulate is not None:
                 settings["accumulate"]["seeds"] = "glossy_seed + frame - 1"
@@ -356,7 +364,9 @@ def run_path(scene: str | os.PathLike | None = None, *, frames: int, orbit: floa
             try:
                 with OutputSet(directory, command="path", stale=list(PATH_FILES)) as out:
                     written = files.write_path_files(out, camera_path, rows, summary, settings, video=video_file,
-                                                     cubemap=staging / "cubemap.exr", frames_written=write_frames)
+                                                     cubemap=staging / "cubemap.exr",
+                                                     billboards=staging / "billboards.exr",
+                                                     frames_written=write_frames)
                     written += frames_in.move_in()
             except BaseException:
                 frames_in.undo()  # the publish failed: the earlier path's frames back in place
@@ -441,14 +451,15 @@ class _FrameMove:
 
 def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, params, mirror, fallback, blend, blur,
             cubemap_size, probe, options, glossy_samples, jump_pixels, video, write_frames, progress,
-            accumulate=None):
+            accumulate=None, billboards=None, billboard_resolution=None):
     """Render, trace, score and stage every frame (cameras: ``base``'s size, near and far with the path's
-    poses); returns (rows, timer, exposure, the staged video file or None)."""
+    poses); returns (rows, timer, exposure, the staged video file or None, the billboards or None)."""
     from ..categories import truth_categories
     from ..classes import classify
-    from ..exr import save_cubemap
-    from ..fallback import fallback_layers, resolve_variants
+    from ..exr import save_billboards, save_cubemap
+    from ..fallback import bbr_fallback, fallback_layers, resolve_variants
     from ..gt import render_cubemap, render_views
+    from ..jobs import _billboard_metadata, _capture_billboards
     from ..outputs import ground_truth_metadata
     from ..ssr import trace
     from . import files
@@ -461,6 +472,9 @@ def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, pa
     size = chosen.camera.size
     log.info(f"rendering the cubemap ({cubemap_size}x{cubemap_size} x 6) once for the path")
     cubemap = render_cubemap(chosen.scene, probe=probe, resolution=cubemap_size, mirror=mirror, shading=options)
+    # The billboards face the cubemap's probe, which the camera does not move: captured once, like the cubemap.
+    captured = _capture_billboards(chosen, billboards, cubemap, billboard_resolution=billboard_resolution,
+                                   mirror=mirror, options=options)
     distances = camera_path.distances()
     rows = []
     writer = files.VideoWriter(staging) if video else None
@@ -503,7 +517,8 @@ def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, pa
             age = advance_age(age, None if previous is None else motion, gbuffer.valid)
             category = truth_categories(gbuffer, truth)
             state = FrameState.of(gbuffer, truth, category, age=age)
-            layers = fallback_layers(gbuffer, cubemap)
+            cm, pccm = fallback_layers(gbuffer, cubemap)
+            layers = (cm, pccm, bbr_fallback(gbuffer, cm, captured)[0])
             resolved_all, alone, accumulated_traces = {}, None, {}
             for method, result in traces.items():
                 resolved = resolve_variants(gbuffer, result, cubemap, blend_mode=blend, blur=blur, fallbacks=layers,
@@ -557,6 +572,7 @@ def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, pa
                                                  shading=shading)
                 metadata["path"] = {"kind": camera_path.kind, "frame": index + 1, "frames": len(camera_path),
                                     "time": frame_time}
+                metadata["billboards"] = _billboard_metadata(captured)
                 files.write_frame(staging / _frame_name(index), gbuffer, truth, motion, traces, resolved_all,
                                   metadata=metadata, exposure=exposure, fallback=fallback,
                                   accumulated={name: (state.methods[name].accumulation, resolved_all[name])
@@ -564,6 +580,9 @@ def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, pa
                 if index == 0:
                     save_cubemap(staging / "cubemap.exr", cubemap, metadata=metadata, camera=gbuffer.camera,
                                  shape_names=gbuffer.shape_names)
+                    if captured is not None:
+                        save_billboards(staging / "billboards.exr", captured, metadata=metadata,
+                                        camera=gbuffer.camera, shape_names=gbuffer.shape_names)
                 start = timer.add("write frames", start)
             if video:
                 writer.append(files.video_panel(truth, state, resolved_all, exposure=exposure, fallback=fallback))
@@ -573,7 +592,7 @@ def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, pa
         if bar is not None:
             bar.close()
         video_file = writer.close() if writer is not None else None
-    return rows, timer, exposure, video_file
+    return rows, timer, exposure, video_file, captured
 
 
 def bench_path(*, scene: str = "atrium", size=(1280, 720), frames: int = 6) -> int:
