@@ -30,6 +30,47 @@ def upload_cubemap(ctx, cubemap: Cubemap):
 
 
 @dataclass(eq=False)
+class BillboardTextures:
+    """:class:`ssrtruth.billboards.Billboards` as the composite reads them (:func:`upload_billboards`)."""
+
+    color: object
+    coverage: object
+    quads: object
+    count: int
+    resolution: int
+    alpha_threshold: float
+
+    def release(self) -> None:
+        for texture in (self.color, self.coverage, self.quads):
+            texture.release()
+
+
+def upload_billboards(ctx, billboards, *, params=None) -> BillboardTextures:
+    """The billboards' textures as two ``sampler2DArray`` (nearest texels, one layer per quad: colour, and
+    alpha with the depth offset) and their quads as a K x 4 float texture, for the BBR variants."""
+    import moderngl
+
+    from ssrtruth.billboards import BillboardParams
+
+    params = params or BillboardParams()
+    k, n = len(billboards), billboards.resolution
+    color = np.concatenate([billboards.color, np.ones((k, n, n, 1), np.float32)], axis=-1).astype(np.float32)
+    coverage = np.stack([billboards.alpha, billboards.offset], axis=-1).astype(np.float32)
+    textures = [ctx.texture_array((n, n, k), 4, np.ascontiguousarray(color).tobytes(), dtype="f4"),
+                ctx.texture_array((n, n, k), 2, np.ascontiguousarray(coverage).tobytes(), dtype="f4")]
+    for texture in textures:
+        texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    quads = np.zeros((k, 4, 4), np.float32)
+    quads[:, 0, :3], quads[:, 0, 3] = billboards.centre, billboards.half_size[:, 0]
+    quads[:, 1, :3], quads[:, 1, 3] = billboards.u, billboards.half_size[:, 1]
+    quads[:, 2, :3], quads[:, 3, :3] = billboards.v, billboards.normal
+    table = ctx.texture((4, k), 4, np.ascontiguousarray(quads).tobytes(), dtype="f4")
+    table.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    return BillboardTextures(color=textures[0], coverage=textures[1], quads=table, count=k, resolution=n,
+                             alpha_threshold=float(params.alpha_threshold))
+
+
+@dataclass(eq=False)
 class TraceTextures:
     """An SSR result in the layout the composite reads (see ``ssrtruth.raster.ssr``)."""
 
@@ -63,12 +104,14 @@ class CompositePass:
 
     def render(self, gbuffer: GBufferTextures, trace, cubemap_texture, cubemap: Cubemap, *, variant: str = "ssr+cm",
                blend_mode: str = "fade", blur: float = 0.0, blur_rough_only: bool = False, timer=None,
-               timer_name: str = "composite"):
+               timer_name: str = "composite", billboards: BillboardTextures | None = None):
         """Composite ``variant``; returns the (composite, reflection) textures, reused by the next call.
 
         ``trace`` has ``result``, ``color`` and ``hit_position`` textures (an
         :class:`~ssrtruth.raster.ssr.SSRTextures` or :class:`TraceTextures`);
-        it may be ``None`` for the fallback-only variants.
+        it may be ``None`` for the fallback-only variants. ``billboards``
+        (:func:`upload_billboards`) feed the BBR variants; without them BBR
+        is CM, as in :func:`ssrtruth.fallback.bbr_fallback`.
         """
         chosen = check_variant(variant)
         blend = check_blend(blend_mode)
@@ -90,7 +133,10 @@ class CompositePass:
                      blur_rough_only=bool(blur_rough_only),
                      height=camera.height, view_to_world=camera.camera_to_world[:3, :3],
                      view_origin_world=camera.eye, probe=cubemap.probe, proxy_min=cubemap.proxy_min,
-                     proxy_max=cubemap.proxy_max)
+                     proxy_max=cubemap.proxy_max, billboard_color=8, billboard_coverage=9, billboard_quads=10,
+                     billboard_count=0 if billboards is None else billboards.count,
+                     billboard_resolution=1 if billboards is None else billboards.resolution,
+                     billboard_alpha_threshold=0.5 if billboards is None else billboards.alpha_threshold)
         with timer.measure(timer_name) if timer else nullcontext():
             for unit, texture in enumerate((gbuffer.color, gbuffer.position, gbuffer.normal, gbuffer.material)):
                 texture.use(unit)
@@ -99,6 +145,10 @@ class CompositePass:
                 trace.color.use(5)
                 trace.hit_position.use(6)
             cubemap_texture.use(7)
+            if billboards is not None:
+                billboards.color.use(8)
+                billboards.coverage.use(9)
+                billboards.quads.use(10)
             ctx.viewport = (0, 0, *size)
             fullscreen_pass(ctx, self.program, fbo)
         check_errors(ctx, f"the composite pass ({variant})")

@@ -82,7 +82,7 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
              methods: Sequence[str] = ("screen", "view"), params=None, depth_bits: int = 24, frames: int = 1,
              cubemap: Cubemap | None = None, cubemap_size: int = 128, variant: str = "ssr+pccm",
              blend_mode: str = "fade", blur: float = 0.0, mirror: Sequence[str] | None = None,
-             shadows: bool = True, shaders: Sequence = (), ctx=None) -> RasterResult:
+             shadows: bool = True, shaders: Sequence = (), ctx=None, billboards=None) -> RasterResult:
     """Render a view as a game would: G-buffer, SSR for each method, composite.
 
     Parameters
@@ -108,6 +108,10 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
         The fallback (default: the ground truth's, rendered by Mitsuba at ``cubemap_size``).
     variant : str
         Which of :data:`ssrtruth.vocabulary.VARIANTS` the composite shows.
+    billboards : ssrtruth.billboards.Billboards, optional
+        The BBR variants' billboards (captured with Mitsuba facing the
+        cubemap's probe, as an engine bakes its impostors); without them BBR
+        is CM.
     shadows : bool
         Shade the G-buffer with shadow maps (rendered once; ``shadow_map_ms``).
     shaders : sequence of ssrtruth.raster.ssr.UserShader
@@ -128,7 +132,7 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
     from ssrtruth.ssr_params import SSRParams
     from ssrtruth.vocabulary import METHODS, check_methods, check_variant
 
-    from .composite import CompositePass, read_composite, upload_cubemap
+    from .composite import CompositePass, read_composite, upload_billboards, upload_cubemap
     from .context import PassTimer, create_context, renderer
     from .gbuffer import GBufferPass, read_gbuffer
     from .pyramid import pyramid_pass, uses_pyramid
@@ -164,6 +168,7 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
         gbuffer_pass = GBufferPass(ctx, drawn, depth_bits=depth_bits, shadows=shadows)
         composite_pass = CompositePass(ctx)
         cube_texture = upload_cubemap(ctx, cubemap)
+        board_textures = None if billboards is None else upload_billboards(ctx, billboards)
         timer = PassTimer(ctx)
         try:
             # One untimed frame compiles every program and allocates every target.
@@ -188,7 +193,8 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
                     composite_textures = composite_pass.render(textures, traced, cube_texture, cubemap,
                                                                variant=variant, blend_mode=blend_mode, blur=blur,
                                                                blur_rough_only=params.glossy == "blur",
-                                                               timer=record, timer_name=f"composite-{method}")
+                                                               timer=record, timer_name=f"composite-{method}",
+                                                               billboards=board_textures)
                     if frame == frames:  # the last frame is read back
                         outputs[method] = (read_trace(traced), *read_composite(composite_textures))
                 for shader in shaders:
@@ -196,7 +202,8 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
                                            timer_name=f"ssr-{shader.name}")
                     composite_textures = composite_pass.render(textures, traced, cube_texture, cubemap,
                                                                variant=variant, blend_mode=blend_mode, blur=blur,
-                                                               timer=record, timer_name=f"composite-{shader.name}")
+                                                               timer=record, timer_name=f"composite-{shader.name}",
+                                                               billboards=board_textures)
                     if frame == frames:  # the adapter pass cleared the pixels that are not reflective
                         user_trace = check_user_trace(read_trace(traced), shader)
                         outputs[shader.name] = (user_trace, *read_composite(composite_textures))
@@ -210,6 +217,8 @@ def pipeline(scene, view: str | None = None, size: tuple[int, int] | None = None
                                 shaders={shader.name: shader.describe() for shader in shaders})
         finally:
             cube_texture.release()
+            if board_textures is not None:
+                board_textures.release()
             gbuffer_pass.release()
     finally:
         if owned:  # a context made here is released here, so the caller's stays current

@@ -132,11 +132,69 @@ def test_billboards_matching_no_shape_is_one_line_exit_2_and_nothing_written(cap
     assert not out.exists() or not any(out.iterdir())
 
 
-def test_raster_refuses_the_bbr_variants(capsys, tmp_path):
+@pytest.mark.gl
+@pytest.mark.parametrize("scene_name", ["atrium", "mirror-sphere"])
+def test_the_glsl_composite_looks_billboards_up_as_numpy_does(gl_context, render_cache, scene_name):
+    # The same G-buffer, trace, cubemap and billboards: the GLSL BBR variants against resolve_variants
+    # (BILLBOARDS.glsl_agreement; measured at 320x180: every reflective pixel of table-room, mirror-sphere,
+    # cornell-mirror and nave agrees, 1 of atrium's 27,004 differs, a ray meeting a texel's edge in float32).
+    from ssrtruth.fallback import resolve_variants
+    from ssrtruth.gt.billboards import capture_billboards, choose_billboards
+    from ssrtruth.raster.composite import (CompositePass, read_composite, upload_billboards, upload_cubemap,
+                                           upload_trace)
+    from ssrtruth.raster.textures import upload_gbuffer
+    from ssrtruth.ssr import trace
+
+    scene, gbuffer, _, cubemap = render_cache(scene_name)
+    boards = capture_billboards(scene, choose_billboards(scene, probe=cubemap.probe), probe=cubemap.probe,
+                                resolution=64)
+    result = trace(gbuffer, method="screen")
+    expected = resolve_variants(gbuffer, result, cubemap, blend_mode="fade", billboards=boards)
+    textures, traced = upload_gbuffer(gl_context, gbuffer), upload_trace(gl_context, result)
+    cube, uploaded = upload_cubemap(gl_context, cubemap), upload_billboards(gl_context, boards)
+    composite_pass = CompositePass(gl_context)
+    reflective = gbuffer.reflective
+    try:
+        for variant in ("bbr", "ssr+bbr"):
+            composite, reflection = read_composite(composite_pass.render(textures, traced, cube, cubemap,
+                                                                         variant=variant, billboards=uploaded))
+            close = np.all(np.abs(reflection - expected.reflection[variant]) <= BILLBOARDS.glsl_abs, axis=-1)
+            assert close[reflective].mean() >= BILLBOARDS.glsl_agreement, variant
+            assert np.all(close[~reflective])
+        # Discriminating: the billboards show where CM alone would not.
+        shown = np.any(expected.reflection["bbr"] != expected.reflection["cm"], axis=-1) & reflective
+        assert shown.sum() > 0.01 * reflective.sum()
+        # Without billboards the GLSL BBR is CM, as bbr_fallback(None) is.
+        _, plain = read_composite(composite_pass.render(textures, traced, cube, cubemap, variant="bbr"))
+        np.testing.assert_allclose(plain, expected.reflection["cm"], atol=BILLBOARDS.glsl_abs)
+    finally:
+        for texture in (textures, traced, cube, uploaded):
+            texture.release()
+
+
+@pytest.mark.gl
+@pytest.mark.slow
+def test_raster_composites_the_bbr_variant_with_the_captured_billboards(gl_context, capsys, tmp_path):
+    from ssrtruth.exr import load_trace
+
     out = tmp_path / "raster"
-    code, _, err = _run(capsys, "raster", "mirror-sphere", "--size", "32x18", "--variant", "ssr+bbr", "-o", out)
-    assert code == 2 and "--variant 'ssr+bbr': billboard reflections have no GLSL pass" in err, err
-    assert not out.exists() or not any(out.iterdir())
+    code, _, err = _run(capsys, "raster", "mirror-sphere", "--size", "96x54", "--variant", "bbr", "--frames", "1",
+                        "--billboard-resolution", "32", "-o", out)
+    assert code == 0, err
+    bbr = load_trace(out / "raster-ssr-screen.exr")[2]
+    code, _, err = _run(capsys, "raster", "mirror-sphere", "--size", "96x54", "--variant", "cm", "--frames", "1",
+                        "-o", tmp_path / "cm")
+    assert code == 0, err
+    cm = load_trace(tmp_path / "cm" / "raster-ssr-screen.exr")[2]
+    names = [n for n in bbr if n.startswith("composite-bbr.")]
+    assert len(names) == 3  # the variant's own layer: R, G, B
+    # The billboards show in BBR, where CM alone would not.
+    assert any(not np.array_equal(bbr[n], cm[n.replace("-bbr.", "-cm.")]) for n in names)
+    # --billboards on a variant that reads none: one line, exit 2, nothing written.
+    code, _, err = _run(capsys, "raster", "mirror-sphere", "--size", "32x18", "--billboards", "sphere-red",
+                        "-o", tmp_path / "refused")
+    assert code == 2 and "--billboards 'sphere-red': applies to the BBR variants (ssr+bbr, bbr), not ssr+pccm" in err
+    assert not (tmp_path / "refused").exists()
 
 
 def test_objects_that_touch_are_captured_apart_and_each_as_if_alone():

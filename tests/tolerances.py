@@ -872,6 +872,12 @@ class BillboardTolerances:
     # Capture geometry: the sphere's coverage of its quad (one ray per texel centre, 128 x 128 texels)
     # against the disc's area pi r^2 over the quad's 4 half_u half_v. Measured: 0.6797 against 0.6787.
     sphere_coverage_relative: float = 0.01
+    # The GLSL composite's BBR against resolve_variants on the same inputs: share of reflective pixels within
+    # glsl_abs (float32 rounding, as RASTER_GBUFFER.composite_abs). Measured at 320x180 with 128^2 billboards:
+    # 1.0 on table-room, mirror-sphere, cornell-mirror and nave, 0.99996 on atrium (1 pixel: a ray through a
+    # texel's edge picks its neighbour in float32).
+    glsl_abs: float = 1e-5
+    glsl_agreement: float = 0.999
 
 
 BILLBOARDS = BillboardTolerances()

@@ -1,10 +1,11 @@
 #version 430
-// The full-screen composite: SSR blended with a cubemap fallback by the
-// thesis's modes, the optional distance blur, Schlick Fresnel from the
-// G-buffer's R0, as ssrtruth.fallback.resolve_variants computes it.
+// The full-screen composite: SSR blended with a cubemap or billboard
+// fallback by the thesis's modes, the optional distance blur, Schlick Fresnel
+// from the G-buffer's R0, as ssrtruth.fallback.resolve_variants computes it.
 #define FALLBACK_NONE 0
 #define FALLBACK_CM 1
 #define FALLBACK_PCCM 2
+#define FALLBACK_BBR 3
 #define BLEND_ADD 0
 #define BLEND_BINARY 1
 #define BLEND_FADE 2
@@ -17,6 +18,13 @@ uniform sampler2D ssr_result;        // x, y (project pixels, y down), hit flag,
 uniform sampler2D ssr_color;
 uniform sampler2D ssr_hit_position;  // xyz: view-space hit point
 uniform samplerCube cubemap;         // nearest texel, as the numpy lookup
+// Billboards (BBR), as ssrtruth.billboards.lookup: K quads, their N x N textures in array layers.
+uniform int billboard_count;                 // 0: BBR is CM
+uniform int billboard_resolution;            // N
+uniform float billboard_alpha_threshold;
+uniform sampler2DArray billboard_color;      // rgb: radiance; texel (column, row, quad), row 0 at the top
+uniform sampler2DArray billboard_coverage;   // r: alpha, g: offset along the normal (m)
+uniform sampler2D billboard_quads;           // row k: (centre, half_u), (u, half_v), (v, 0), (normal, 0)
 
 uniform int fallback;
 uniform int blend_mode;
@@ -50,6 +58,39 @@ vec3 parallax_corrected(vec3 origin, vec3 direction) {
     return len > 1e-12 ? corrected / len : direction;
 }
 
+bool billboard_hit(vec3 origin, vec3 direction, out vec3 color) {
+    // The alpha-tested quad hit with the smallest surface distance t + offset / (d . n) wins.
+    float best = 1e38;
+    bool found = false;
+    color = vec3(0.0);
+    for (int k = 0; k < billboard_count; ++k) {
+        vec4 centre = texelFetch(billboard_quads, ivec2(0, k), 0);
+        vec4 u = texelFetch(billboard_quads, ivec2(1, k), 0);
+        vec3 v = texelFetch(billboard_quads, ivec2(2, k), 0).xyz;
+        vec3 n = texelFetch(billboard_quads, ivec2(3, k), 0).xyz;
+        float denom = dot(direction, n);
+        float t = dot(centre.xyz - origin, n) / denom;
+        // Rays from on (or within float noise of) the plane itself do not hit it.
+        if (isnan(t) || isinf(t) || !(t > 1e-6 * max(max(centre.w, u.w), 1.0))) continue;
+        vec3 p = origin + t * direction - centre.xyz;
+        float a = dot(p, u.xyz) / centre.w;
+        float b = dot(p, v) / u.w;
+        if (abs(a) > 1.0 || abs(b) > 1.0) continue;
+        int column = clamp(int(floor((a + 1.0) * 0.5 * float(billboard_resolution))), 0, billboard_resolution - 1);
+        int row = clamp(int(floor((1.0 - b) * 0.5 * float(billboard_resolution))), 0, billboard_resolution - 1);
+        vec2 coverage = texelFetch(billboard_coverage, ivec3(column, row, k), 0).rg;
+        if (coverage.r < billboard_alpha_threshold) continue;
+        float surface = t + coverage.g / denom;
+        if (!(surface > 0.0)) surface = t;  // behind the ray's origin: ordered by the plane crossing
+        if (surface < best) {
+            best = surface;
+            found = true;
+            color = texelFetch(billboard_color, ivec3(column, row, k), 0).rgb;
+        }
+    }
+    return found;
+}
+
 vec3 blurred_ssr(vec2 hit_pixel, float ray_length) {
     // The thesis's vertical blur: mean G-buffer colour over pixels_per_metre * length pixels.
     float half_height = max(0.5 * blur_pixels_per_metre * ray_length, 0.5);
@@ -79,8 +120,12 @@ void main() {
     vec3 fallback_color = vec3(0.0);
     if (fallback != FALLBACK_NONE) {
         vec3 direction = normalize(view_to_world * r);
-        if (fallback == FALLBACK_PCCM) direction = parallax_corrected(view_to_world * p + view_origin_world, direction);
+        vec3 origin = view_to_world * p + view_origin_world;
+        if (fallback == FALLBACK_PCCM) direction = parallax_corrected(origin, direction);
         fallback_color = texture(cubemap, direction).rgb;
+        vec3 board;
+        if (fallback == FALLBACK_BBR && billboard_count > 0 && billboard_hit(origin, direction, board))
+            fallback_color = board;  // the billboards, then the cubemap (CM) where they show nothing
     }
     vec3 reflection = fallback_color;
     if (ssr_enabled) {

@@ -238,7 +238,8 @@ def _cmd_raster(args) -> int:
                              depth_bits=args.depth_bits, frames=args.frames, variant=args.variant,
                              mirror=args.mirror, cubemap_size=args.cubemap_size, shadows=args.shadows,
                              camera=_camera_choice(args), mirror_floor=args.mirror_floor, shader=args.shader,
-                             shader_name=args.shader_name, params=params, blur=args.blur)
+                             shader_name=args.shader_name, params=params, blur=args.blur,
+                             billboards=args.billboards, billboard_resolution=args.billboard_resolution)
     _print_raster_timings(result)
     return _print_paths(written)
 
@@ -357,7 +358,7 @@ def _cubemap_options(p, *, size: int = 256) -> None:
 
 
 def _billboard_options(p) -> None:
-    """The billboards of the BBR variants (render, run and path)."""
+    """The billboards of the BBR variants (render, run, path, and raster's --variant ssr+bbr|bbr)."""
     p.add_argument("--billboards", action="append", metavar="SHAPE_OR_GLOB",
                    help="shapes (ids or fnmatch globs, repeatable or comma-separated) captured as billboards for "
                         "the BBR variants; 'none' for none (default: up to 8 non-reflective, not room-sized shapes "
@@ -637,6 +638,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the shader's name in the outputs and timings (default: the file's stem)")
     p.add_argument("-o", "--output", required=True, help="output directory (required)")
     _quiet_option(p)
+    _billboard_options(p)
     p.set_defaults(func=_cmd_raster)
 
     p = sub.add_parser("sweep", help="run scenes x views x methods x SSR parameters as one job (truths cached); "

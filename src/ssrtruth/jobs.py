@@ -595,8 +595,13 @@ def raster(output: str | os.PathLike, scene: str | os.PathLike | None = None, *,
            size=None, methods: Sequence[str] = ("screen",), params=None, depth_bits: int = 24, frames: int = 10,
            variant: str = "ssr+pccm", mirror: Sequence[str] | None = None, cubemap_size: int = 128,
            shadows: bool = True, camera=None, mirror_floor: bool = False, shader: str | os.PathLike | None = None,
-           shader_name: str | None = None, blur: float = 0.0):
+           shader_name: str | None = None, blur: float = 0.0, billboards=None, billboard_resolution: int | None = None):
     """Run the moderngl pipeline on a view and write its buffers and timings (``ssrtruth raster``).
+
+    The BBR variants (``variant`` ``ssr+bbr`` or ``bbr``) read billboards captured with Mitsuba facing
+    the cubemap's probe (``billboards``, ``billboard_resolution``: as :func:`render_directory`), as an
+    engine bakes its impostors; the GLSL composite looks them up as
+    :func:`ssrtruth.billboards.lookup` does.
 
     ``params`` (:class:`SSRParams`) reach every GLSL pass, the glossy modes
     included (``params.glossy``; :func:`ssrtruth.raster.ssr.glossy_pass`);
@@ -620,9 +625,13 @@ def raster(output: str | os.PathLike, scene: str | os.PathLike | None = None, *,
     from .vocabulary import check_methods, check_variant
 
     methods = check_methods(methods)
-    if check_variant(variant).fallback == "bbr":
-        raise InputError.for_parameter("variant", variant, "billboard reflections have no GLSL pass (Mitsuba and "
-                                       "Dr.Jit only: use run or compare)")
+    uses_billboards = check_variant(variant).fallback == "bbr"
+    if not uses_billboards and (billboards is not None or billboard_resolution is not None):
+        name, value = ("billboards", billboards) if billboards is not None else ("billboard_resolution",
+                                                                                   billboard_resolution)
+        if isinstance(value, (list, tuple)):
+            value = ",".join(map(str, value))
+        raise InputError.for_parameter(name, value, f"applies to the BBR variants (ssr+bbr, bbr), not {variant}")
     if isinstance(blur, bool) or not isinstance(blur, Real) or not (math.isfinite(blur) and blur >= 0):
         raise InputError.for_parameter("pixels_per_metre", blur, "must be a finite number >= 0")
     if params is not None:
@@ -648,11 +657,19 @@ def raster(output: str | os.PathLike, scene: str | os.PathLike | None = None, *,
                             methods=len(methods) + len(shaders))
         if params is not None:
             params.resolved(chosen.camera)  # what depends on the size (hiz_levels) fails now, before the work
+        cubemap = captured = None
+        if uses_billboards:
+            from .gt import render_cubemap
+
+            board_names = _check_billboards(chosen, billboards, billboard_resolution, mirror=mirror)
+            cubemap = render_cubemap(chosen.scene, resolution=cubemap_size, mirror=mirror)
+            captured = _capture_billboards(chosen, board_names, cubemap, billboard_resolution=billboard_resolution,
+                                           mirror=mirror, options=None)
         names = [*methods, *(user.name for user in shaders)]
         log.info(f"rasterizing view {chosen.view!r}: {frames} frames, methods {', '.join(names)}")
         result = pipeline(chosen.scene, chosen.view, size, methods=methods, params=params, depth_bits=depth_bits,
-                          frames=frames, variant=variant, mirror=mirror, cubemap_size=cubemap_size,
-                          shadows=shadows, shaders=shaders, ctx=ctx, blur=blur)
+                          frames=frames, variant=variant, mirror=mirror, cubemap=cubemap, cubemap_size=cubemap_size,
+                          shadows=shadows, shaders=shaders, ctx=ctx, blur=blur, billboards=captured)
     finally:
         if ctx is not None:
             ctx.release()

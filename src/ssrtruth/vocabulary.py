@@ -170,7 +170,7 @@ FALLBACKS: Mapping[str, Fallback] = _table([
     Fallback("cm", "CM", "a cubemap rendered at the probe, looked up along the reflected direction", 1),
     Fallback("pccm", "PCCM", "the cubemap looked up towards the reflected ray's exit from the box proxy "
              "(parallax-corrected, Lagarde and Zanuttini 2012)", 2),
-    # No GLSL pass reads code 3 yet: jobs.raster refuses the BBR variants.
+    # The GLSL composite reads code 3 with the billboards jobs.raster captures (raster/composite.py).
     Fallback("bbr", "BBR", "billboard reflections (the thesis's BBR): the reflected ray against textured, "
              "depth-carrying quads of selected objects facing the probe, then the cubemap (CM) where it hits none", 3),
 ])
