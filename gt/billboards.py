@@ -13,7 +13,7 @@ them reaches into the box another one's rays sweep (the quad times its depth), s
 a ray can meet its own object only, as if it were alone; a hit beyond it, on another object, is a
 miss. One scene and one compiled kernel serve every object of a group, the target shape and the
 quad's direction being kernel inputs (``dr.opaque``): a scene of one shape per billboard, as
-before, compiled a kernel per billboard and capture (1.5-3 s for the 8 billboards of nave and
+before, compiled a kernel per billboard and capture (up to 3.5-4 s for the 8 billboards of nave and
 table-room). Objects that touch (a table's legs and its top) fall in different groups: the whole
 scene, or one holding both, would meet the top at the very distance of a leg's flush end.
 """

@@ -6,7 +6,10 @@ video plays: Chromium decodes the MP4 that imageio-ffmpeg encoded (or the GIF wh
 from __future__ import annotations
 
 import csv
+import shutil
 import textwrap
+import urllib.parse
+from pathlib import Path
 
 import pytest
 
@@ -140,11 +143,34 @@ def test_a_path_frames_report_shows_its_camera_path_section(browser, path_page):
     section = browser.find_element(By.CSS_SELECTOR, "section.path")
     assert "Frame 2 of 3" in section.text
     assert len(section.find_elements(By.CSS_SELECTOR, "table tbody tr")) == 2  # screen and view
-    # Its links lead to the path's page and to the frames before and after, which exist.
-    targets = [a.get_attribute("href") for a in section.find_elements(By.TAG_NAME, "a")]
-    assert [t.rstrip("/").rsplit("/", 1)[1] for t in targets] == ["path.html", "frame-0001", "frame-0003"]
-    for target in targets:
-        assert (path_page / target.rstrip("/").rsplit("/", 1)[1]).exists()
+    # Its links lead to the path's page and to the frames before and after, which exist: the browser's own
+    # resolution of each href, as a file path.
+    targets = [Path(urllib.parse.unquote(urllib.parse.urlparse(a.get_attribute("href")).path))
+               for a in section.find_elements(By.TAG_NAME, "a")]
+    assert targets == [path_page / "path.html", path_page / "frame-0001", path_page / "frame-0003"]
+    assert all(target.exists() for target in targets)
     browser.find_element(By.LINK_TEXT, "the path's page").click()
     WebDriverWait(browser, 30).until(lambda b: b.current_url.endswith("/path.html"))
     assert severe_console_entries(browser) == []
+
+
+def test_a_video_chromium_cannot_decode_is_caught(browser, path_page, tmp_path):
+    # The check of the path page's test is not vacuous: an MP4 cut after its first 200 bytes (part of its
+    # header) gives a media error, MEDIA_ERR_SRC_NOT_SUPPORTED (4), not a frame (measured so by hand too).
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    if not (path_page / "path.mp4").is_file():
+        pytest.skip("no MP4 encoder: the path wrote a GIF")
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    for name in ("path.html", "path.mp4"):
+        shutil.copy2(path_page / name, copy / name)
+    data = (copy / "path.mp4").read_bytes()
+    (copy / "path.mp4").write_bytes(data[:200])
+    _load(browser, copy / "path.html")
+    video = browser.find_element(By.TAG_NAME, "video")
+    WebDriverWait(browser, 30).until(
+        lambda b: b.execute_script("return arguments[0].readyState >= 2 || arguments[0].error", video))
+    state = browser.execute_script("const v = arguments[0]; return [v.error && v.error.code, v.videoWidth];", video)
+    assert state == [4, 0]

@@ -98,18 +98,79 @@ def test_a_frame_folder_without_its_path_says_so(path_folder, tmp_path):
     assert report.path["methods"] == {} and "metrics.csv and path.json are not beside" in report.path["note"]
 
 
-def test_a_shared_cubemap_of_another_scene_is_refused(path_folder, tmp_path):
+def test_a_shared_cubemap_of_another_render_or_path_is_refused(path_folder, tmp_path):
     from ssrtruth.jobs import render_directory
 
     frame = tmp_path / "frame-0002"
     shutil.copytree(path_folder / "frame-0002", frame)
-    other = tmp_path / "other"
-
-    render_directory(other, "cornell-mirror", size=SIZE, cubemap_size=8)
-    shutil.copy2(other / "cubemap.exr", tmp_path / "cubemap.exr")
-    with pytest.raises(InputError, match=r"\.\./cubemap\.exr: scene 'cornell-mirror' differs"):
+    # A render's cubemap beside a path frame: not a path's.
+    render_directory(tmp_path / "other", "cornell-mirror", size=SIZE, cubemap_size=8)
+    shutil.copy2(tmp_path / "other" / "cubemap.exr", tmp_path / "cubemap.exr")
+    with pytest.raises(InputError, match=r"cubemap\.exr: is not a path's \(its header has no path entry\)"):
+        compare_directory(frame, perceptual=False)
+    # Another path's (2 frames, not 3): refused, naming both.
+    run_path("mirror-sphere", frames=2, orbit=6.0, size=SIZE, cubemap_size=8, output=tmp_path / "short",
+             progress=False, video=False, billboards="none")
+    shutil.copy2(tmp_path / "short" / "cubemap.exr", tmp_path / "cubemap.exr")
+    with pytest.raises(InputError, match=r"cubemap\.exr: belongs to another path \(orbit, 2 frames\) than "
+                                         r".*frame-0002/gbuffer\.exr \(orbit, 3 frames\)"):
         compare_directory(frame, perceptual=False)
     assert not (frame / "report.json").exists()  # nothing written
+    # A folder with a stray frame.json but a render's G-buffer: not a path frame.
+    stray = tmp_path / "stray" / "render"
+    render_directory(stray, "cornell-mirror", size=SIZE, cubemap_size=8)
+    shutil.move(stray / "cubemap.exr", stray.parent / "cubemap.exr")
+    (stray / "frame.json").write_text("{}")
+    with pytest.raises(InputError, match=r"holds frame\.json, but its gbuffer\.exr is not a path frame's"):
+        trace_directory(stray, method="screen")
+
+
+def test_compare_from_inside_a_frame_folder_and_without_readable_tables(path_folder, tmp_path, monkeypatch):
+    root = tmp_path / "copy"
+    shutil.copytree(path_folder, root)
+    # "." inside the frame folder: its parent is the path's folder, as for frame-0002 from outside.
+    monkeypatch.chdir(root / "frame-0002")
+    _, report = compare_directory(".", perceptual=False)
+    assert report.path["note"] is None and set(report.path["methods"]) == {"screen", "view"}
+    # A broken metrics.csv: the report says so, it does not fail.
+    table = (root / "metrics.csv").read_text().splitlines()
+    header, rows = table[0].split(","), [line.split(",") for line in table[1:]]
+    column = header.index("compared")
+    for row in rows:
+        row[column] = "abc"
+    (root / "metrics.csv").write_text("\n".join([",".join(header)] + [",".join(r) for r in rows]) + "\n")
+    _, report = compare_directory(".", perceptual=False)
+    assert report.path["methods"] == {} and "could not be read (ValueError" in report.path["note"]
+    # A frame number the table does not hold.
+    (root / "metrics.csv").write_text(",".join(header) + "\n")
+    _, report = compare_directory(".", perceptual=False)
+    assert report.path["note"] == "the path's metrics.csv has no row of frame 2"
+    # Another path's path.json: not read.
+    document = json.loads((root / "path.json").read_text())
+    document["path"]["frames"] = 7
+    (root / "path.json").write_text(json.dumps(document))
+    _, report = compare_directory(".", perceptual=False)
+    assert report.path["note"].startswith("the path.json beside it is another path's (orbit, 7 frames")
+
+
+@pytest.mark.parametrize(("text", "value"), [("", None), ("3", 3), ("3.0", 3.0), ("0.25", 0.25), ("1e-05", 1e-05),
+                                             ("2E+00", 2.0)])
+def test_metrics_csv_cells_read_as_written(text, value):
+    from ssrtruth.temporal.files import _csv_number
+
+    read = _csv_number(text)
+    assert read == value and type(read) is type(value)
+
+
+def test_a_path_without_fallback_names_ssr_alone_in_the_frame_report(tmp_path):
+    folder = tmp_path / "none"
+    run_path("mirror-sphere", frames=2, orbit=6.0, size=SIZE, cubemap_size=8, output=folder, progress=False,
+             video=False, billboards="none", fallback="none")
+    html, report = compare_directory(folder / "frame-0002", perceptual=False)
+    assert report.path["fallback"] == "none" and report.path["variant"] == "ssr"
+    entry = report.path["methods"]["screen"]
+    assert entry["temporal_error"]["ssr"] is not None
+    assert "temporal error SSR</th>" in html.read_text()
 
 
 def test_the_paths_billboards_are_captured_once_and_score_every_frames_bbr(path_folder, tmp_path):

@@ -197,8 +197,10 @@ def _load_billboards(directory: Path, reference: dict):
         return None
     check_published(path.parent, [path.name], interrupted_only=True)
     billboards, meta = exr.load_billboards(path)
-    _check_same_render(directory, {k: reference.get(k) for k in ("scene", "view", "camera")},
-                       {_relative_name(directory, path): meta})
+    name = _relative_name(directory, path)
+    _check_path_frame(directory, reference, path, meta)
+    _check_same_render(directory, {k: reference.get(k) for k in ("scene", "view", "camera")}, {name: meta},
+                       shared={name} if path.parent != directory else ())
     check_published(path.parent, [path.name])
     return billboards
 
@@ -301,7 +303,7 @@ def shared_file(directory: Path, name: str) -> Path:
     without it, the path's (``../name``: the cubemap and the billboards, made once for every frame, as they
     do not depend on the camera)."""
     own = directory / name
-    shared = directory.parent / name
+    shared = directory.absolute().parent / name  # absolute: the parent of "." is not "."
     if not own.is_file() and (directory / "frame.json").is_file() and shared.is_file():
         return shared
     return own
@@ -312,31 +314,51 @@ def cubemap_file(directory: Path) -> Path:
     return shared_file(directory, "cubemap.exr")
 
 
-#: How a path's shared files are named in a frame folder's checks (their camera is frame 1's, not compared).
-SHARED_NAMES = ("../cubemap.exr", "../billboards.exr")
-
-
 def _relative_name(directory: Path, path: Path) -> str:
     """``cubemap.exr``, or ``../cubemap.exr`` for a path's shared one (as the errors name it)."""
     return path.name if path.parent == directory else f"../{path.name}"
 
 
-def _check_cubemap_file(directory: Path, path: Path) -> None:
-    """The complete-publish check of the cubemap (the path's manifest holds a shared one)."""
+def _check_path_frame(directory: Path, reference: dict, path: Path, other: dict) -> None:
+    """A path's shared file (``path`` outside ``directory``) must belong to the path of the frame whose
+    ``gbuffer.exr`` header is ``reference``: same kind and frame count in both headers' ``path``."""
+    if path.parent == directory:
+        return
+    mine = reference.get("path")
+    if not isinstance(mine, dict):
+        raise InputError(f"{directory}: holds frame.json, but its gbuffer.exr is not a path frame's; give it its own "
+                         f"{path.name}")
+    theirs = other.get("path")
+    if not isinstance(theirs, dict):
+        raise InputError(f"{path}: is not a path's (its header has no path entry), yet {directory} holds a path frame")
+    if (theirs.get("kind"), theirs.get("frames")) != (mine.get("kind"), mine.get("frames")):
+        raise InputError(f"{path}: belongs to another path ({theirs.get('kind')}, {theirs.get('frames')} frames) "
+                         f"than {directory / 'gbuffer.exr'} ({mine.get('kind')}, {mine.get('frames')} frames)")
+
+
+def _read_cubemap(directory: Path, reference: dict):
+    """The view's cubemap, its own or a path frame's shared one (:func:`cubemap_file`), its publish and
+    header checked against ``gbuffer.exr``'s header ``reference``: ``(cubemap, header, file)``."""
+    from . import exr
     from .atomic import check_published
 
-    check_published(path.parent, [path.name])
+    path = cubemap_file(directory)
+    check_published(path.parent, [path.name], interrupted_only=True)
+    cubemap, header = exr.load_cubemap(path)
+    _check_path_frame(directory, reference, path, header)
+    return cubemap, header, path
 
 
-def _check_same_render(directory: Path, reference: dict, others: dict) -> None:
-    """Every file of a directory must come from the same scene, view and camera as gbuffer.exr (a path's
-    shared cubemap, ``../cubemap.exr``, from the same scene and view: its camera is frame 1's)."""
+def _check_same_render(directory: Path, reference: dict, others: dict, *, shared=()) -> None:
+    """Every file of a directory must come from the same scene, view and camera as gbuffer.exr; the files
+    named in ``shared`` (a path's, shared by its frames: their headers hold frame 1's camera) from the same
+    scene and view."""
     for name, other in others.items():
         for key in ("scene", "view"):
             if other.get(key) != reference.get(key):
                 raise InputError(f"{directory / name}: {key} {other.get(key)!r} differs from gbuffer.exr's "
                                  f"{reference.get(key)!r}")
-        if "camera" in other and other["camera"] != reference.get("camera") and name not in SHARED_NAMES:
+        if "camera" in other and other["camera"] != reference.get("camera") and name not in shared:
             raise InputError(f"{directory / name}: camera (size, fov, near/far or pose) differs from gbuffer.exr's")
 
 
@@ -432,14 +454,15 @@ def trace_directory(directory: str | os.PathLike, *, method: str = "screen", par
     memory.check_memory("trace", *exr.image_size(directory / "gbuffer.exr"),
                         cubemap_size=exr.image_size(cube_file)[0])
     log.info(f"reading {directory}")
-    check_published(directory, ["gbuffer.exr", "cubemap.exr"], interrupted_only=True)
+    check_published(directory, ["gbuffer.exr"], interrupted_only=True)
     gbuffer, meta = exr.load_gbuffer(directory / "gbuffer.exr")
-    cubemap, cube_meta = exr.load_cubemap(cube_file)
-    _check_same_render(directory, {k: meta.get(k) for k in ("scene", "view", "camera")},
-                       {_relative_name(directory, cube_file): cube_meta})
+    cubemap, cube_meta, cube_file = _read_cubemap(directory, meta)
+    cube_name = _relative_name(directory, cube_file)
+    _check_same_render(directory, {k: meta.get(k) for k in ("scene", "view", "camera")}, {cube_name: cube_meta},
+                       shared={cube_name} if cube_file.parent != directory else ())
     # After the headers' checks, which say more where the files disagree.
-    check_published(directory, ["gbuffer.exr", "cubemap.exr"])
-    _check_cubemap_file(directory, cube_file)
+    check_published(directory, ["gbuffer.exr"])
+    check_published(cube_file.parent, [cube_file.name])
     billboards = _load_billboards(directory, meta)
     metadata = {key: meta[key] for key in ("scene", "scene_file", "view", "mirror", "preview_exposure", "shading")
                 if key in meta}
@@ -473,11 +496,10 @@ def load_render_directory(directory: str | os.PathLike, methods: Sequence[str] |
     if methods is not None:
         methods = check_methods(methods)
     named = [f"ssr-{m}.exr" for m in (methods or METHODS)]
-    check_published(directory, ["gbuffer.exr", "truth.exr", "cubemap.exr", *named], interrupted_only=True)
+    check_published(directory, ["gbuffer.exr", "truth.exr", *named], interrupted_only=True)
     gbuffer, meta = exr.load_gbuffer(directory / "gbuffer.exr")
     truth, truth_meta = exr.load_truth(directory / "truth.exr")
-    cube_file = cubemap_file(directory)
-    cubemap, cube_meta = exr.load_cubemap(cube_file)
+    cubemap, cube_meta, cube_file = _read_cubemap(directory, meta)
     if methods is None:
         methods = [m for m in METHODS if (directory / f"ssr-{m}.exr").is_file()]
         if not methods and require_trace:
@@ -492,13 +514,15 @@ def load_render_directory(directory: str | os.PathLike, methods: Sequence[str] |
         if trace.method != method:
             raise InputError(f"{path}: holds a trace of method {trace.method!r}, not {method!r}")
         traces[method] = (trace, trace_meta)
-    _check_same_render(directory, meta, {"truth.exr": truth_meta, _relative_name(directory, cube_file): cube_meta,
-                                         **{f"ssr-{m}.exr": t[1] for m, t in traces.items()}})
+    cube_name = _relative_name(directory, cube_file)
+    _check_same_render(directory, meta, {"truth.exr": truth_meta, cube_name: cube_meta,
+                                         **{f"ssr-{m}.exr": t[1] for m, t in traces.items()}},
+                       shared={cube_name} if cube_file.parent != directory else ())
     if truth.hit.shape != gbuffer.reflective.shape:
         raise InputError(f"{directory / 'truth.exr'}: size differs from gbuffer.exr's")
     # After the headers' checks, which say more where the files disagree.
-    check_published(directory, ["gbuffer.exr", "truth.exr", "cubemap.exr", *(f"ssr-{m}.exr" for m in traces)])
-    _check_cubemap_file(directory, cube_file)
+    check_published(directory, ["gbuffer.exr", "truth.exr", *(f"ssr-{m}.exr" for m in traces)])
+    check_published(cube_file.parent, [cube_file.name])
     billboards = _load_billboards(directory, meta)
     return RenderDirectory(directory=directory, gbuffer=gbuffer, metadata=meta, truth=truth, cubemap=cubemap,
                            traces=traces, billboards=billboards)
@@ -561,7 +585,8 @@ def compare_directory(directory: str | os.PathLike, methods: Sequence[str] | Non
     if isinstance(inputs.metadata.get("path"), dict) and (inputs.directory / "frame.json").is_file():
         from .temporal.files import frame_report_context
 
-        path = frame_report_context(inputs.directory, inputs.metadata["path"])
+        path = frame_report_context(inputs.directory, inputs.metadata["path"], scene=inputs.metadata.get("scene"),
+                                    view=inputs.metadata.get("view"))
     scored = build_report(inputs, tolerance=tolerance, perceptual=perceptual, warnings=checks, path=path)
     memory.release_memory()  # the compare's freed temporaries, before the pictures' peak
     log.info(f"writing the report into {inputs.directory}")

@@ -388,13 +388,18 @@ FRAME_REPORT_RATES = ("flip_rate", "steady_flip_rate", "class_flip_rate", "hit_j
 
 
 def _csv_number(text: str | None):
+    """A metrics.csv cell: None where empty, an int where written as one ("3"), else a float ("0.25", "1e-05")."""
     if text is None or text == "":
         return None
     value = float(text)
     return int(value) if value.is_integer() and "." not in text and "e" not in text.lower() else value
 
 
-def frame_report_context(directory: Path, path_meta: dict) -> dict:
+#: How a path's kind reads in a sentence ("frame 2 of 24 of an orbit").
+PATH_KIND_WORDS = {"orbit": "an orbit", "dolly": "a dolly", "pan": "a pan", "keys": "a keyframed path"}
+
+
+def frame_report_context(directory: Path, path_meta: dict, *, scene=None, view=None) -> dict:
     """The ``path`` entry of a path frame's report (``ssrtruth compare frame-NNNN``): where the frame lies on
     its path and its temporal metrics beside the path's, read from the path's ``metrics.csv`` and
     ``path.json`` beside the frame folder.
@@ -405,53 +410,84 @@ def frame_report_context(directory: Path, path_meta: dict) -> dict:
         The frame folder.
     path_meta : dict
         The ``path`` entry of its ``gbuffer.exr`` header (``kind``, ``frame``, ``frames``, ``time``).
+    scene, view : str, optional
+        Its header's scene and view: a ``path.json`` of another scene, view, kind or length is not read.
 
     Returns
     -------
     dict
-        ``kind``, ``frame``, ``frames``, ``time``; ``page``, ``previous``, ``next`` (paths relative to the
-        report, None where absent); ``fallback`` (the path's); ``methods``: per method this frame's
-        ``compared`` pixels, :data:`FRAME_REPORT_RATES`, ``correct_share_of_visible`` and
-        ``temporal_error`` per variant (None on frame 1: no previous frame), ``over_path`` the same from
-        ``path.json``'s summary; ``note``: why there are no metrics (None where there are).
+        ``kind``, ``kind_words``, ``frame``, ``frames``, ``time``; ``page``, ``previous``, ``next`` (links
+        relative to the report: the path's page, the neighbouring frames' reports where written, else their
+        folders; None where absent); ``fallback`` and ``variant`` (the path's fallback and its SSR variant);
+        ``methods``: per method this frame's ``compared`` pixels, :data:`FRAME_REPORT_RATES`,
+        ``correct_share_of_visible`` and ``temporal_error`` per variant (None on frame 1: no previous frame),
+        ``over_path`` the same from ``path.json``'s summary; ``note``: why there are no metrics (None where
+        there are). A table that cannot be read gives a ``note``, not an error: the report is the frame's.
     """
-    from ..vocabulary import VARIANTS
+    from ..vocabulary import VARIANTS, variant_with_fallback
 
-    frame, frames = int(path_meta["frame"]), int(path_meta["frames"])
-    root = directory.parent
+    def whole(value):
+        return int(value) if isinstance(value, (int, float)) and float(value).is_integer() else None
+
+    frame, frames = whole(path_meta.get("frame")), whole(path_meta.get("frames"))
+    kind = path_meta.get("kind")
+    root = directory.absolute().parent  # absolute: the parent of "." is not "."
 
     def sibling(index):
+        if frame is None or frames is None or not 1 <= index <= frames:
+            return None
         folder = root / f"frame-{index:04d}"
-        return f"../{folder.name}/" if 1 <= index <= frames and folder.is_dir() else None
+        if (folder / "report.html").is_file():
+            return f"../{folder.name}/report.html"
+        return f"../{folder.name}/" if folder.is_dir() else None
 
-    context = {"kind": path_meta.get("kind"), "frame": frame, "frames": frames, "time": path_meta.get("time"),
+    context = {"kind": kind, "kind_words": PATH_KIND_WORDS.get(kind, f"a {kind}"), "frame": frame,
+               "frames": frames, "time": path_meta.get("time"),
                "page": "../path.html" if (root / "path.html").is_file() else None,
-               "previous": sibling(frame - 1), "next": sibling(frame + 1), "fallback": None, "methods": {},
-               "note": None}
+               "previous": sibling((frame or 0) - 1), "next": sibling((frame or 0) + 1), "fallback": None,
+               "variant": None, "methods": {}, "note": None}
     table, document = root / "metrics.csv", root / "path.json"
+    if frame is None or frames is None:
+        context["note"] = "its gbuffer.exr header's path entry has no frame number"
+        return context
     if not (table.is_file() and document.is_file()):
         context["note"] = "the path's metrics.csv and path.json are not beside this frame folder"
         return context
     try:
         summary = json.loads(document.read_text())
+        settings = summary.get("settings") if isinstance(summary, dict) else None
+        described = summary.get("path") if isinstance(summary, dict) else None
+        if not isinstance(settings, dict) or not isinstance(described, dict):
+            raise ValueError("no settings or path entry")
+        other = (described.get("kind") != kind or described.get("frames") != frames
+                 or (scene is not None and settings.get("scene") != scene)
+                 or (view is not None and settings.get("view") != view))
+        if other:
+            context["note"] = (f"the path.json beside it is another path's ({described.get('kind')}, "
+                               f"{described.get('frames')} frames, {settings.get('scene')}/{settings.get('view')})")
+            return context
+        fallback = settings.get("fallback")
+        context["fallback"] = fallback
+        context["variant"] = variant_with_fallback(fallback).name if fallback in ("none", "cm", "pccm", "bbr") else None
+        totals = summary.get("summary") if isinstance(summary.get("summary"), dict) else {}
         with open(table, newline="") as handle:
             rows = [row for row in csv.DictReader(handle) if _csv_number(row.get("frame")) == frame]
-    except (OSError, ValueError) as exc:
-        context["note"] = f"the path's metrics could not be read ({exc})"
+        for row in rows:
+            method = row["method"]
+            entry = {"compared": _csv_number(row.get("compared")),
+                     "correct_share_of_visible": _csv_number(row.get("correct_share_of_visible"))}
+            entry.update({name: _csv_number(row.get(name)) for name in FRAME_REPORT_RATES})
+            entry["temporal_error"] = {v: _csv_number(row.get(f"temporal_error_{v.replace('+', '_')}"))
+                                       for v in VARIANTS}
+            total = totals.get(method) if isinstance(totals.get(method), dict) else {}
+            entry["over_path"] = {name: total.get(name) for name in ("compared", "correct_share_of_visible",
+                                                                      *FRAME_REPORT_RATES)}
+            entry["over_path"]["temporal_error"] = dict(total.get("temporal_error") or {})
+            context["methods"][method] = entry
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        context["methods"] = {}
+        context["note"] = f"the path's metrics.csv or path.json could not be read ({type(exc).__name__}: {exc})"
         return context
-    context["fallback"] = summary.get("settings", {}).get("fallback")
-    totals = summary.get("summary", {})
-    for row in rows:
-        method = row["method"]
-        entry = {"compared": _csv_number(row.get("compared")),
-                 "correct_share_of_visible": _csv_number(row.get("correct_share_of_visible"))}
-        entry.update({name: _csv_number(row.get(name)) for name in FRAME_REPORT_RATES})
-        entry["temporal_error"] = {v: _csv_number(row.get(f"temporal_error_{v.replace('+', '_')}")) for v in VARIANTS}
-        total = totals.get(method, {})
-        entry["over_path"] = {name: total.get(name) for name in ("compared", "correct_share_of_visible",
-                                                                  *FRAME_REPORT_RATES)}
-        entry["over_path"]["temporal_error"] = dict(total.get("temporal_error") or {})
-        context["methods"][method] = entry
     if not rows:
         context["note"] = f"the path's metrics.csv has no row of frame {frame}"
     return context

@@ -66,7 +66,7 @@ PATH_FILES = {
     "path.html": "the page: the summary, definitions, plots, the video and the per-frame table",
     "cubemap.exr": "the fallback cubemap of every frame (rendered once: it does not depend on the camera)",
     "billboards.exr": "the billboards of the BBR variants of every frame, captured once facing the cubemap's probe "
-                      "(where any are selected; as render's billboards.exr)",
+                      "(with the frames, where any are selected; as render's billboards.exr)",
 }
 
 
@@ -473,8 +473,11 @@ def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, pa
     log.info(f"rendering the cubemap ({cubemap_size}x{cubemap_size} x 6) once for the path")
     cubemap = render_cubemap(chosen.scene, probe=probe, resolution=cubemap_size, mirror=mirror, shading=options)
     # The billboards face the cubemap's probe, which the camera does not move: captured once, like the cubemap.
+    # Their capture and each frame's lookup are a stage of their own ("billboards"), not the scoring's.
+    began = time.perf_counter()
     captured = _capture_billboards(chosen, billboards, cubemap, billboard_resolution=billboard_resolution,
                                    mirror=mirror, options=options)
+    timer.add("billboards", began)
     distances = camera_path.distances()
     rows = []
     writer = files.VideoWriter(staging) if video else None
@@ -518,7 +521,9 @@ def _frames(chosen, camera_path: CameraPath, base, staging: Path, *, methods, pa
             category = truth_categories(gbuffer, truth)
             state = FrameState.of(gbuffer, truth, category, age=age)
             cm, pccm = fallback_layers(gbuffer, cubemap)
+            began = time.perf_counter()
             layers = (cm, pccm, bbr_fallback(gbuffer, cm, captured)[0])
+            start += timer.add("billboards", began) - began
             resolved_all, alone, accumulated_traces = {}, None, {}
             for method, result in traces.items():
                 resolved = resolve_variants(gbuffer, result, cubemap, blend_mode=blend, blur=blur, fallbacks=layers,
@@ -625,5 +630,5 @@ def bench_path(*, scene: str = "atrium", size=(1280, 720), frames: int = 6) -> i
               f"{'met' if compute <= 1.0 else 'MISSED'}")
         for name, spent in seconds.items():
             print(f"  {name:<20s} {spent / frames:6.3f} s per frame")
-        print(f"  whole path (scene load, cubemap, scoring; no files) {total:.2f} s")
+        print(f"  whole path (scene load, cubemap, billboards, scoring; no files) {total:.2f} s")
     return 0
