@@ -282,3 +282,18 @@ def gl_context(_gl_session):
         yield ctx
         error = ctx.error
     assert error == "GL_NO_ERROR", f"GL error after the test: {error}"
+
+
+# ----------------------------------------------------------------- browser
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory):
+    """A headless Chromium session per test module (:func:`browser_support.open_browser`); tests that use it
+    carry ``browser_support.BROWSER_MARKS`` (they skip without Chromium)."""
+    from browser_support import open_browser
+
+    driver = open_browser(tmp_path_factory.mktemp("chromium-profile"))
+    try:
+        yield driver
+    finally:
+        driver.quit()

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from browser_support import (BROWSER_MARKS, external_requests, open_browser, severe_console_entries,
+from browser_support import (BROWSER_MARKS, external_requests, severe_console_entries,
                              undecoded_images)
 
 pytestmark = [pytest.mark.mitsuba, *BROWSER_MARKS]
@@ -21,15 +21,6 @@ pytestmark = [pytest.mark.mitsuba, *BROWSER_MARKS]
 #: Small frames: the page, not the numbers, is under test.
 SIZE = (96, 64)
 FRAMES = 3
-
-
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory):
-    driver = open_browser(tmp_path_factory.mktemp("chromium-profile"))
-    try:
-        yield driver
-    finally:
-        driver.quit()
 
 
 @pytest.fixture(scope="module")

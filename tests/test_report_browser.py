@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from browser_support import BROWSER_MARKS, external_requests, open_browser, severe_console_entries
+from browser_support import BROWSER_MARKS, external_requests, severe_console_entries
 from ssrtruth import report
 from ssrtruth.vocabulary import VARIANTS
 
@@ -42,15 +42,6 @@ def page(gt, tmp_path_factory):
     folder = tmp_path_factory.mktemp("browser-report")
     write_report(folder, scored)
     return {"folder": folder, "scored": scored, "traces": {m: t for m, (t, _) in traces.items()}}
-
-
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory):
-    driver = open_browser(tmp_path_factory.mktemp("chromium-profile"))
-    try:
-        yield driver
-    finally:
-        driver.quit()
 
 
 def _open(browser, page):
