@@ -271,7 +271,7 @@ class _Shader:
         seen from ``si.wi``.
 
         ``coherent`` tells Embree whether the delta lights' shadow rays of neighbouring lanes travel together
-        or not; the answers are the same, the speed is not. Primary hits and the mirror truth's reflected hits
+        or not; the answers are the same but for rays grazing an edge, the speed is not. Primary hits and the mirror truth's reflected hits
         keep the hint (mostly planar mirrors: neighbours stay together; no change measured on atrium); the
         glossy truth's lobe hits drop it: with it, its kernel took 4.15 s instead of 3.53 s (glossy-strips,
         1280x720, 64 samples, the two alternating in one process).
