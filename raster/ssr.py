@@ -601,7 +601,19 @@ USER_UNIFORMS = {
     "resolution": "vec2", "projection": "mat4", "inverse_projection": "mat4", "view_to_world": "mat4",
     "world_to_view": "mat4", "near": "float", "far": "float",
     "max_steps": "int", "binary_steps": "int", "thickness": "float", "max_distance": "float",
+    # The depth layers, rendered where the SSR parameters read them (thickness_mode "backface", layers 2).
+    "gbuffer_back_depth": "sampler2D", "gbuffer_second_depth": "sampler2D", "gbuffer_second_color": "sampler2D",
+    "gbuffer_second_normal": "sampler2D", "thickness_mode": "int", "layers": "int",
 }
+#: The depth-layer samplers of :data:`USER_UNIFORMS`: GBufferTextures attribute, and the option that renders it.
+USER_LAYER_SAMPLERS = {
+    "gbuffer_back_depth": ("back_depth", "--thickness-mode backface or --layers 2"),
+    "gbuffer_second_depth": ("second_depth", "--layers 2"),
+    "gbuffer_second_color": ("second_color", "--layers 2"),
+    "gbuffer_second_normal": ("second_normal", "--layers 2"),
+}
+#: ``thickness_mode`` as the user's shader reads it.
+THICKNESS_MODE_CODES = {"constant": 0, "backface": 1}
 #: GL type enums (moderngl's ``Uniform.gl_type``) of the interface's GLSL types.
 _GL_TYPES = {"float": 0x1406, "int": 0x1404, "vec2": 0x8B50, "mat4": 0x8B5C, "sampler2D": 0x8B5E}
 #: A user shader's method name: it becomes file names (``raster-ssr-<name>.exr``) and report keys. The rule
@@ -767,6 +779,7 @@ def _user_uniforms(camera: Camera, params: SSRParams) -> dict:
         "near": float(camera.near), "far": float(camera.far),
         "max_steps": int(params.max_steps), "binary_steps": int(params.binary_steps),
         "thickness": float(params.thickness), "max_distance": float(params.max_distance),
+        "thickness_mode": THICKNESS_MODE_CODES[params.thickness_mode], "layers": int(params.layers),
     }
 
 
@@ -830,6 +843,14 @@ def user_ssr_pass(ctx, textures: GBufferTextures, shader: UserShader, *, params:
     bindings = (("gbuffer_position", textures.position), ("gbuffer_normal", textures.normal),
                 ("gbuffer_color", textures.color), ("gbuffer_material", textures.material),
                 ("gbuffer_depth", textures.depth), ("gbuffer_linear_depth", textures.linear_depth))
+    for name, (attribute, option) in USER_LAYER_SAMPLERS.items():
+        if name not in prog:
+            continue
+        layer = getattr(textures, attribute)
+        if layer is None:
+            raise InputError.for_parameter("shader", shader.path, f"reads {name}, which this G-buffer lacks: "
+                                           f"give {option} so that the pipeline renders it")
+        bindings += ((name, layer),)
     user_outputs, user_framebuffer = _user_targets(ctx, camera.size, shader.name)
     adapter = program(ctx, VERTEX_SHADER, "user_ssr_adapter_fragment")
     with _depth_as_values(textures.depth):

@@ -331,3 +331,48 @@ def test_raster_runs_times_and_writes_the_shader_beside_the_methods(gl_context, 
                            "--cubemap-size", "16", "--method", "screen", "-q", "-o", out)
     assert code == 0, err
     assert sorted(p.name for p in out.iterdir()) == sorted([*raster_files(["screen"]), "manifest.json"])
+
+
+def test_the_depth_layers_arrive_where_the_options_render_them(gl_context, render_cache, tmp_path):
+    """A shader reads the back-face depth and the second layer at its own pixel (encoded -1 where there is none:
+    a hit's colour must be finite); they are the G-buffer's, bit for bit, and ``thickness_mode`` / ``layers``
+    arrive as codes. Where the G-buffer lacks the layer it reads, one line names the option that renders it."""
+    from ssrtruth.gt import load_scene
+    from ssrtruth.gt.layers import add_layers
+    from ssrtruth.raster.ssr import load_user_shader
+    from ssrtruth.raster.textures import upload_gbuffer
+
+    source = (HEADER + "layout(location = 1) out vec4 ssr_hit_position;\nlayout(location = 2) out ivec4 ssr_steps;\n"
+              "layout(location = 3) out vec4 ssr_color;\nuniform int thickness_mode, layers;\n"
+              "uniform sampler2D gbuffer_back_depth, gbuffer_second_depth, gbuffer_second_color, "
+              "gbuffer_second_normal;\n"
+              "float known(float d) { return isinf(d) ? -1.0 : d; }\nvoid main() {\n"
+              "    ivec2 t = ivec2(gl_FragCoord.xy);\n"
+              "    ssr_hit = vec4(gl_FragCoord.xy / resolution, 1.0, 1.0);\n"
+              "    ssr_color = vec4(known(texelFetch(gbuffer_back_depth, t, 0).r),\n"
+              "                     known(texelFetch(gbuffer_second_depth, t, 0).r),\n"
+              "                     texelFetch(gbuffer_second_color, t, 0).r, 1.0);\n"
+              "    ssr_hit_position = vec4(texelFetch(gbuffer_second_normal, t, 0).xyz, 1.0);\n"
+              "    ssr_steps = ivec4(thickness_mode, layers, 0, 0);\n}\n")
+    shader = load_user_shader(_write(tmp_path, source, "layers.glsl"))
+    # The spheres made mirrors: their reflective pixels have a back face (the sphere's far side) and a second
+    # layer (the floor or a sphere) behind them.
+    plain = render_cache("mirror-sphere", mirror=("sphere-*",))[1]
+    with pytest.raises(InputError, match=r"layers\.glsl.*reads gbuffer_back_depth, which this G-buffer lacks: give "
+                                         r"--thickness-mode backface or --layers 2"):
+        _run(gl_context, upload_gbuffer(gl_context, plain), shader, SSRParams(thickness_mode="backface", layers=2))
+    gbuffer = add_layers(load_scene("mirror-sphere"), plain, mirror=("sphere-*",))
+    textures = upload_gbuffer(gl_context, gbuffer)
+    try:
+        traced = _run(gl_context, textures, shader, SSRParams(thickness_mode="backface", layers=2))
+    finally:
+        textures.release()
+    reflective = gbuffer.reflective
+    second = np.where(gbuffer.second_valid, gbuffer.second_depth, np.inf)
+    np.testing.assert_array_equal(traced.color[reflective][:, 0],
+                                  np.where(np.isfinite(gbuffer.back_depth), gbuffer.back_depth, -1)[reflective])
+    np.testing.assert_array_equal(traced.color[reflective][:, 1], np.where(np.isfinite(second), second, -1)[reflective])
+    np.testing.assert_array_equal(traced.color[reflective][:, 2], gbuffer.second_color[reflective][:, 0])
+    np.testing.assert_array_equal(traced.hit_position[reflective], gbuffer.second_normal[reflective])
+    assert np.isfinite(gbuffer.back_depth[reflective]).any() and gbuffer.second_valid[reflective].any()
+    assert np.all(traced.march_steps[reflective] == 1) and np.all(traced.refine_steps[reflective] == 2)

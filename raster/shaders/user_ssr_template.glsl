@@ -45,6 +45,19 @@ uniform int binary_steps;                // refinement steps after a crossing (d
 uniform float thickness;                 // accepted depth behind a surface: scene units of linear depth
                                          // (default 0.2); window-depth units with --depth ndc
 uniform float max_distance;              // longest ray, scene units (default: far)
+uniform int thickness_mode;              // 0: constant `thickness`; 1: "backface" (--thickness-mode backface):
+                                         // the object's own back face bounds it (gbuffer_back_depth)
+uniform int layers;                      // 1, or 2 (--layers 2): a hit may also land on the second layer
+
+// ------------------------------------------------------------ depth layers
+// Rendered only where the options above read them; a shader that declares one the run lacks is refused
+// (one line naming the option that renders it). Linear depth (-z_view, scene units), +inf where there is none.
+// uniform sampler2D gbuffer_back_depth;     // r: the nearest back face behind the visible surface
+//                                           // (--thickness-mode backface or --layers 2)
+// uniform sampler2D gbuffer_second_depth;   // r: the second layer: the nearest front face behind that
+//                                           // back face (--layers 2; the depth peel)
+// uniform sampler2D gbuffer_second_color;   // rgb: its colour (shaded as gbuffer_color) (--layers 2)
+// uniform sampler2D gbuffer_second_normal;  // xyz: its view-space normal (--layers 2)
 
 // ----------------------------------------------------------------- outputs
 // ssr_hit is required; the others are optional (uncomment them, at these locations, to write them):
