@@ -31,7 +31,7 @@ from ssrtruth.billboards import (DEFAULT_COUNT, DEFAULT_RESOLUTION, Billboards, 
 from ssrtruth.exceptions import InputError
 
 from .materials import shape_materials
-from .render import ShadingOptions, _as_scene, _numpy3, _ray_flags, _Shader
+from .render import ShadingOptions, _as_scene, _numpy3, _ray_flags, _Shader, shape_registry_ids
 from .scene import Scene
 
 _log = logging.getLogger("ssrtruth")
@@ -147,7 +147,7 @@ def capture_billboards(scene: Scene | str, names: Sequence[str], *, probe, resol
     indices = [where[name] for name in names]
     quads = [quad_facing(lo[k], hi[k], probe) for k in indices]
     groups = _disjoint_groups(quads, lo[indices], hi[indices])
-    registry = [int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shapes[k]))[0]) for k in indices]
+    registry = shape_registry_ids([shapes[k] for k in indices])
     captured = {}
     for group in groups:
         # The group's objects alone: the same shape objects (their BSDFs and registry ids, so the shader's

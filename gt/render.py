@@ -228,7 +228,7 @@ class _Shader:
         # Without area lights no hit emits: the emission lookup (a call on every hit's emitter pointer, all
         # null) is left out of the kernels, its zero added exactly as before.
         self.shape_emitters = any(shape.is_emitter() for shape in shapes)
-        registry = [int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(s))[0]) for s in shapes]
+        registry = shape_registry_ids(shapes)
         table = np.full(max(registry, default=0) + 1, 0xFFFFFFFF, dtype=np.uint32)
         table[registry] = np.arange(len(shapes), dtype=np.uint32)
         self.index_table = mi.UInt32(table)
@@ -379,6 +379,14 @@ class _Shader:
         emitted = dr.select(seen, emitter.eval(first, seen), mi.Color3f(0.0))
         incoming, _, _ = self.path_integrator.sample(self.scene, sampler, ray, None, ok)
         return dr.select(ok, weight * (mi.Color3f(incoming) - emitted), mi.Color3f(0.0))
+
+
+def shape_registry_ids(shapes) -> list[int]:
+    """Each Mitsuba shape's registry id: what ``dr.reinterpret_array(mi.UInt32, si.shape)`` reads in a kernel."""
+    import drjit as dr
+    import mitsuba as mi
+
+    return [int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shape))[0]) for shape in shapes]
 
 
 def pixel_rays(mi, kernel, pixel, width: int, *, eye=None):

@@ -305,15 +305,11 @@ def _march(ctx, textures: GBufferTextures, entry: Method, params: SSRParams, *, 
 
 
 def check_layer_textures(textures: GBufferTextures, params: SSRParams) -> None:
-    """:class:`InputError` naming the parameter where ``params`` asks for a depth layer ``textures`` lack
-    (``thickness_mode="backface"``: ``back_depth``; ``layers=2``: the second layer), as
-    :func:`ssrtruth.kernels.check_layers` for the Dr.Jit kernels."""
-    if params.thickness_mode == "backface" and textures.back_depth is None:
-        raise InputError.for_parameter("thickness_mode", "backface", "needs a G-buffer with a back-face depth "
-                                       "layer (back_depth; the raster pipeline renders it for this option)")
-    if params.layers == 2 and textures.second_depth is None:
-        raise InputError.for_parameter("layers", 2, "needs a G-buffer with a second depth layer (layer2_*; "
-                                       "the raster pipeline renders it for this option)")
+    """:class:`InputError` naming the parameter where ``params`` asks for a depth layer ``textures`` lack:
+    :func:`ssrtruth.kernels.check_layers`, the rule of the Dr.Jit kernels."""
+    from ssrtruth.kernels import check_layers
+
+    check_layers(textures, params, remedy="the raster pipeline renders it for this option")
 
 
 def _layer_bindings(textures: GBufferTextures, params: SSRParams) -> tuple:

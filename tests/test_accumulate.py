@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+from plane_gbuffer import plane_gbuffer
 from ssrtruth.buffers import GBuffer, Trace, Truth
 from ssrtruth.camera import Camera, camera_to_world_matrix
 from ssrtruth.exceptions import InputError
@@ -29,24 +30,8 @@ def _camera(eye, target) -> Camera:
 
 
 def _plane_gbuffer(camera: Camera) -> GBuffer:
-    """The G-buffer of the floor y = 0 from the camera's pixel rays (float32), every floor pixel reflective."""
-    directions = camera.view_ray_directions()
-    world_dir = camera.view_to_world_directions(directions)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = -camera.eye[1] / world_dir[..., 1]
-    view_point = directions * np.where(np.isfinite(t), t, 0.0)[..., None]
-    valid = np.isfinite(t) & (t > 0) & (-view_point[..., 2] < camera.far)
-    far_point = directions * (camera.far / -directions[..., 2])[..., None]
-    position = np.where(valid[..., None], view_point, far_point)
-    normal = np.where(valid[..., None], camera.world_to_view_directions(np.array([0.0, 1.0, 0.0])), 0.0)
-    linear = -position[..., 2]
-    h, w = valid.shape
-    zeros3 = np.zeros((h, w, 3), np.float32)
-    return GBuffer(camera=camera, color=zeros3 + 0.5, position=position.astype(np.float32),
-                   normal=normal.astype(np.float32), depth=camera.window_depth(-linear).astype(np.float32),
-                   linear_depth=linear.astype(np.float32), albedo=zeros3, reflective=valid.copy(),
-                   roughness=np.where(valid, 0.3, 0.0).astype(np.float32), r0=zeros3 + 0.04,
-                   shape_id=np.zeros((h, w), np.int32), valid=valid)
+    """The floor y = 0, every floor pixel reflective with roughness 0.3 (a stochastic trace's surface)."""
+    return plane_gbuffer(camera, roughness=0.3)
 
 
 def _trace(gbuffer: GBuffer, color: np.ndarray, confidence: float | np.ndarray = 1.0) -> Trace:

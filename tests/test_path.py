@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+from plane_gbuffer import plane_gbuffer
 from ssrtruth.buffers import GBuffer, Truth
 from ssrtruth.camera import Camera, camera_to_world_matrix
 from ssrtruth.classes import Outcome
@@ -24,30 +25,6 @@ from tolerances import PATH
 
 def _camera(eye, target, *, size=(96, 64), fov=50.0) -> Camera:
     return Camera(size[0], size[1], fov, 0.05, 50.0, camera_to_world_matrix(eye=eye, up=(0, 1, 0), target=target))
-
-
-def _plane_gbuffer(camera: Camera, *, height: float = 0.0, normal=(0.0, 1.0, 0.0)) -> GBuffer:
-    """The G-buffer of the plane ``normal . x = height`` (world; default y = ``height``), exactly, from the
-    camera's pixel rays (float32)."""
-    plane_normal = np.asarray(normal, dtype=np.float64)
-    directions = camera.view_ray_directions()
-    world_dir = camera.view_to_world_directions(directions)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (height - camera.eye @ plane_normal) / (world_dir @ plane_normal)
-        view_point = directions * t[..., None]  # inf * 0 on rays parallel to the plane: NaN, not valid
-    valid = np.isfinite(t) & (t > 0) & (-view_point[..., 2] < camera.far) & (-view_point[..., 2] > camera.near)
-    far_point = directions * (camera.far / -directions[..., 2])[..., None]
-    position = np.where(valid[..., None], view_point, far_point)
-    normal = np.broadcast_to(camera.world_to_view_directions(plane_normal), position.shape)
-    normal = np.where(valid[..., None], normal, 0.0)
-    linear = -position[..., 2]
-    h, w = valid.shape
-    zeros3 = np.zeros((h, w, 3), np.float32)
-    return GBuffer(camera=camera, color=zeros3 + 0.5, position=position.astype(np.float32),
-                   normal=normal.astype(np.float32), depth=camera.window_depth(-linear).astype(np.float32),
-                   linear_depth=linear.astype(np.float32), albedo=zeros3, reflective=valid.copy(),
-                   roughness=np.zeros((h, w), np.float32), r0=zeros3 + 0.04, shape_id=np.zeros((h, w), np.int32),
-                   valid=valid)
 
 
 def _frame(gbuffer: GBuffer, seed: int) -> FrameState:
@@ -159,7 +136,7 @@ def test_a_view_along_up_is_refused():
 
 # ---------------------------------------------------------------- motion
 def test_static_frames_have_zero_motion_and_zero_temporal_metrics_exactly():
-    gbuffer = _plane_gbuffer(_camera((0.0, 1.5, 6.0), (0.0, 0.0, 0.0)))
+    gbuffer = plane_gbuffer(_camera((0.0, 1.5, 6.0), (0.0, 0.0, 0.0)))
     motion = motion_vectors(gbuffer, gbuffer)
     np.testing.assert_array_equal(motion.vector, 0.0)
     assert not motion.disoccluded[gbuffer.valid].any()
@@ -176,8 +153,8 @@ def test_reprojection_round_trips_through_the_previous_frames_depth():
     # Frame t-1 and t look at the same plane from two poses; a pixel of t reprojected into t-1 and back
     # through t-1's own (bilinearly sampled) window depth lands on its centre again. On a plane window depth
     # is affine in screen space, so bilinear sampling is exact away from the plane's edges.
-    before = _plane_gbuffer(_camera((0.0, 1.5, 6.0), (0.0, 0.0, 0.0)))
-    after = _plane_gbuffer(_camera((0.4, 1.6, 5.8), (0.2, 0.0, 0.1)))
+    before = plane_gbuffer(_camera((0.0, 1.5, 6.0), (0.0, 0.0, 0.0)))
+    after = plane_gbuffer(_camera((0.4, 1.6, 5.8), (0.2, 0.0, 0.1)))
     motion = motion_vectors(after, before)
     points = reproject_pixels(motion)
     depth, complete = sample_bilinear(before.depth, points, mask=before.valid)
@@ -195,8 +172,8 @@ def test_moving_off_the_plane_edge_is_disoccluded():
     # Panning right reveals pixels at the right edge that were off screen in the previous frame.
     base = _camera((0.0, 1.5, 6.0), (0.0, 0.0, 0.0))
     path = pan_path(base, degrees=-10.0, frames=2)
-    before = _plane_gbuffer(path.camera(0, base))
-    after = _plane_gbuffer(path.camera(1, base))
+    before = plane_gbuffer(path.camera(0, base))
+    after = plane_gbuffer(path.camera(1, base))
     motion = motion_vectors(after, before)
     assert motion.disoccluded[:, -3:][after.valid[:, -3:]].all()
     # Away from the borders (the pitched camera's pan moves the bottom row a little down, off screen) nothing is.
@@ -211,8 +188,8 @@ def test_a_plane_seen_edge_on_in_the_previous_frame_is_checked_at_the_points_own
     # z = 5 (1 m from its eye), nearer than any floor point the current view sees (3.2 m and more): each
     # of them is hidden, so disoccluded, not matched against an infinite depth (|1 - inf| <= 0.02 * inf).
     size = (95, 63)
-    after = _plane_gbuffer(_camera((0.0, 1.5, 6.0), (0.0, 1.5, 0.0), size=size))
-    before = _plane_gbuffer(_camera((0.0, 0.0, 6.0), (0.0, 0.0, 0.0), size=size), height=5.0, normal=(0, 0, 1))
+    after = plane_gbuffer(_camera((0.0, 1.5, 6.0), (0.0, 1.5, 0.0), size=size))
+    before = plane_gbuffer(_camera((0.0, 0.0, 6.0), (0.0, 0.0, 0.0), size=size), height=5.0, normal=(0, 0, 1))
     assert before.valid.all() and after.valid.sum() > 1000
     motion = motion_vectors(after, before)
     world = after.camera.view_to_world(after.position.astype(np.float64))
@@ -221,7 +198,7 @@ def test_a_plane_seen_edge_on_in_the_previous_frame_is_checked_at_the_points_own
 
 
 def test_path_summary_weighs_frames_by_pixels_and_reads_distance_dependence():
-    gbuffer = _plane_gbuffer(_camera((0.0, 1.5, 6.0), (0.0, 0.0, 0.0)))
+    gbuffer = plane_gbuffer(_camera((0.0, 1.5, 6.0), (0.0, 0.0, 0.0)))
     first, second = _frame(gbuffer, seed=1), _frame(gbuffer, seed=2)
     motion = motion_vectors(gbuffer, gbuffer)
     rows = list(frame_metrics(second, first, motion, frame=2, time=1.0, distance=2.0).values())

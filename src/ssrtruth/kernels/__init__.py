@@ -189,17 +189,18 @@ def occluding_depth(xp, gbuffer, depth: str):
 
 
 # --- layers (per-pixel thickness, second depth layer) ---
-def check_layers(gbuffer, params) -> None:
+def check_layers(gbuffer, params, *, remedy: str = "render with --layers 2") -> None:
     """:class:`InputError` naming the parameter where ``params`` asks for a depth layer the G-buffer lacks
-    (``thickness_mode="backface"`` needs ``back_depth``, ``layers=2`` the second layer)."""
+    (``thickness_mode="backface"`` needs ``back_depth``, ``layers=2`` the second layer). ``gbuffer`` is a
+    :class:`~ssrtruth.buffers.GBuffer` or the raster pipeline's ``GBufferTextures`` (the same attribute
+    names); ``remedy`` says how to get the layer."""
     from ssrtruth.exceptions import InputError
 
     if params.thickness_mode == "backface" and gbuffer.back_depth is None:
         raise InputError.for_parameter("thickness_mode", "backface", "needs a G-buffer with a back-face depth "
-                                       "layer (back_depth.Z; render with --layers 2)")
+                                       f"layer (back_depth; {remedy})")
     if params.layers == 2 and gbuffer.second_depth is None:
-        raise InputError.for_parameter("layers", 2, "needs a G-buffer with a second depth layer (layer2_*; "
-                                       "render with --layers 2)")
+        raise InputError.for_parameter("layers", 2, f"needs a G-buffer with a second depth layer (layer2_*; {remedy})")
 
 
 def _compared(camera, linear: np.ndarray, depth: str) -> np.ndarray:
